@@ -1,0 +1,3 @@
+from formation_bridge.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,340 @@
+"""FormationEnv: the leader-follower task over the batched kinematic world (Gymnasium API).
+
+Observation
+    The features named in ``EnvConfig.observation`` (:mod:`formation_bridge.observations`
+    lists each with its unit), float32. With ``obs_source: sensor`` (default) the relative
+    state comes from the body-frame sensor model (noise, rate, latency, dropouts of the
+    profile; sample-and-hold between deliveries) inverted with the follower's attitude and the
+    leader's broadcast heading; airspeeds carry ``sigma_v_mps``. ``truth`` gives exact values.
+Action
+    In [-1, 1] per dimension, scaled at the edge: airspeed command
+    ``lo + (a + 1) / 2 * (hi - lo)`` m/s (default: the envelope's range), roll command
+    ``a * roll_deg`` and, with ``action.altitude``, an altitude setpoint
+    ``h_f + a * altitude_offset_m``. The flight controller then clamps to the envelope;
+    ``info["airspeed_clamped"]``/``info["roll_clamped"]`` flag when it had to.
+    Without an altitude action the follower's altitude follows ``altitude_mode``: ``hold``
+    (ArduPlane GUIDED keeps the entry altitude) or ``formation`` (a geometric altitude
+    setpoint from the measured range and elevation that realises ``xi_f_d``).
+Reward
+    :mod:`formation_bridge.rewards` on simulator truth, minus ``terminal_penalty`` on a
+    termination.
+Termination vs truncation
+    ``terminated``: the follower came within ``collision_range_m`` of the leader or lost it
+    beyond ``lost_range_m`` (a real end). ``truncated``: the episode reached its length (a
+    time limit: learners must bootstrap).
+
+:class:`FormationVecEnv` steps N worlds as one array with automatic reset;
+:class:`FormationEnv` is the single-world ``gymnasium.Env`` (``check_env`` passes).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+from formation_bridge.airframe import Airframe, load_airframe
+from formation_bridge.config import FieldError, require
+from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, KinematicWorld
+from formation_bridge.observations import PAPER_FEATURES, ObsInputs, azimuth_error, check_features, observe
+from formation_bridge.observations import observation_size as _observation_size
+from formation_bridge.relative import formation_offset_ned, relative_state
+from formation_bridge.rewards import PAPER_REWARD, RewardConfig, RewardInputs, reward
+from formation_bridge.scenarios import ProgramTable, Scenario, load_scenario, random_scenario, sample_program, validate
+from formation_bridge.sensors import (
+    BodyMeasurement,
+    SensorTiming,
+    add_noise,
+    measure_body,
+    measurement_to_relative,
+    sensor_profile,
+)
+
+RANDOM = "random"
+MAX_SEGMENTS = 32
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    airspeed_mps: tuple[float, float] | None = None
+    """Airspeed command range [lo, hi] m/s; None: the airframe envelope's [min, max]."""
+    roll_deg: float = 45.0
+    """Roll command range +-roll_deg."""
+    altitude: bool = False
+    """Third action: altitude setpoint (3D formation)."""
+    altitude_offset_m: float = 30.0
+    """Altitude action range: own altitude +- this."""
+
+    def __post_init__(self) -> None:
+        if self.airspeed_mps is not None:
+            lo, hi = self.airspeed_mps
+            require(0 < lo < hi, "airspeed_mps", f"needs 0 < lo < hi (got {list(self.airspeed_mps)})")
+        require(0 < self.roll_deg < 90, "roll_deg", f"must be in (0, 90) (got {self.roll_deg})")
+        require(self.altitude_offset_m > 0, "altitude_offset_m", "must be > 0")
+
+    @property
+    def size(self) -> int:
+        return 3 if self.altitude else 2
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    scenarios: tuple[str, ...] = ("circle_paper",)
+    """Scenario names or files, drawn uniformly per episode; "random" = a new random manoeuvre."""
+    airframe: str = "aerosonde"
+    sensor: str | None = None
+    """Sensor profile name overriding the scenarios' (one profile per env)."""
+    obs_source: Literal["truth", "sensor"] = "sensor"
+    observation: tuple[str, ...] = PAPER_FEATURES
+    action: ActionConfig = field(default_factory=ActionConfig)
+    reward: RewardConfig = PAPER_REWARD
+    altitude_mode: Literal["hold", "formation"] = "formation"
+    episode_steps: int | None = None
+    """Steps per episode; None: the scenario's duration_s * control_hz."""
+    control_hz: float | None = None
+    """Control rate; None: the first scenario's control_hz."""
+    collision_range_m: float = 3.0
+    lost_range_m: float = 1500.0
+    random_duration_s: float = 120.0
+    """Length of the programme of a "random" scenario (it repeats after)."""
+
+    def __post_init__(self) -> None:
+        require(len(self.scenarios) > 0, "scenarios", "needs at least one scenario")
+        try:
+            check_features(self.observation)
+        except KeyError as err:
+            raise FieldError("observation", str(err.args[0])) from None
+        if self.episode_steps is not None:
+            require(self.episode_steps > 0, "episode_steps", "must be > 0")
+        if self.control_hz is not None:
+            require(0 < self.control_hz <= 200, "control_hz", "must be in (0, 200]")
+        require(0 < self.collision_range_m < self.lost_range_m, "collision_range_m",
+                "needs 0 < collision_range_m < lost_range_m")
+
+
+class FormationVecEnv:
+    """N formation worlds stepped as one array, with automatic reset of ended worlds.
+
+    ``step`` returns ``(obs, reward, terminated, truncated, info)`` with arrays of shape (N, ...).
+    A world that ended is reset at once and ``obs`` holds its new first observation; its last
+    observation is in ``info["final_observation"]`` (rows of ended worlds) for bootstrapping.
+    """
+
+    def __init__(self, config: EnvConfig, n_worlds: int = 1, seed: int | None = None, *,
+                 autoreset: bool = True, rng: np.random.Generator | None = None) -> None:
+        self.config = config
+        self.n = n_worlds
+        self.autoreset = autoreset
+        self.airframe: Airframe = load_airframe(config.airframe)
+        self._scenarios: dict[str, Scenario] = {}
+        for name in config.scenarios:
+            if name != RANDOM:
+                self._scenarios[name] = load_scenario(name, self.airframe)
+        first = next(iter(self._scenarios.values()), None) or load_scenario("circle_paper", self.airframe)
+        self.base_scenario = first
+        self.control_hz = config.control_hz or first.control_hz
+        self.dt_s = 1.0 / self.control_hz
+        self.sensor = sensor_profile(config.sensor or first.sensor)
+        env = self.airframe.envelope
+        lo, hi = config.action.airspeed_mps or (env.airspeed_min_mps, env.airspeed_max_mps)
+        self.airspeed_range = (float(lo), float(hi))
+        self.roll_max_rad = math.radians(config.action.roll_deg)
+        self.action_size = config.action.size
+        self.observation_size = _observation_size(config.observation, self.action_size)
+
+        self.world = KinematicWorld(self.airframe, n_worlds, self.dt_s)
+        self.world.program = ProgramTable([[(1.0, env.airspeed_min_mps, 0.0, 0.0)]] * n_worlds, MAX_SEGMENTS)
+        self.timing = SensorTiming(self.sensor, self.dt_s, n_worlds)
+        self.rng = rng if rng is not None else np.random.default_rng(seed)
+        self.steps = np.zeros(n_worlds, dtype=np.int64)
+        self.episode_steps = np.zeros(n_worlds, dtype=np.int64)
+        self.r_d = np.zeros(n_worlds)
+        self.eta_l_d = np.zeros(n_worlds)
+        self.xi_f_d = np.zeros(n_worlds)
+        self.prev_action = np.zeros((n_worlds, self.action_size))
+        self.scenario_names = [""] * n_worlds
+        # The sensor's delivered measurement (sample-and-hold), and the ring of taken samples.
+        self._ring = np.zeros((self.timing.history, 4, n_worlds))
+        self._held = np.zeros((4, n_worlds))
+
+    # -- episode start ---------------------------------------------------------------------
+
+    def _draw_scenario(self) -> Scenario:
+        name = self.config.scenarios[int(self.rng.integers(len(self.config.scenarios)))]
+        if name == RANDOM:
+            return random_scenario(self.rng, self.airframe, duration_s=self.config.random_duration_s,
+                                   base=self.base_scenario)
+        return self._scenarios[name]
+
+    def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start new episodes in every world (or in ``mask``); ``seed`` restarts the generator."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        mask = np.ones(self.n, dtype=bool) if mask is None else mask
+        rows = np.nonzero(mask)[0]
+        x_new = np.zeros((7, 2, len(rows)))
+        wind = np.zeros((3, len(rows)))
+        for j, i in enumerate(rows):
+            scn = self._draw_scenario()
+            program = sample_program(scn, self.rng)
+            self.world.program.set_world(int(i), program)
+            start, fs = scn.leader.start, scn.follower_start
+            chi_l = math.radians(float(start.course_deg.sample(self.rng)))
+            p_l = np.array([0.0, 0.0, -start.altitude_m])
+            rng_m = float(fs.range_m.sample(self.rng))
+            eta = math.radians(float(fs.eta_l_deg.sample(self.rng)))
+            xi = math.radians(float(fs.xi_f_deg.sample(self.rng)))
+            p_f = formation_offset_ned(p_l, chi_l, rng_m, eta, xi)
+            x_new[[N_, E_, D_], LEADER, j] = p_l
+            x_new[[N_, E_, D_], FOLLOWER, j] = p_f
+            x_new[V_, LEADER, j] = start.airspeed_mps
+            x_new[V_, FOLLOWER, j] = float(fs.airspeed_mps.sample(self.rng))
+            x_new[CHI_, LEADER, j] = chi_l
+            x_new[CHI_, FOLLOWER, j] = np.mod(chi_l + math.radians(float(fs.course_offset_deg.sample(self.rng))),
+                                              2 * np.pi)
+            x_new[PHI_, LEADER, j] = program[0].roll_rad  # the leader starts established on its programme
+            x_new[CLIMB_, LEADER, j] = program[0].climb_mps
+            wind[:, j] = scn.wind.ned
+            self.r_d[i] = scn.formation.range_m
+            self.eta_l_d[i] = scn.formation.eta_l_rad
+            self.xi_f_d[i] = scn.formation.xi_f_rad
+            self.episode_steps[i] = self.config.episode_steps or int(round(scn.duration_s * self.control_hz))
+            self.scenario_names[i] = scn.name
+        self.world.set_state(mask, x_new, wind)
+        self.steps[mask] = 0
+        self.prev_action[mask] = 0.0
+        self.timing.reset(mask)
+        meas = self._measure()
+        # The sensor has been tracking before the episode: its first delivery is the current truth.
+        self._ring[:, :, mask] = meas[None][:, :, mask]
+        self._held[:, mask] = meas[:, mask]
+        self.timing.step(self.rng)
+        return self._observe(), {}
+
+    # -- sensing -----------------------------------------------------------------------------
+
+    def _measure(self) -> np.ndarray:
+        """One noisy measurement of every world, as (4, N): r, eta_l, eta_f, xi_f. Truth if obs_source=truth."""
+        leader, follower = self.world.leader, self.world.follower
+        if self.config.obs_source == "truth":
+            rel = relative_state(leader.position_ned, leader.velocity_air_ned, follower.position_ned,
+                                 follower.velocity_air_ned)
+            return np.stack([rel.r, rel.eta_l, rel.eta_f, rel.xi_f])
+        theta_f, psi_f = follower.gamma_rad, follower.chi_rad
+        m = add_noise(measure_body(leader.position_ned, follower.position_ned, follower.phi_rad, theta_f, psi_f),
+                      self.sensor, self.rng)
+        heading_l = leader.chi_rad + self.sensor.sigma_eta_rad * self.rng.standard_normal(self.n)
+        rel = measurement_to_relative(BodyMeasurement(*m), follower.phi_rad, theta_f, psi_f, heading_l)
+        return np.stack([rel.r, rel.eta_l, rel.eta_f, rel.xi_f])
+
+    def _sense(self) -> None:
+        """Take this step's sample into the ring and deliver what arrives now (sample-and-hold)."""
+        k = self.timing.step_index
+        self._ring[k % self.timing.history, :, np.arange(self.n)] = self._measure().T
+        arrived, source = self.timing.step(self.rng)
+        if arrived.any():
+            cols = np.nonzero(arrived)[0]
+            self._held[:, cols] = self._ring[source[cols] % self.timing.history, :, cols].T
+
+    def _observe(self) -> np.ndarray:
+        leader, follower = self.world.leader, self.world.follower
+        v_l, v_f = leader.airspeed_mps, follower.airspeed_mps
+        if self.config.obs_source == "sensor" and self.sensor.sigma_v_mps > 0:
+            noise = self.sensor.sigma_v_mps * self.rng.standard_normal((2, self.n))
+            v_l, v_f = v_l + noise[0], v_f + noise[1]
+        r, eta_l, eta_f, xi_f = self._held
+        self._last_inputs = ObsInputs(
+            r=r, eta_l=eta_l, eta_f=eta_f, xi_f=xi_f, airspeed_l=v_l, airspeed_f=v_f,
+            phi_l=leader.phi_rad, phi_f=follower.phi_rad, climb_l=leader.climb_mps, climb_f=follower.climb_mps,
+            r_d=self.r_d, eta_l_d=self.eta_l_d, xi_f_d=self.xi_f_d, prev_action=self.prev_action,
+        )
+        return observe(self.config.observation, self._last_inputs)
+
+    # -- stepping ---------------------------------------------------------------------------
+
+    def scale_action(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Actions in [-1, 1] (N, A) -> (airspeed m/s, roll rad, altitude offset m or None)."""
+        lo, hi = self.airspeed_range
+        airspeed = lo + 0.5 * (action[:, 0] + 1.0) * (hi - lo)
+        roll = action[:, 1] * self.roll_max_rad
+        offset = action[:, 2] * self.config.action.altitude_offset_m if self.action_size == 3 else None
+        return airspeed, roll, offset
+
+    def step(self, action: np.ndarray):
+        action = np.asarray(action, dtype=float).reshape(self.n, self.action_size)
+        if not np.all(np.isfinite(action)):
+            raise ValueError("FormationVecEnv.step: action contains NaN or inf; nothing was applied")
+        action = np.clip(action, -1.0, 1.0)
+        airspeed_cmd, roll_cmd, offset = self.scale_action(action)
+        altitude_f = -self.world.x[D_, FOLLOWER]
+        if offset is not None:
+            altitude_cmd = altitude_f + offset
+        elif self.config.altitude_mode == "formation":
+            r, _, _, xi_f = self._held
+            altitude_cmd = altitude_f + r * np.sin(xi_f) - self.r_d * np.sin(self.xi_f_d)
+        else:
+            altitude_cmd = None
+        env = self.airframe.envelope
+        v_f = self.world.x[V_, FOLLOWER]
+        info: dict[str, Any] = {
+            "airspeed_clamped": (airspeed_cmd < env.airspeed_min_mps) | (airspeed_cmd > env.airspeed_max_mps),
+            "roll_clamped": np.abs(roll_cmd) > env.bank_limit_rad(v_f),
+        }
+        self.world.step(roll_cmd, airspeed_cmd, altitude_cmd)
+        self.steps += 1
+        action_change = action - self.prev_action
+        self.prev_action = action
+
+        leader, follower = self.world.leader, self.world.follower
+        truth = relative_state(leader.position_ned, leader.velocity_air_ned, follower.position_ned,
+                               follower.velocity_air_ned)
+        rew = reward(self.config.reward, RewardInputs(truth.r, truth.eta_l, truth.xi_f, self.r_d, self.eta_l_d,
+                                                      self.xi_f_d, action_change))
+        terminated = (truth.r < self.config.collision_range_m) | (truth.r > self.config.lost_range_m)
+        rew = rew - self.config.reward.terminal_penalty * terminated
+        truncated = (self.steps >= self.episode_steps) & ~terminated
+        info.update(e_r=truth.r - self.r_d, e_eta=azimuth_error(truth.eta_l, self.eta_l_d),
+                    e_xi=truth.xi_f - self.xi_f_d, r=truth.r, t_s=self.world.t_s.copy(),
+                    command_airspeed_mps=airspeed_cmd, command_roll_rad=roll_cmd)
+        self._sense()
+        obs = self._observe()
+        done = terminated | truncated
+        if self.autoreset and done.any():
+            info["final_observation"] = obs.copy()
+            obs_new, _ = self.reset(mask=done)
+            obs = np.where(done[:, None], obs_new, obs)
+        return obs, rew, terminated, truncated, info
+
+    def validate_scenarios(self) -> None:
+        for scn in self._scenarios.values():
+            validate(scn, self.airframe)
+
+
+class FormationEnv(gym.Env):
+    """Single-world Gymnasium env over :class:`FormationVecEnv` (no autoreset)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, config: EnvConfig | None = None) -> None:
+        self.config = config or EnvConfig()
+        self._vec = FormationVecEnv(self.config, 1, autoreset=False)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self._vec.observation_size,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self._vec.action_size,), np.float32)
+
+    @property
+    def vec(self) -> FormationVecEnv:
+        return self._vec
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._vec.rng = self.np_random
+        obs, _ = self._vec.reset()
+        return obs[0], {"scenario": self._vec.scenario_names[0]}
+
+    def step(self, action):
+        obs, rew, terminated, truncated, info = self._vec.step(np.asarray(action, dtype=float)[None, :])
+        return (obs[0], float(rew[0]), bool(terminated[0]), bool(truncated[0]),
+                {k: v[0] for k, v in info.items() if isinstance(v, np.ndarray)})

@@ -1,0 +1,123 @@
+"""Observation features: what the policy sees, by name, with units and normalisation.
+
+A policy's observation is a tuple of feature names (recorded in its manifest). Each feature
+is a pure function of :class:`ObsInputs` — quantities the follower has without GPS: the
+measured (or estimated) relative state, its own autopilot telemetry, the leader's broadcast,
+the formation set-point and its previous action. The paper's five features are raw values
+(``rho`` 1/m, angles in rad, airspeeds m/s); the others are scaled to O(1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from formation_bridge.relative import wrap_pi
+
+
+class ObsInputs(NamedTuple):
+    """Per-world inputs (N,) of the observation; angles in rad."""
+
+    r: np.ndarray
+    eta_l: np.ndarray
+    eta_f: np.ndarray
+    xi_f: np.ndarray
+    airspeed_l: np.ndarray
+    airspeed_f: np.ndarray
+    phi_l: np.ndarray
+    phi_f: np.ndarray
+    climb_l: np.ndarray
+    climb_f: np.ndarray
+    r_d: np.ndarray
+    eta_l_d: np.ndarray
+    xi_f_d: np.ndarray
+    prev_action: np.ndarray
+    """(N, A) previous action in [-1, 1]."""
+
+
+class Feature(NamedTuple):
+    unit: str
+    description: str
+    fn: Callable[[ObsInputs], np.ndarray]
+    width: int = 1
+
+
+RANGE_SCALE_M = 50.0
+AIRSPEED_CENTRE_MPS = 22.0
+AIRSPEED_SCALE_MPS = 6.0
+ROLL_SCALE_RAD = np.pi / 4
+CLIMB_SCALE_MPS = 4.0
+
+FEATURES: dict[str, Feature] = {
+    # The paper's observation (raw values).
+    "rho": Feature("1/m", "inverse range 1/r", lambda o: 1.0 / o.r),
+    "eta_l": Feature("rad", "azimuth of the follower from the leader, [0, 2 pi)", lambda o: o.eta_l),
+    "eta_f": Feature("rad", "azimuth of the leader from the follower, [0, 2 pi)", lambda o: o.eta_f),
+    "V_l": Feature("m/s", "leader airspeed (broadcast)", lambda o: o.airspeed_l),
+    "V_f": Feature("m/s", "follower airspeed (own)", lambda o: o.airspeed_f),
+    # Normalised features.
+    "e_r": Feature(f"{RANGE_SCALE_M} m", "range error (r - r_d) / 50 m, clipped to +-4",
+                   lambda o: np.clip((o.r - o.r_d) / RANGE_SCALE_M, -4.0, 4.0)),
+    "sin_e_eta": Feature("1", "sin(eta_l - eta_l_d)", lambda o: np.sin(o.eta_l - o.eta_l_d)),
+    "cos_e_eta": Feature("1", "cos(eta_l - eta_l_d)", lambda o: np.cos(o.eta_l - o.eta_l_d)),
+    "sin_eta_f": Feature("1", "sin(eta_f)", lambda o: np.sin(o.eta_f)),
+    "cos_eta_f": Feature("1", "cos(eta_f)", lambda o: np.cos(o.eta_f)),
+    "e_xi": Feature("rad", "elevation error xi_f - xi_f_d", lambda o: o.xi_f - o.xi_f_d),
+    "xi_f": Feature("rad", "elevation of the leader from the follower", lambda o: o.xi_f),
+    "e_along_m": Feature(f"{RANGE_SCALE_M} m", "set-point error along the leader's course, /50 m, clipped",
+                         lambda o: np.clip(_offset(o)[0] / RANGE_SCALE_M, -4.0, 4.0)),
+    "e_cross_m": Feature(f"{RANGE_SCALE_M} m", "set-point error across the leader's course (+ right), /50 m",
+                         lambda o: np.clip(_offset(o)[1] / RANGE_SCALE_M, -4.0, 4.0)),
+    "dV": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_l - V_f) / 6 m/s",
+                  lambda o: (o.airspeed_l - o.airspeed_f) / AIRSPEED_SCALE_MPS),
+    "V_f_n": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_f - 22) / 6 m/s",
+                     lambda o: (o.airspeed_f - AIRSPEED_CENTRE_MPS) / AIRSPEED_SCALE_MPS),
+    "V_l_n": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_l - 22) / 6 m/s",
+                     lambda o: (o.airspeed_l - AIRSPEED_CENTRE_MPS) / AIRSPEED_SCALE_MPS),
+    "phi_l": Feature("pi/4 rad", "leader roll (broadcast) / 45 deg", lambda o: o.phi_l / ROLL_SCALE_RAD),
+    "phi_f": Feature("pi/4 rad", "follower roll (own) / 45 deg", lambda o: o.phi_f / ROLL_SCALE_RAD),
+    "climb_l": Feature(f"{CLIMB_SCALE_MPS} m/s", "leader climb rate (broadcast) / 4 m/s",
+                       lambda o: o.climb_l / CLIMB_SCALE_MPS),
+    "climb_f": Feature(f"{CLIMB_SCALE_MPS} m/s", "follower climb rate / 4 m/s", lambda o: o.climb_f / CLIMB_SCALE_MPS),
+}
+
+PAPER_FEATURES = ("rho", "eta_l", "eta_f", "V_l", "V_f")
+
+
+def _offset(o: ObsInputs) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal set-point error in the leader's course frame: (along, across), m.
+
+    Position of the follower relative to the leader minus the desired one, from (r, eta_l)
+    and (r_d, eta_l_d) projected on the horizontal plane.
+    """
+    h = o.r * np.cos(o.xi_f)
+    h_d = o.r_d * np.cos(o.xi_f_d)
+    return h * np.cos(o.eta_l) - h_d * np.cos(o.eta_l_d), h * np.sin(o.eta_l) - h_d * np.sin(o.eta_l_d)
+
+
+def check_features(names: tuple[str, ...]) -> None:
+    unknown = [n for n in names if n not in FEATURES and n != "prev_action"]
+    if unknown:
+        raise KeyError(f"unknown observation features {unknown} (known: {', '.join(FEATURES)}, prev_action)")
+
+
+def observe(names: tuple[str, ...], o: ObsInputs) -> np.ndarray:
+    """Stack the named features into a (N, F) float32 observation."""
+    cols = []
+    for name in names:
+        if name == "prev_action":
+            cols.extend(o.prev_action.T)
+        else:
+            cols.append(np.broadcast_to(FEATURES[name].fn(o), o.r.shape))
+    return np.stack(cols, axis=-1).astype(np.float32)
+
+
+def observation_size(names: tuple[str, ...], action_size: int) -> int:
+    return sum(action_size if n == "prev_action" else FEATURES[n].width for n in names)
+
+
+def azimuth_error(eta_l: np.ndarray, eta_l_d: np.ndarray) -> np.ndarray:
+    """e_eta = wrap(eta_l - eta_l_d) in (-pi, pi] (SPEC metrics)."""
+    return wrap_pi(eta_l - eta_l_d)

@@ -1,0 +1,40 @@
+"""Where the project's data lives: scenarios, sensor profiles, presets, airframes, policies.
+
+formation_bridge is used from a checkout (``pip install -e .``): the artefacts sit beside the
+package, not inside it (STYLE: "artefacts outside the package code"). ``FORMATION_BRIDGE_HOME``
+points elsewhere if the package is installed on its own.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def project_root() -> Path:
+    env = os.environ.get("FORMATION_BRIDGE_HOME")
+    if env:
+        return Path(env).expanduser().resolve()
+    return PACKAGE_DIR.parent
+
+
+def configs_dir() -> Path:
+    return project_root() / "configs"
+
+
+def scenarios_dir() -> Path:
+    return configs_dir() / "scenarios"
+
+
+def presets_dir() -> Path:
+    return configs_dir() / "presets"
+
+
+def aircraft_dir() -> Path:
+    return project_root() / "aircraft"
+
+
+def policies_dir() -> Path:
+    return project_root() / "policies"

@@ -1,0 +1,54 @@
+"""The command line: help everywhere, exit codes, one-line errors, no traceback."""
+
+import subprocess
+import sys
+
+import pytest
+
+from formation_bridge.cli import main
+
+COMMANDS = ["sim", "train", "eval", "sweep", "fly", "replay", "aircraft"]
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "formation_bridge", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_subcommand_has_help(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"])
+    assert exit_.value.code == 0
+    assert command in capsys.readouterr().out
+
+
+def test_eval_help_lists_the_scenarios(capsys):
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    assert "circle_paper" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args", [
+    ["sim", "--duration", "-3"],
+    ["sim", "--duration", "nan"],
+    ["sim", "--seed", "abc"],
+    ["eval", "--episodes", "0", "--controller", "baseline"],
+    ["fly", "--connect", "udp:127.0.0.1:14550", "--sysid", "300"],
+    ["fly"],
+    ["train", "--preset", "fastest"],
+    ["nonsense"],
+])
+def test_bad_arguments_exit_2_with_one_line(args):
+    proc = _run(*args)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stdout == ""
+
+
+def test_no_command_prints_help_and_exits_2():
+    proc = _run()
+    assert proc.returncode == 2
+    assert "sim" in proc.stderr

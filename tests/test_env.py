@@ -1,0 +1,128 @@
+"""FormationEnv: the Gymnasium contract, determinism, scaling, terminated vs truncated."""
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from formation_bridge.env import ActionConfig, EnvConfig, FormationEnv, FormationVecEnv
+from formation_bridge.observations import FEATURES
+
+RICH = EnvConfig(
+    scenarios=("circle_paper", "random", "spiral"),
+    observation=tuple(FEATURES) + ("prev_action",),
+    action=ActionConfig(altitude=True),
+    sensor="lidar",
+)
+
+
+@pytest.mark.parametrize("config", [EnvConfig(), RICH], ids=["paper", "rich"])
+def test_check_env(config):
+    check_env(FormationEnv(config), skip_render_check=True)
+
+
+def _rollout(config, seed, steps=300):
+    env = FormationEnv(config)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    act_rng = np.random.default_rng(99)
+    for _ in range(steps):
+        obs, rew, term, trunc, _ = env.step(act_rng.uniform(-1, 1, env.action_space.shape))
+        out.append(np.append(obs, rew))
+        if term or trunc:
+            obs, _ = env.reset()
+            out.append(obs)
+    return out
+
+
+@pytest.mark.parametrize("config", [EnvConfig(), RICH], ids=["paper", "rich"])
+def test_two_seeded_rollouts_are_identical(config):
+    a, b = _rollout(config, 7), _rollout(config, 7)
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    c = _rollout(config, 8)
+    assert any(not np.array_equal(x, y) for x, y in zip(a, c, strict=False))
+
+
+def test_vec_env_determinism_and_autoreset():
+    config = EnvConfig(scenarios=("random",), episode_steps=50)
+    envs = [FormationVecEnv(config, 16, seed=3) for _ in range(2)]
+    outs = []
+    for env in envs:
+        obs, _ = env.reset()
+        traj = [obs]
+        for k in range(120):
+            obs, rew, term, trunc, info = env.step(np.full((16, 2), 0.3 * np.sin(k / 10)))
+            traj.append(obs)
+            if k == 49:
+                assert trunc.all() and not term.any()
+                assert "final_observation" in info
+        outs.append(np.array(traj))
+    np.testing.assert_array_equal(outs[0], outs[1])
+
+
+def test_observations_do_not_alias_the_simulator():
+    env = FormationEnv(EnvConfig(obs_source="truth"))
+    obs, _ = env.reset(seed=0)
+    snapshot = obs.copy()
+    env.step(np.zeros(2))
+    np.testing.assert_array_equal(obs, snapshot)
+
+
+def test_no_observation_feature_is_constant():
+    env = FormationVecEnv(RICH, 64, seed=1)
+    env.reset()
+    rows = []
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        obs, *_ = env.step(rng.uniform(-1, 1, (64, 3)))
+        rows.append(obs)
+    rows = np.concatenate(rows)
+    assert np.all(rows.std(axis=0) > 0)
+
+
+def test_action_scaling_at_the_edge():
+    env = FormationVecEnv(EnvConfig(action=ActionConfig(airspeed_mps=(2.0, 30.0), roll_deg=45.0)), 1, seed=0)
+    airspeed, roll, offset = env.scale_action(np.array([[-1.0, 1.0], [1.0, -1.0], [0.0, 0.0]]))
+    np.testing.assert_allclose(airspeed, [2.0, 30.0, 16.0])
+    np.testing.assert_allclose(np.degrees(roll), [45.0, -45.0, 0.0])
+    assert offset is None
+
+
+def test_paper_command_range_is_clamped_by_the_envelope():
+    env = FormationVecEnv(EnvConfig(action=ActionConfig(airspeed_mps=(2.0, 30.0))), 1, seed=0)
+    env.reset()
+    _, _, _, _, info = env.step(np.array([[-1.0, 0.0]]))  # 2 m/s: below stall
+    assert info["airspeed_clamped"][0]
+    for _ in range(400):
+        env.step(np.array([[-1.0, 0.0]]))
+    assert env.world.follower.airspeed_mps[0] == pytest.approx(env.airframe.envelope.airspeed_min_mps)
+
+
+def test_nan_action_is_refused():
+    env = FormationVecEnv(EnvConfig(), 2, seed=0)
+    env.reset()
+    before = env.world.x.copy()
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([[np.nan, 0.0], [0.0, 0.0]]))
+    np.testing.assert_array_equal(env.world.x, before)
+
+
+def test_collision_terminates_with_penalty():
+    from formation_bridge.rewards import RewardConfig
+
+    cfg = EnvConfig(obs_source="truth", collision_range_m=200.0, lost_range_m=5000.0,
+                    reward=RewardConfig(rho_sq=1.0, terminal_penalty=100.0))
+    env = FormationVecEnv(cfg, 1, seed=0, autoreset=False)
+    env.reset()
+    _, rew, term, trunc, _ = env.step(np.zeros((1, 2)))  # every start is within 150 m: collision at once
+    assert term[0] and not trunc[0]
+    assert rew[0] < -99
+
+
+def test_paper_reward_value():
+    from formation_bridge.rewards import PAPER_REWARD, RewardInputs, reward
+
+    x = RewardInputs(r=np.array([20.0]), eta_l=np.array([3.0]), xi_f=np.zeros(1), r_d=np.array([21.0]),
+                     eta_l_d=np.array([3.5]), xi_f_d=np.zeros(1), action_change=np.zeros((1, 2)))
+    assert reward(PAPER_REWARD, x)[0] == pytest.approx(-((1 / 20 - 1 / 21) ** 2) - 0.25)

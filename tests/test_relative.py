@@ -1,0 +1,183 @@
+"""Geometry and relative dynamics: hand-placed aircraft and finite differences."""
+
+import math
+
+import numpy as np
+import pytest
+
+from formation_bridge import relative_state
+from formation_bridge.relative import (
+    course_and_flight_path,
+    formation_offset_ned,
+    relative_rates,
+    turn_rate,
+    velocity_ned,
+    wrap_2pi,
+    wrap_pi,
+)
+
+NORTH = np.array([20.0, 0.0, 0.0])
+EAST = np.array([0.0, 20.0, 0.0])
+
+
+@pytest.mark.parametrize(
+    "p_f, v_f, eta_l_deg, eta_f_deg",
+    [
+        ((-30, 0, 0), NORTH, 180, 0),      # directly behind, same course: leader dead ahead
+        ((0, 30, 0), NORTH, 90, 270),      # follower to the right; the leader is on its left
+        ((0, -30, 0), NORTH, 270, 90),     # directly left (3 pi / 2)
+        ((30, 0, 0), NORTH, 0, 180),       # ahead of the leader
+        ((-30, -30, 0), NORTH, 225, 45),   # behind-left: the paper's formation
+        ((-30, 0, 0), EAST, 180, 270),     # behind, follower heading east: leader on its left
+    ],
+)
+def test_hand_placed_azimuths(p_f, v_f, eta_l_deg, eta_f_deg):
+    s = relative_state([0, 0, 0], NORTH, p_f, v_f)
+    assert math.degrees(s.eta_l) == pytest.approx(eta_l_deg, abs=1e-9)
+    assert math.degrees(s.eta_f) == pytest.approx(eta_f_deg, abs=1e-9)
+    assert s.r == pytest.approx(np.linalg.norm(p_f))
+    assert s.rho == pytest.approx(1 / np.linalg.norm(p_f))
+    assert s.xi_l == 0 and s.xi_f == 0
+
+
+def test_elevation_signs():
+    # Follower 10 m above the leader (NED down = -10) and 10 m behind: xi_l = +45 deg, xi_f = -45 deg.
+    s = relative_state([0, 0, 0], NORTH, [-10, 0, -10], NORTH)
+    assert math.degrees(s.xi_l) == pytest.approx(45)
+    assert math.degrees(s.xi_f) == pytest.approx(-45)
+    assert s.r == pytest.approx(math.sqrt(200))
+
+
+def test_ranges_and_batching(rng):
+    shape = (4, 5, 3)
+    s = relative_state(rng.normal(size=shape) * 50, rng.normal(size=shape), rng.normal(size=shape) * 50,
+                       rng.normal(size=shape))
+    for name in s._fields:
+        assert getattr(s, name).shape == (4, 5)
+    assert np.all((s.eta_l >= 0) & (s.eta_l < 2 * np.pi))
+    assert np.all((s.eta_f >= 0) & (s.eta_f < 2 * np.pi))
+    assert np.all(np.abs(s.xi_l) <= np.pi / 2)
+    np.testing.assert_array_equal(s.xi_f, -s.xi_l)
+    # broadcasting a single leader against many followers
+    one = relative_state(np.zeros(3), NORTH, rng.normal(size=(7, 3)) * 30, rng.normal(size=(7, 3)))
+    assert one.r.shape == (7,)
+
+
+def test_wrapping():
+    assert wrap_2pi(np.array(-1e-18)) == 0.0
+    assert wrap_2pi(np.array(2 * np.pi)) == 0.0
+    assert wrap_pi(np.array(np.pi)) == pytest.approx(np.pi)
+    assert wrap_pi(np.array(-np.pi)) == pytest.approx(np.pi)
+    assert wrap_pi(np.array(3 * np.pi / 2)) == pytest.approx(-np.pi / 2)
+
+
+def test_formation_offset_is_the_inverse(rng):
+    p_l = rng.normal(size=(50, 3)) * 100
+    chi = rng.uniform(0, 2 * np.pi, 50)
+    r = rng.uniform(5, 200, 50)
+    eta = rng.uniform(0, 2 * np.pi, 50)
+    xi = rng.uniform(-1.2, 1.2, 50)
+    p_f = formation_offset_ned(p_l, chi, r, eta, xi)
+    v_l = velocity_ned(20.0, chi, rng.uniform(-0.2, 0.2, 50))
+    s = relative_state(p_l, v_l, p_f, v_l)
+    np.testing.assert_allclose(s.r, r, rtol=1e-12)
+    np.testing.assert_allclose(wrap_pi(s.eta_l - eta), 0, atol=1e-9)
+    np.testing.assert_allclose(s.xi_f, xi, atol=1e-12)
+
+
+def test_velocity_round_trip(rng):
+    V, chi, gamma = rng.uniform(10, 30, 20), rng.uniform(-np.pi, np.pi, 20), rng.uniform(-1, 1, 20)
+    V2, chi2, gamma2 = course_and_flight_path(velocity_ned(V, chi, gamma))
+    np.testing.assert_allclose(V2, V)
+    np.testing.assert_allclose(chi2, chi, atol=1e-12)
+    np.testing.assert_allclose(gamma2, gamma, atol=1e-12)
+
+
+# ---- finite differences of relative_state along random 3D trajectories ---------------------------
+
+
+class Trajectory:
+    """p(t) = p0 + v0 t + a t^2 / 2 + A sin(w t + phase), per axis: smooth, 3D, turning and climbing."""
+
+    def __init__(self, rng, n):
+        self.p0 = rng.normal(size=(n, 3)) * np.array([80, 80, 20])
+        self.v0 = rng.normal(size=(n, 3)) * np.array([15, 15, 2])
+        self.a = rng.normal(size=(n, 3)) * np.array([0.5, 0.5, 0.1])
+        self.A = rng.normal(size=(n, 3)) * np.array([30, 30, 5])
+        self.w = rng.uniform(0.05, 0.3, size=(n, 3))
+        self.phase = rng.uniform(0, 2 * np.pi, size=(n, 3))
+
+    def p(self, t):
+        return self.p0 + self.v0 * t + 0.5 * self.a * t**2 + self.A * np.sin(self.w * t + self.phase)
+
+    def v(self, t):
+        return self.v0 + self.a * t + self.A * self.w * np.cos(self.w * t + self.phase)
+
+    def acc(self, t):
+        return self.a - self.A * self.w**2 * np.sin(self.w * t + self.phase)
+
+
+def _air_kinematics(traj, wind, t):
+    """Airspeed, flight path and air-relative course rate of a trajectory flown in a uniform wind."""
+    v_air = traj.v(t) - wind
+    a = traj.acc(t)  # constant wind: the air-relative acceleration is the ground one
+    V, _, gamma = course_and_flight_path(v_air)
+    chi_dot = (v_air[:, 0] * a[:, 1] - v_air[:, 1] * a[:, 0]) / (v_air[:, 0] ** 2 + v_air[:, 1] ** 2)
+    return v_air, V, gamma, chi_dot
+
+
+def _finite_difference(fn, t, h):
+    """Fourth-order central difference of fn at t (error O(h^4))."""
+    return (8 * (fn(t + h) - fn(t - h)) - (fn(t + 2 * h) - fn(t - 2 * h))) / (12 * h)
+
+
+def test_dynamics_match_finite_differences(rng):
+    n = 400
+    leader, follower = Trajectory(rng, n), Trajectory(rng, n)
+    wind = rng.normal(size=3) * 5.0
+    t = 3.7
+    v_l, V_l, g_l, chi_dot_l = _air_kinematics(leader, wind, t)
+    v_f, V_f, g_f, chi_dot_f = _air_kinematics(follower, wind, t)
+    state = relative_state(leader.p(t), v_l, follower.p(t), v_f)
+    keep = (state.r > 20) & (np.cos(state.xi_f) > 0.2)  # away from the singular geometries
+    assert keep.sum() > 200
+    rates = relative_rates(state, V_l, g_l, chi_dot_l, V_f, g_f, chi_dot_f)
+
+    ref = relative_state(leader.p(t), v_l, follower.p(t), v_f)
+
+    def field(name):
+        def fn(tau):
+            value = getattr(relative_state(leader.p(tau), leader.v(tau) - wind, follower.p(tau),
+                                           follower.v(tau) - wind), name)
+            if name.startswith("eta"):  # unwrap around the reference value
+                value = getattr(ref, name) + wrap_pi(value - getattr(ref, name))
+            return value
+        return fn
+
+    for name, rate in [("r", rates.r_dot), ("rho", rates.rho_dot), ("eta_l", rates.eta_l_dot),
+                       ("eta_f", rates.eta_f_dot), ("xi_l", rates.xi_l_dot), ("xi_f", rates.xi_f_dot)]:
+        fd = _finite_difference(field(name), t, 1e-3)
+        scale = np.maximum(np.abs(fd), np.median(np.abs(fd)))
+        rel_err = np.abs(rate - fd)[keep] / scale[keep]
+        assert rel_err.max() <= 1e-6, f"{name}_dot: max relative error {rel_err.max():.2e}"
+
+
+def test_typeset_1b_is_wrong_where_2b_is_right(rng):
+    """Eq. (1b) as printed subtracts the course angle chi_f itself, not its rate: it fails the check."""
+    n = 50
+    leader, follower = Trajectory(rng, n), Trajectory(rng, n)
+    t = 1.0
+    v_l, V_l, g_l, chi_dot_l = _air_kinematics(leader, np.zeros(3), t)
+    v_f, V_f, g_f, chi_dot_f = _air_kinematics(follower, np.zeros(3), t)
+    s = relative_state(leader.p(t), v_l, follower.p(t), v_f)
+    chi_f = course_and_flight_path(v_f)[1]
+    bearing_rate = (V_f * np.cos(g_f) * np.sin(s.eta_f) + V_l * np.cos(g_l) * np.sin(s.eta_l)) / (s.r * np.cos(s.xi_f))
+    typeset = bearing_rate - chi_f
+    derived = relative_rates(s, V_l, g_l, chi_dot_l, V_f, g_f, chi_dot_f).eta_f_dot
+    np.testing.assert_allclose(derived, bearing_rate - chi_dot_f)
+    assert np.median(np.abs(typeset - derived)) > 0.1
+
+
+def test_coordinated_turn_rate():
+    assert turn_rate(20.0, math.radians(45)) == pytest.approx(9.80665 / 20.0)
+    assert turn_rate(20.0, -0.3) < 0
