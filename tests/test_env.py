@@ -94,9 +94,9 @@ def test_paper_command_range_is_clamped_by_the_envelope():
     env.reset()
     _, _, _, _, info = env.step(np.array([[-1.0, 0.0]]))  # 2 m/s: below stall
     assert info["airspeed_clamped"][0]
-    for _ in range(400):
+    for _ in range(800):
         env.step(np.array([[-1.0, 0.0]]))
-    assert env.world.follower.airspeed_mps[0] == pytest.approx(env.airframe.envelope.airspeed_min_mps)
+    assert env.world.follower.airspeed_mps[0] == pytest.approx(env.airframe.envelope.airspeed_min_mps, abs=1e-6)
 
 
 def test_nan_action_is_refused():

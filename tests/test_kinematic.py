@@ -138,14 +138,14 @@ def test_leader_flies_the_paper_circle(airframe):
     program = sample_program(scn, np.random.default_rng(0))
     world.program = ProgramTable([program])
     x = np.zeros((7, 2, 1))
-    x[V_] = 20.0
+    x[V_] = program[0].airspeed_mps
     x[D_] = -300.0
     x[PHI_, LEADER] = program[0].roll_rad
     x[N_, FOLLOWER] = -100.0
     world.set_state(np.ones(1, bool), x, np.zeros((3, 1)))
     pts = []
     for _ in range(int(60 / dt)):
-        world.step(np.zeros(1), np.full(1, 20.0))
+        world.step(np.zeros(1), np.full(1, 24.0))
         pts.append(world.leader.position_ned[0, :2])
     pts = np.array(pts)
     centre = np.array([0.0, 200.0])

@@ -136,7 +136,7 @@ def test_unknown_name_and_missing_file(tmp_path):
 def test_program_sampling():
     scn = load_scenario("figure8")
     prog = sample_program(scn, np.random.default_rng(0))
-    v = 20.0
+    v = 24.0
     roll = math.atan(v**2 / (G_MPS2 * 150.0))
     assert prog[0].roll_rad == pytest.approx(roll)
     assert prog[1].roll_rad == pytest.approx(-roll)
@@ -147,7 +147,7 @@ def test_program_sampling():
     c = sample_program(rnd, np.random.default_rng(8))
     assert a == b and a != c
     for seg in a:
-        assert 15 <= seg.duration_s <= 40 and 18 <= seg.airspeed_mps <= 23
+        assert 15 <= seg.duration_s <= 40 and 21 <= seg.airspeed_mps <= 28
 
 
 def test_program_table_repeats_and_matches_brute_force():
