@@ -316,5 +316,6 @@ def format_report(report: dict[str, Any]) -> str:
     ]
     for t in report["turns"]:
         lines.append(f"                        {t['airspeed_mps']:5.1f}    {t['roll_deg']:5.1f}   "
-                     f"{t['radius_error_pct']:+6.2f} %    {t['altitude_dev_m']:6.2f} m     {t['sideslip_deg']:5.2f} deg")
+                     f"{t['radius_error_pct']:+6.2f} %    {t['altitude_dev_m']:6.2f} m     "
+                     f"{t['sideslip_deg']:5.2f} deg")
     return "\n".join(lines)

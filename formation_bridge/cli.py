@@ -98,6 +98,106 @@ def _cmd_aircraft(args: argparse.Namespace) -> int:
     return 0
 
 
+def _utc_stamp() -> str:
+    import datetime
+
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from formation_bridge import paths
+
+    if args.resume:
+        run = Path(args.resume)
+        saved = run / "train" / "preset.yaml"
+        if not saved.is_file():
+            raise InputError("not a training directory (no train/preset.yaml)", source=str(run))
+        from formation_bridge.learn import load_preset, train
+
+        preset = load_preset(saved)
+        import yaml
+
+        seed = int(yaml.safe_load((run / "train" / "seed.yaml").read_text())["seed"])
+        out = run
+    else:
+        from formation_bridge.learn import load_preset, train
+
+        preset = load_preset(args.preset, args.config)
+        seed = args.seed
+        out = Path(args.out) if args.out else paths.project_root() / "runs" / f"train-{_utc_stamp()}-{preset.name}"
+        if (out / "train" / "checkpoint").exists():
+            raise InputError("already holds a training run; use --resume to continue it or pick another --out",
+                             source=str(out))
+        _write_run_config(out, preset, seed)
+    sys.stderr.write(f"training preset {preset.name!r} (seed {seed}) into {out}\n")
+    result = train(preset, out, seed=seed, resume=bool(args.resume))
+    tail = "interrupted; checkpoint saved, continue with --resume" if result.interrupted else "done"
+    final = "n/a" if result.final_return is None else f"{result.final_return:.1f}"
+    sys.stderr.write(f"{tail}: {result.global_step} steps, {result.episodes} episodes, mean return of the last 10 "
+                     f"episodes {final}, {result.wall_s:.0f} s; policy in {result.policy_dir}\n")
+    return 130 if result.interrupted else 0
+
+
+def _write_run_config(out, preset, seed: int) -> None:
+    import yaml
+
+    from formation_bridge.config import to_dict
+
+    rec = out / "train"
+    rec.mkdir(parents=True, exist_ok=True)
+    (rec / "preset.yaml").write_text(yaml.safe_dump(to_dict(preset), sort_keys=False))
+    (rec / "seed.yaml").write_text(yaml.safe_dump({"seed": seed}))
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from formation_bridge.airframe import load_airframe
+    from formation_bridge.config import from_dict
+    from formation_bridge.env import EnvConfig
+    from formation_bridge.evaluate import evaluate_controller, format_table
+    from formation_bridge.scenarios import load_scenario
+    from formation_bridge.sensors import sensor_profile
+
+    if args.controller == "baseline":
+        raise NotImplementedYet(f"{PROG} eval --controller baseline: not implemented yet")
+    from formation_bridge.policy import load_policy
+
+    policy = load_policy(args.policy)
+    config = from_dict(EnvConfig, policy.manifest.get("env", {}), source=f"{args.policy}/policy.yaml: env")
+    if args.sim == "jsbsim":
+        if "sim" not in {f.name for f in __import__("dataclasses").fields(EnvConfig)}:
+            raise NotImplementedYet(f"{PROG} eval --sim jsbsim: not implemented yet")
+        config = replace(config, sim="jsbsim")
+    airframe = load_airframe(config.airframe)
+    for name in args.scenario:
+        load_scenario(name, airframe)  # bad names/files and unflyable scenarios: exit 2 before any work
+    if args.noise:
+        sensor_profile(args.noise)
+    result = evaluate_controller(policy.act, config, scenarios=tuple(args.scenario), episodes=args.episodes,
+                                 seed=args.seed, noise=args.noise, time_policy=True)
+    result["policy"] = str(args.policy)
+    result["sim"] = args.sim
+    result["noise"] = args.noise
+    sys.stderr.write(format_table(result) + "\n")
+    if args.json:
+        _emit_json(result)
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from formation_bridge.sweep import format_ranking, load_sweep_config, run_sweep
+
+    config = load_sweep_config(args.config)
+    result = run_sweep(config, storage=args.storage, workers=args.workers)
+    sys.stderr.write(format_ranking(result) + "\n")
+    if args.json:
+        _emit_json(result)
+    return 0
+
+
 def _scenario_epilog() -> str:
     try:
         from formation_bridge.scenarios import scenario_names
@@ -131,12 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_not_implemented("sim"))
 
     p = sub.add_parser("train", help="train a policy", description="Train a policy; writes a policy directory.")
-    p.add_argument("--preset", choices=["default", "paper"], default="default")
+    p.add_argument("--preset", default="default", metavar="default|paper|FILE")
     p.add_argument("--config", metavar="FILE", help="YAML overriding the preset")
     p.add_argument("--out", metavar="DIR")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--resume", metavar="DIR", help="continue from the last checkpoint in DIR")
-    p.set_defaults(run=_not_implemented("train"))
+    p.set_defaults(run=_cmd_train)
 
     p = sub.add_parser("eval", help="score a policy or the classical baseline", epilog=epilog,
                        description="Score a policy or the classical baseline on scenarios (SPEC metrics).")
@@ -149,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", metavar="NAME", help="sensor profile overriding the scenarios'")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_not_implemented("eval"))
+    p.set_defaults(run=_cmd_eval)
 
     p = sub.add_parser("sweep", help="hyper-parameter grid or search (Optuna)",
                        description="Hyper-parameter grid (default: the paper's 5 x 5 learning-rate grid).")
@@ -157,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--storage", metavar="URL", help="Optuna storage (default: a SQLite file)")
     p.add_argument("--workers", type=_count, default=1, metavar="N")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_not_implemented("sweep"))
+    p.set_defaults(run=_cmd_sweep)
 
     p = sub.add_parser("fly", help="companion-computer mode against any MAVLink endpoint",
                        description="Fly the follower through a MAVLink endpoint (pymavlink connection strings).")

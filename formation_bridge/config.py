@@ -111,6 +111,11 @@ def _convert(value: Any, tp: Any, path: str) -> Any:
         return Interval(x, x)
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, _path=path)
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise FieldError(path, f"must be a mapping (got {type(value).__name__})")
+        key_type, value_type = args or (str, Any)
+        return {_convert(k, key_type, path): _convert(v, value_type, _join(path, str(k))) for k, v in value.items()}
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
             raise FieldError(path, f"must be a list (got {type(value).__name__})")
@@ -207,6 +212,8 @@ def to_dict(obj: Any) -> Any:
         return obj.lo if obj.fixed else [obj.lo, obj.hi]
     if isinstance(obj, tuple):
         return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
     return obj
 
 

@@ -1,0 +1,43 @@
+# Our controller: TD3 on many batched worlds, normalised observations and reward, trained on
+# every manoeuvre family and random manoeuvres under the paper's sensor noise.
+name: default
+description: TD3, normalised observation and reward, all manoeuvres, noisy sensing
+env:
+  scenarios: [circle_paper, figure8, racetrack, speed_steps, spiral, random, random, random]
+  obs_source: sensor
+  sensor: paper
+  observation: [e_r, sin_e_eta, cos_e_eta, e_along_m, e_cross_m, sin_eta_f, cos_eta_f, e_xi, dV, V_f_n,
+                phi_l, phi_f, climb_l, prev_action]
+  action: {roll_deg: 45.0}               # airspeed command range = the envelope's [min, max]
+  reward: {position_abs: 1.0, eta_sq: 1.0, action_rate_sq: 0.5, terminal_penalty: 200.0}
+  altitude_mode: formation
+  episode_steps: 1200                    # 60 s at 20 Hz
+  control_hz: 20
+  collision_range_m: 3.0
+  lost_range_m: 1500.0
+train:
+  algorithm: td3
+  actor_hidden: [256, 256]
+  actor_output: tanh
+  critic: mlp
+  critic_hidden: [256, 256]
+  actor_lr: 3.0e-4
+  critic_lr: 3.0e-4
+  gamma: 0.99
+  tau: 0.005
+  batch_size: 256
+  buffer_size: 1000000
+  total_steps: 600000
+  n_envs: 16
+  random_steps: 20000
+  learning_starts: 20000
+  updates_per_step: 0.25
+  exploration: gaussian
+  exploration_sigma: [0.1]
+  policy_delay: 2
+  target_noise: 0.2
+  target_noise_clip: 0.5
+  eval_every_steps: 100000
+  eval_episodes: 16
+  checkpoint_every_steps: 100000
+  torch_threads: 2

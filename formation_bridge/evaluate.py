@@ -1,0 +1,116 @@
+"""Scoring a controller on scenarios: episodes in parallel worlds, SPEC metrics on simulator truth.
+
+A controller is any function from observations (N, F) to actions in [-1, 1] (N, A) — a
+loaded :class:`~formation_bridge.policy.Policy`'s ``act``, or the classical baseline. The
+episodes of one scenario run side by side as the worlds of one :class:`FormationVecEnv`
+(no autoreset); a world that terminates (collision, lost leader, JSBSim failure) is a failed
+episode and stops being recorded.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from formation_bridge.env import EnvConfig, FormationVecEnv
+from formation_bridge.metrics import EpisodeMetrics, aggregate, episode_metrics
+
+Controller = Callable[[np.ndarray], np.ndarray]
+
+
+def run_scenario(controller: Controller, config: EnvConfig, episodes: int, seed: int,
+                 episode_steps: int | None = None) -> tuple[list[EpisodeMetrics], list[float], dict[str, Any]]:
+    """Fly ``episodes`` episodes of ``config`` (one scenario) at once; per-episode metrics and returns."""
+    cfg = replace(config, episode_steps=episode_steps)
+    env = FormationVecEnv(cfg, episodes, seed=seed, autoreset=False)
+    scenario = env.base_scenario
+    obs, _ = env.reset()
+    n, steps = episodes, int(env.episode_steps.max())
+    t = np.zeros((steps, n))
+    e_r, e_eta, e_xi = np.zeros((steps, n)), np.zeros((steps, n)), np.zeros((steps, n))
+    roll, airspeed = np.zeros((steps, n)), np.zeros((steps, n))
+    alive = np.ones(n, dtype=bool)
+    length = np.zeros(n, dtype=np.int64)
+    failed = np.zeros(n, dtype=bool)
+    returns = np.zeros(n)
+    clamps = 0
+    for k in range(steps):
+        action = controller(obs)
+        obs, rew, terminated, truncated, info = env.step(action)
+        t[k], e_r[k], e_eta[k], e_xi[k] = info["t_s"], info["e_r"], info["e_eta"], info["e_xi"]
+        roll[k], airspeed[k] = info["command_roll_rad"], info["command_airspeed_mps"]
+        clamps += int(np.sum(info["airspeed_clamped"][alive]))
+        returns += np.where(alive, rew, 0.0)
+        length += alive
+        failed |= alive & terminated
+        alive &= ~(terminated | truncated)
+        if not alive.any():
+            break
+    metrics = []
+    for i in range(n):
+        m = int(length[i])
+        metrics.append(episode_metrics(t[:m, i], e_r[:m, i], e_eta[:m, i], e_xi[:m, i], roll[:m, i], airspeed[:m, i],
+                                       settle_by_s=scenario.settle_by_s, steady_window_s=scenario.steady_window_s,
+                                       failed=bool(failed[i])))
+    extra = {"airspeed_clamp_fraction": clamps / max(1, int(length.sum())), "name": scenario.name}
+    return metrics, returns.tolist(), extra
+
+
+def policy_step_us(controller: Controller, obs_size: int, repeats: int = 2000) -> float:
+    """Median wall time of one single-observation controller call, microseconds."""
+    obs = np.zeros((1, obs_size), dtype=np.float32)
+    for _ in range(50):
+        controller(obs)
+    times = np.empty(repeats)
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        controller(obs)
+        times[i] = time.perf_counter() - t0
+    return float(np.median(times) * 1e6)
+
+
+def evaluate_controller(controller: Controller, config: EnvConfig, *, scenarios: tuple[str, ...] | None = None,
+                        episodes: int = 10, seed: int = 0, noise: str | None = None,
+                        episode_steps: int | None = None, time_policy: bool = False) -> dict[str, Any]:
+    """The SPEC's eval JSON: per scenario and pooled; plus ``mean_return`` over all episodes."""
+    names = scenarios or config.scenarios
+    step_us = None
+    results, pooled, all_returns = [], [], []
+    for j, name in enumerate(names):
+        cfg = replace(config, scenarios=(name,), sensor=noise or config.sensor)
+        metrics, returns, extra = run_scenario(controller, cfg, episodes, seed + 7919 * j, episode_steps)
+        if time_policy and step_us is None:
+            step_us = policy_step_us(controller, FormationVecEnv(cfg, 1, seed=0).observation_size)
+        entry = aggregate(extra["name"], metrics, step_us)
+        entry["mean_return"] = float(np.mean(returns))
+        entry["airspeed_clamp_fraction"] = extra["airspeed_clamp_fraction"]
+        results.append(entry)
+        pooled.extend(metrics)
+        all_returns.extend(returns)
+    overall = aggregate("overall", pooled, step_us)
+    overall.pop("scenario")
+    overall["mean_return"] = float(np.mean(all_returns))
+    return {"scenarios": results, "overall": overall, "mean_return": float(np.mean(all_returns))}
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """Human table of an evaluation (stderr)."""
+    head = (f"{'scenario':<16}{'eps':>4}{'success':>9}{'range rms':>11}{'az rms':>9}{'el rms':>9}"
+            f"{'settle s':>10}{'overshoot':>11}{'return':>10}")
+    lines = [head, "-" * len(head)]
+
+    def f(v: Any, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    for e in [*result["scenarios"], {**result["overall"], "scenario": "overall"}]:
+        lines.append(f"{e['scenario']:<16}{e['episodes']:>4}{e['success_rate']:>9.0%}"
+                     f"{f(e['range_rms_m'], '.2f'):>9} m{f(e['azimuth_rms_deg'], '.2f'):>7} °"
+                     f"{f(e['elevation_rms_deg'], '.2f'):>7} °{f(e['settling_time_s'], '.1f'):>10}"
+                     f"{f(e['overshoot_pct'], '.1f'):>10}%{f(e.get('mean_return'), '.1f'):>10}")
+    if result["overall"].get("policy_step_us") is not None:
+        lines.append(f"policy step: {result['overall']['policy_step_us']:.1f} µs median (numpy, one observation)")
+    return "\n".join(lines)

@@ -1,0 +1,145 @@
+"""Formation metrics of the SPEC, from per-step time series of simulator truth.
+
+All functions are pure. Inputs are one episode's arrays sampled every control step:
+``t_s`` (T,), errors ``e_r`` (m), ``e_eta`` and ``e_xi`` (rad, e_eta already wrapped to
+(-pi, pi]), and the commands (roll rad, airspeed m/s).
+
+- Settle band: |e_r| <= 2 m, |e_eta| <= 3 deg, |e_xi| <= 3 deg. ``settling_time_s``: the
+  earliest time after which the state stays in the band to the end (None if never).
+- ``success``: settled by ``settle_by_s`` and no crash/NaN/stall/envelope violation.
+- Steady state: the last ``steady_window_s``: RMS and max of |e_r|, |e_eta|, |e_xi|.
+- ``overshoot_pct``: largest excursion of e_r past zero after its first zero crossing, in %
+  of |e_r(0)| (0 if it never crosses).
+- ``control_effort``: RMS of the per-step change of each command (roll in deg, airspeed m/s).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+
+BAND_RANGE_M = 2.0
+BAND_AZIMUTH_RAD = math.radians(3.0)
+BAND_ELEVATION_RAD = math.radians(3.0)
+
+
+class EpisodeMetrics(NamedTuple):
+    success: bool
+    settling_time_s: float | None
+    range_rms_m: float
+    azimuth_rms_deg: float
+    elevation_rms_deg: float
+    range_max_m: float
+    azimuth_max_deg: float
+    elevation_max_deg: float
+    overshoot_pct: float
+    control_effort_roll_deg: float
+    control_effort_airspeed_mps: float
+    failed: bool
+    """Crash, NaN, stall, lost leader or envelope violation."""
+
+
+def in_band(e_r: np.ndarray, e_eta: np.ndarray, e_xi: np.ndarray) -> np.ndarray:
+    return (np.abs(e_r) <= BAND_RANGE_M) & (np.abs(e_eta) <= BAND_AZIMUTH_RAD) & (np.abs(e_xi) <= BAND_ELEVATION_RAD)
+
+
+def settling_time(t_s: np.ndarray, band: np.ndarray) -> float | None:
+    """Earliest time after which ``band`` holds to the end; None if it does not hold at the end."""
+    if len(band) == 0 or not band[-1]:
+        return None
+    outside = np.nonzero(~band)[0]
+    first = 0 if len(outside) == 0 else outside[-1] + 1
+    return float(t_s[first])
+
+
+def overshoot_pct(e_r: np.ndarray) -> float:
+    """Largest excursion past zero after the first zero crossing of e_r, in % of |e_r(0)|."""
+    if len(e_r) == 0 or e_r[0] == 0:
+        return 0.0
+    sign0 = np.sign(e_r[0])
+    crossed = np.nonzero(np.sign(e_r) != sign0)[0]
+    if len(crossed) == 0:
+        return 0.0
+    after = e_r[crossed[0]:]
+    excursion = np.max(-sign0 * after)
+    return float(max(excursion, 0.0) / abs(e_r[0]) * 100.0)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")
+
+
+def episode_metrics(
+    t_s: np.ndarray,
+    e_r: np.ndarray,
+    e_eta: np.ndarray,
+    e_xi: np.ndarray,
+    roll_cmd_rad: np.ndarray,
+    airspeed_cmd_mps: np.ndarray,
+    *,
+    settle_by_s: float,
+    steady_window_s: float,
+    failed: bool = False,
+) -> EpisodeMetrics:
+    t_s = np.asarray(t_s, dtype=float)
+    band = in_band(e_r, e_eta, e_xi)
+    settle = settling_time(t_s, band)
+    steady = t_s >= (t_s[-1] - steady_window_s + 1e-9) if len(t_s) else np.zeros(0, bool)
+    success = (not failed) and settle is not None and settle <= settle_by_s
+    return EpisodeMetrics(
+        success=bool(success),
+        settling_time_s=settle,
+        range_rms_m=_rms(e_r[steady]),
+        azimuth_rms_deg=math.degrees(_rms(e_eta[steady])),
+        elevation_rms_deg=math.degrees(_rms(e_xi[steady])),
+        range_max_m=float(np.max(np.abs(e_r[steady]))) if steady.any() else float("nan"),
+        azimuth_max_deg=math.degrees(float(np.max(np.abs(e_eta[steady])))) if steady.any() else float("nan"),
+        elevation_max_deg=math.degrees(float(np.max(np.abs(e_xi[steady])))) if steady.any() else float("nan"),
+        overshoot_pct=overshoot_pct(np.asarray(e_r)),
+        control_effort_roll_deg=math.degrees(_rms(np.diff(roll_cmd_rad))) if len(roll_cmd_rad) > 1 else 0.0,
+        control_effort_airspeed_mps=_rms(np.diff(airspeed_cmd_mps)) if len(airspeed_cmd_mps) > 1 else 0.0,
+        failed=bool(failed),
+    )
+
+
+def _median(values: list[float | None]) -> float | None:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.median(finite)) if finite else None
+
+
+def _pooled_rms(values: list[float]) -> float | None:
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.sqrt(np.mean(np.square(finite)))) if finite else None
+
+
+def aggregate(scenario: str, episodes: list[EpisodeMetrics], policy_step_us: float | None) -> dict[str, Any]:
+    """One SPEC ``scenarios[]`` entry: success rate, pooled RMS, worst max, median settling/overshoot.
+
+    RMS values pool the episodes' mean squares; maxima take the worst episode; settling time
+    and overshoot are medians (over the episodes that settled, for the settling time).
+    """
+    def worst(name: str) -> float | None:
+        vals = [getattr(m, name) for m in episodes if math.isfinite(getattr(m, name))]
+        return float(max(vals)) if vals else None
+
+    return {
+        "scenario": scenario,
+        "episodes": len(episodes),
+        "success_rate": float(np.mean([m.success for m in episodes])) if episodes else 0.0,
+        "range_rms_m": _pooled_rms([m.range_rms_m for m in episodes]),
+        "azimuth_rms_deg": _pooled_rms([m.azimuth_rms_deg for m in episodes]),
+        "elevation_rms_deg": _pooled_rms([m.elevation_rms_deg for m in episodes]),
+        "range_max_m": worst("range_max_m"),
+        "azimuth_max_deg": worst("azimuth_max_deg"),
+        "elevation_max_deg": worst("elevation_max_deg"),
+        "settling_time_s": _median([m.settling_time_s for m in episodes]),
+        "overshoot_pct": _median([m.overshoot_pct for m in episodes]),
+        "control_effort": {
+            "roll_deg": _pooled_rms([m.control_effort_roll_deg for m in episodes]),
+            "airspeed_mps": _pooled_rms([m.control_effort_airspeed_mps for m in episodes]),
+        },
+        "policy_step_us": policy_step_us,
+        "failures": int(sum(m.failed for m in episodes)),
+    }

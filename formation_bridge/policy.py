@@ -1,0 +1,270 @@
+"""The policy artefact and its numpy inference (what a companion computer runs; no torch).
+
+A policy directory holds
+
+- ``policy.safetensors`` — the actor's weights, float32, no pickle;
+- ``policy.yaml`` — the manifest: the layer list (names, sizes, activations), the output
+  squashing, the observation layout (feature names, units, normalisation), the action
+  names and scaling, the control rate, the env/training configuration, preset, seed, git
+  commit and evaluation metrics.
+
+:func:`load_policy` parses the YAML with ``safe_load`` and the weights with safetensors
+(neither executes code) and refuses any mismatch between the two with an InputError that
+names the tensor or key. :func:`save_policy` writes a new directory atomically: a reader
+never sees a half-written policy under its final name.
+
+Forward pass: ``x = (obs - offset) / scale``; each layer ``x = act(x W^T + b)``; the output
+is squashed to [-1, 1] (``tanh``, or ``sigmoid`` mapped by 2s - 1: the paper's sigmoid +
+scaling layer), then scaled per action: ``low + (a + 1) / 2 (high - low)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from formation_bridge.errors import InputError
+
+FORMAT = "formation_bridge.policy/1"
+WEIGHTS = "policy.safetensors"
+MANIFEST = "policy.yaml"
+ACTIVATIONS = ("relu", "tanh", "none")
+OUTPUTS = ("tanh", "sigmoid")
+
+
+@dataclass(frozen=True)
+class Layer:
+    name: str
+    inputs: int
+    outputs: int
+    activation: str
+
+
+def _activation(name: str, x: np.ndarray) -> np.ndarray:
+    if name == "relu":
+        return np.maximum(x, 0.0)
+    if name == "tanh":
+        return np.tanh(x)
+    return x
+
+
+def squash(output: str, x: np.ndarray) -> np.ndarray:
+    """Network output -> [-1, 1]."""
+    if output == "tanh":
+        return np.tanh(x)
+    # 2 sigmoid(x) - 1 == tanh(x / 2), written the stable way
+    return np.tanh(0.5 * x)
+
+
+class Policy:
+    """A loaded policy: ``act`` maps observations (N, F) to actions in [-1, 1] (N, A)."""
+
+    def __init__(self, manifest: dict[str, Any], weights: dict[str, np.ndarray], source: str = "") -> None:
+        self.manifest = manifest
+        self.source = source
+        self.layers = [Layer(**layer) for layer in manifest["architecture"]["layers"]]
+        self.output = manifest["architecture"]["output"]
+        obs = manifest["observation"]
+        self.features = tuple(obs["features"])
+        self.obs_offset = np.asarray(obs["offset"], dtype=np.float64)
+        self.obs_scale = np.asarray(obs["scale"], dtype=np.float64)
+        act = manifest["action"]
+        self.action_names = tuple(act["names"])
+        self.action_low = np.asarray(act["low"], dtype=np.float64)
+        self.action_high = np.asarray(act["high"], dtype=np.float64)
+        self.control_hz = float(manifest["control_hz"])
+        # float64 copies: the forward pass runs in double precision (torch trains in float32;
+        # the difference is ~1e-7 on the outputs).
+        self._params = [(weights[f"{layer.name}.weight"].astype(np.float64),
+                         weights[f"{layer.name}.bias"].astype(np.float64), layer.activation) for layer in self.layers]
+
+    @property
+    def observation_size(self) -> int:
+        return self.layers[0].inputs
+
+    @property
+    def action_size(self) -> int:
+        return self.layers[-1].outputs
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Observations (N, F) or (F,) -> actions in [-1, 1]. Non-finite observations are refused."""
+        x = np.asarray(obs, dtype=np.float64)
+        if not np.all(np.isfinite(x)):
+            raise ValueError("Policy.act: observation contains NaN or inf")
+        x = (x - self.obs_offset) / self.obs_scale
+        for w, b, activation in self._params:
+            x = _activation(activation, x @ w.T + b)
+        return squash(self.output, x)
+
+    def scale(self, action: np.ndarray) -> np.ndarray:
+        """Actions in [-1, 1] -> physical commands in [low, high] (units in ``action_names``)."""
+        a = np.clip(action, -1.0, 1.0)
+        return self.action_low + 0.5 * (a + 1.0) * (self.action_high - self.action_low)
+
+
+# -- the manifest ---------------------------------------------------------------------------------
+
+
+def manifest_tensors(manifest: dict[str, Any]) -> dict[str, tuple[int, ...]]:
+    """Tensor names and shapes the manifest's architecture implies."""
+    out = {}
+    for layer in manifest["architecture"]["layers"]:
+        out[f"{layer['name']}.weight"] = (layer["outputs"], layer["inputs"])
+        out[f"{layer['name']}.bias"] = (layer["outputs"],)
+    return out
+
+
+def _check_manifest(m: Any, source: str) -> None:
+    def bad(key: str, message: str) -> None:
+        raise InputError(message, source=source, key=key)
+
+    if not isinstance(m, dict):
+        bad("", "not a policy manifest (expected a mapping)")
+    if m.get("format") != FORMAT:
+        bad("format", f"expected {FORMAT!r} (got {m.get('format')!r})")
+    for key in ("architecture", "observation", "action", "control_hz"):
+        if key not in m:
+            bad(key, "missing")
+    arch = m["architecture"]
+    if not isinstance(arch, dict) or not isinstance(arch.get("layers"), list) or not arch["layers"]:
+        bad("architecture.layers", "must be a non-empty list")
+    if arch.get("output") not in OUTPUTS:
+        bad("architecture.output", f"must be one of {OUTPUTS} (got {arch.get('output')!r})")
+    prev = None
+    for i, layer in enumerate(arch["layers"]):
+        key = f"architecture.layers[{i}]"
+        if not isinstance(layer, dict) or set(layer) != {"name", "inputs", "outputs", "activation"}:
+            bad(key, "needs exactly name, inputs, outputs, activation")
+        if not all(isinstance(layer[k], int) and layer[k] > 0 for k in ("inputs", "outputs")):
+            bad(key, "inputs and outputs must be positive integers")
+        if layer["activation"] not in ACTIVATIONS:
+            bad(f"{key}.activation", f"must be one of {ACTIVATIONS}")
+        if prev is not None and layer["inputs"] != prev:
+            bad(f"{key}.inputs", f"{layer['inputs']} does not match the previous layer's {prev} outputs")
+        prev = layer["outputs"]
+    n_in, n_out = arch["layers"][0]["inputs"], arch["layers"][-1]["outputs"]
+    obs = m["observation"]
+    for key in ("features", "offset", "scale"):
+        if not isinstance(obs.get(key), list):
+            bad(f"observation.{key}", "must be a list")
+    if not (len(obs["offset"]) == len(obs["scale"]) == n_in):
+        bad("observation", f"offset/scale need {n_in} entries, the first layer's inputs")
+    if not all(isinstance(s, (int, float)) and s > 0 for s in obs["scale"]):
+        bad("observation.scale", "must be positive numbers")
+    act = m["action"]
+    for key in ("names", "low", "high"):
+        if not isinstance(act.get(key), list) or len(act[key]) != n_out:
+            bad(f"action.{key}", f"must be a list of {n_out} entries, the last layer's outputs")
+    if not all(lo < hi for lo, hi in zip(act["low"], act["high"], strict=True)):
+        bad("action", "needs low < high for every action")
+    if not isinstance(m["control_hz"], (int, float)) or not m["control_hz"] > 0:
+        bad("control_hz", "must be a positive number")
+
+
+def load_policy(directory: str | Path) -> Policy:
+    """Load and check a policy directory (no code executed: YAML safe_load + safetensors)."""
+    d = Path(directory)
+    if not d.is_dir():
+        raise InputError("no such policy directory", source=str(d))
+    mpath, wpath = d / MANIFEST, d / WEIGHTS
+    for p in (mpath, wpath):
+        if not p.is_file():
+            raise InputError(f"missing {p.name}", source=str(d))
+    try:
+        manifest = yaml.safe_load(mpath.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        raise InputError(f"not valid YAML ({err.__class__.__name__})", source=str(mpath)) from None
+    _check_manifest(manifest, str(mpath))
+    digest = manifest.get("weights_sha256")
+    if digest is not None and digest != _sha256(wpath):
+        raise InputError("weights do not match the manifest (weights_sha256 differs): the pair was not written "
+                         "together or the file is corrupted", source=str(wpath))
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    try:
+        weights = load_file(str(wpath))
+    except (SafetensorError, OSError, ValueError) as err:
+        raise InputError(f"corrupted weights file ({err})", source=str(wpath)) from None
+    expected = manifest_tensors(manifest)
+    missing = sorted(set(expected) - set(weights))
+    extra = sorted(set(weights) - set(expected))
+    if missing:
+        raise InputError(f"tensor {missing[0]} of the manifest is not in the weights file "
+                         f"({len(missing)} missing)", source=str(wpath))
+    if extra:
+        raise InputError(f"tensor {extra[0]} is not in the manifest ({len(extra)} extra)", source=str(wpath))
+    for name, shape in expected.items():
+        w = weights[name]
+        if tuple(w.shape) != shape:
+            raise InputError(f"tensor {name} has shape {list(w.shape)}, the manifest says {list(shape)}",
+                             source=str(wpath))
+        if w.dtype != np.float32:
+            raise InputError(f"tensor {name} is {w.dtype}, expected float32", source=str(wpath))
+        if not np.all(np.isfinite(w)):
+            raise InputError(f"tensor {name} contains NaN or inf", source=str(wpath))
+    return Policy(manifest, weights, source=str(d))
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _plain(obj: Any) -> Any:
+    """YAML-safe plain data (numpy scalars and tuples converted)."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return obj
+
+
+def save_policy(directory: str | Path, manifest: dict[str, Any], weights: dict[str, np.ndarray]) -> Path:
+    """Write a policy directory atomically (temp dir + rename); replaces an existing one."""
+    from safetensors.numpy import save_file
+
+    manifest = _plain({"format": FORMAT, **manifest})
+    _check_manifest(manifest, "save_policy")
+    expected = manifest_tensors(manifest)
+    if set(expected) != set(weights):
+        raise ValueError(f"weights {sorted(weights)} do not match the manifest's {sorted(expected)}")
+    d = Path(directory)
+    d.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", dir=d.parent))
+    try:
+        save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in weights.items()}, str(tmp / WEIGHTS))
+        manifest["weights_sha256"] = _sha256(tmp / WEIGHTS)
+        (tmp / MANIFEST).write_text(yaml.safe_dump(manifest, sort_keys=False), encoding="utf-8")
+        for f in (tmp / WEIGHTS, tmp / MANIFEST):
+            with open(f, "rb") as fh:
+                os.fsync(fh.fileno())
+        old = None
+        if d.exists():
+            old = d.parent / f".{d.name}.old-{os.getpid()}"
+            os.replace(d, old)
+        os.replace(tmp, d)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return d
+
+
+def mlp_manifest_layers(prefix: str, sizes: list[int], hidden_activation: str = "relu") -> list[dict[str, Any]]:
+    """Layer list of a plain MLP with ``sizes`` = [in, h1, ..., out] (last layer: no activation)."""
+    return [{"name": f"{prefix}.{i}", "inputs": a, "outputs": b,
+             "activation": hidden_activation if i < len(sizes) - 2 else "none"}
+            for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True))]

@@ -1,0 +1,82 @@
+"""`formation-bridge eval` end to end on a tiny trained policy (SPEC JSON), and its bad-input paths."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from formation_bridge.learn import load_preset, train
+
+TINY = {"train": {"total_steps": 300, "learning_starts": 100, "batch_size": 32, "eval_every_steps": 300,
+                  "checkpoint_every_steps": 300, "eval_episodes": 1, "actor_hidden": [16],
+                  "critic_hidden": [16], "torch_threads": 1, "n_envs": 2, "random_steps": 100},
+        "env": {"episode_steps": 100}}
+
+KEYS = {"scenario", "episodes", "success_rate", "range_rms_m", "azimuth_rms_deg", "elevation_rms_deg", "range_max_m",
+        "settling_time_s", "overshoot_pct", "control_effort", "policy_step_us"}
+
+
+@pytest.fixture(scope="module")
+def policy_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pol") / "p"
+    train(load_preset("default", overrides=TINY), out, seed=0, progress=False)
+    return out
+
+
+def _eval(*args):
+    return subprocess.run([sys.executable, "-m", "formation_bridge", "eval", *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.mark.slow
+def test_eval_json_follows_the_spec(policy_dir):
+    proc = _eval("--policy", str(policy_dir), "--scenario", "circle_paper", "figure8", "--episodes", "2",
+                 "--noise", "lidar", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert [s["scenario"] for s in out["scenarios"]] == ["circle_paper", "figure8"]
+    for entry in out["scenarios"]:
+        assert KEYS <= set(entry)
+        assert entry["episodes"] == 2
+        assert set(entry["control_effort"]) == {"roll_deg", "airspeed_mps"}
+    assert KEYS - {"scenario"} <= set(out["overall"])
+    assert out["overall"]["episodes"] == 4
+    assert out["overall"]["policy_step_us"] > 0
+    assert "success" in proc.stderr  # the human table went to stderr
+
+
+@pytest.mark.slow
+def test_eval_is_deterministic(policy_dir):
+    a = _eval("--policy", str(policy_dir), "--episodes", "2", "--seed", "5", "--json")
+    b = _eval("--policy", str(policy_dir), "--episodes", "2", "--seed", "5", "--json")
+    ja, jb = json.loads(a.stdout), json.loads(b.stdout)
+    for j in (ja, jb):  # wall-clock timing is the one field allowed to differ
+        for e in [*j["scenarios"], j["overall"]]:
+            e.pop("policy_step_us")
+    assert ja == jb
+
+
+@pytest.mark.parametrize("args, phrase", [
+    (["--policy", "/nonexistent"], "no such policy directory"),
+    (["--policy", ".", "--scenario", "nowhere"], ""),
+])
+def test_eval_bad_input_exits_2(args, phrase):
+    proc = _eval(*args)
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert phrase in proc.stderr
+
+
+@pytest.mark.slow
+def test_eval_unknown_scenario_and_noise(policy_dir):
+    for args in (["--scenario", "nowhere"], ["--noise", "sonar"]):
+        proc = _eval("--policy", str(policy_dir), *args)
+        assert proc.returncode == 2, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_baseline_is_not_built_yet():
+    proc = _eval("--controller", "baseline")
+    assert proc.returncode == 1
+    assert "not implemented yet" in proc.stderr

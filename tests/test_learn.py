@@ -1,0 +1,146 @@
+"""The learner: paper network shapes, numpy == torch inference, artefact round trip, determinism."""
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from formation_bridge.errors import InputError
+from formation_bridge.learn import Actor, PaperCritic, ReplayBuffer, load_preset, polyak_update, train
+from formation_bridge.policy import load_policy, mlp_manifest_layers, save_policy
+
+TINY = {"train": {"total_steps": 400, "learning_starts": 100, "batch_size": 32, "eval_every_steps": 200,
+                  "checkpoint_every_steps": 200, "eval_episodes": 2, "actor_hidden": [16, 16],
+                  "critic_hidden": [16, 16], "torch_threads": 1},
+        "env": {"episode_steps": 150}}
+
+
+def test_paper_preset_networks():
+    preset = load_preset("paper")
+    cfg = preset.train
+    actor = Actor(5, 2, cfg.actor_hidden, cfg.actor_output)
+    widths = [(layer.in_features, layer.out_features) for layer in actor.layers]
+    assert widths == [(5, 256), (256, 400), (400, 400), (400, 400), (400, 400), (400, 2)]
+    out = actor(torch.randn(100, 5) * 10)
+    assert out.min() > -1 and out.max() < 1  # sigmoid -> (0, 1) -> 2s - 1
+    critic = PaperCritic(5, 2)
+    assert [(m.in_features, m.out_features) for m in (critic.obs_fc1, critic.obs_fc2, critic.action_fc, critic.q)] == \
+        [(5, 256), (256, 400), (2, 400), (400, 1)]
+    assert critic(torch.randn(7, 5), torch.randn(7, 2)).shape == (7, 1)
+    assert (cfg.actor_lr, cfg.critic_lr, cfg.algorithm, cfg.total_steps, preset.env.episode_steps) == \
+        (1e-7, 1e-5, "ddpg", 400_000, 1000)
+    assert preset.env.observation == ("rho", "eta_l", "eta_f", "V_l", "V_f")
+    assert preset.env.action.airspeed_mps == (2.0, 30.0) and preset.env.action.roll_deg == 45.0
+
+
+def test_paper_preset_documents_every_open_choice():
+    text = (load_preset.__globals__["paths"].presets_dir() / "paper.yaml").read_text()
+    for key in ("gamma", "tau", "batch_size", "buffer_size", "exploration", "control_hz", "collision_range_m",
+                "lost_range_m", "learning_starts"):
+        line = next(ln for ln in text.splitlines() if ln.strip().startswith(key + ":"))
+        assert "# open:" in line, f"{key} has no recorded reason"
+
+
+def _manifest(actor, output):
+    layers = mlp_manifest_layers("actor", [actor.layers[0].in_features,
+                                           *[layer.out_features for layer in actor.layers]])
+    return {"architecture": {"layers": layers, "output": output},
+            "observation": {"features": ["rho", "eta_l", "eta_f", "V_l", "V_f"], "offset": [0.0] * 5,
+                            "scale": [1.0] * 5},
+            "action": {"names": ["airspeed_mps", "roll_rad"], "low": [2.0, -0.785], "high": [30.0, 0.785]},
+            "control_hz": 10.0}
+
+
+@pytest.mark.parametrize("output", ["sigmoid", "tanh"])
+def test_numpy_inference_matches_torch(tmp_path, output):
+    torch.manual_seed(0)
+    actor = Actor(5, 2, (256, 400, 400, 400, 400), output)
+    save_policy(tmp_path / "p", _manifest(actor, output), actor.numpy_weights())
+    policy = load_policy(tmp_path / "p")
+    obs = np.random.default_rng(0).normal(size=(500, 5)).astype(np.float32) * np.array([0.02, 3, 3, 20, 20], np.float32)
+    with torch.no_grad():
+        expected = actor(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(policy.act(obs), expected, atol=1e-5)
+    phys = policy.scale(policy.act(obs))
+    assert phys[:, 0].min() >= 2.0 and phys[:, 0].max() <= 30.0
+
+
+def test_artefact_rejects_corruption_and_mismatch(tmp_path):
+    actor = Actor(5, 2, (8,), "tanh")
+    d = save_policy(tmp_path / "p", _manifest(actor, "tanh"), actor.numpy_weights())
+    load_policy(d)
+    # corrupted weights
+    w = (d / "policy.safetensors").read_bytes()
+    (d / "policy.safetensors").write_bytes(w[:40] + b"\x00" * 16 + w[56:])
+    with pytest.raises(InputError):
+        load_policy(d)
+    # a manifest that disagrees with the weights
+    d = save_policy(tmp_path / "q", _manifest(actor, "tanh"), actor.numpy_weights())
+    m = yaml.safe_load((d / "policy.yaml").read_text())
+    m["architecture"]["layers"][0]["outputs"] = 9
+    m["architecture"]["layers"][1]["inputs"] = 9
+    m.pop("weights_sha256")
+    (d / "policy.yaml").write_text(yaml.safe_dump(m))
+    with pytest.raises(InputError, match="shape"):
+        load_policy(d)
+    with pytest.raises(InputError, match="no such policy directory"):
+        load_policy(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="missing policy.yaml"):
+        load_policy(tmp_path / "empty")
+
+
+def test_loading_executes_no_code(tmp_path):
+    actor = Actor(5, 2, (8,), "tanh")
+    d = save_policy(tmp_path / "p", _manifest(actor, "tanh"), actor.numpy_weights())
+    text = (d / "policy.yaml").read_text()
+    (d / "policy.yaml").write_text("!!python/object/apply:os.system ['touch pwned']\n" + text)
+    with pytest.raises(InputError):
+        load_policy(d)
+    assert not (tmp_path / "pwned").exists()
+
+
+def test_polyak_update():
+    p = [torch.ones(3)]
+    t = [torch.zeros(3)]
+    polyak_update(p, t, 0.25)
+    torch.testing.assert_close(t[0], torch.full((3,), 0.25))
+
+
+def test_replay_buffer_wraps():
+    rb = ReplayBuffer(5, 2, 1)
+    for k in range(7):
+        rb.add(np.full((1, 2), k), np.full((1, 2), k + 1), np.zeros((1, 1)), np.array([k]), np.array([0.0]))
+    assert len(rb) == 5
+    assert sorted(rb.rewards.tolist()) == [2, 3, 4, 5, 6]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset_name", ["paper", "default"])
+def test_short_training_runs_are_deterministic_and_loadable(tmp_path, preset_name):
+    overrides = {"train": dict(TINY["train"]), "env": dict(TINY["env"])}
+    if preset_name == "default":
+        overrides["train"].update(n_envs=4, random_steps=100)
+    preset = load_preset(preset_name, overrides=overrides)
+    a = train(preset, tmp_path / "a", seed=3, progress=False)
+    b = train(preset, tmp_path / "b", seed=3, progress=False)
+    pa, pb = load_policy(a.policy_dir), load_policy(b.policy_dir)
+    for (wa, ba, _), (wb, bb, _) in zip(pa._params, pb._params, strict=True):
+        np.testing.assert_array_equal(wa, wb)
+        np.testing.assert_array_equal(ba, bb)
+    assert (tmp_path / "a" / "train" / "returns.png").stat().st_size > 1000
+    assert (tmp_path / "a" / "train" / "metrics.csv").read_text().count("\n") > 2
+    obs = np.zeros((1, pa.observation_size))
+    assert np.all(np.abs(pa.act(obs)) <= 1)
+
+
+@pytest.mark.slow
+def test_resume_continues_from_the_checkpoint(tmp_path):
+    preset = load_preset("default", overrides={"train": {**TINY["train"], "n_envs": 2, "random_steps": 50},
+                                              "env": TINY["env"]})
+    first = load_preset("default", overrides={"train": {**TINY["train"], "n_envs": 2, "random_steps": 50,
+                                                        "total_steps": 200}, "env": TINY["env"]})
+    train(first, tmp_path / "run", seed=1, progress=False)
+    result = train(preset, tmp_path / "run", seed=1, resume=True, progress=False)
+    assert result.global_step == 400
+    load_policy(tmp_path / "run")

@@ -1,0 +1,58 @@
+"""SPEC metrics on hand-made time series with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+
+from formation_bridge.metrics import aggregate, episode_metrics, overshoot_pct, settling_time
+
+
+def test_settling_time_is_the_last_entry_into_the_band():
+    t = np.arange(10.0)
+    band = np.array([0, 1, 1, 0, 1, 1, 1, 1, 1, 1], bool)
+    assert settling_time(t, band) == 4.0
+    assert settling_time(t, np.ones(10, bool)) == 0.0
+    assert settling_time(t, np.r_[np.ones(9, bool), False]) is None
+
+
+def test_overshoot_of_a_damped_oscillation():
+    # e_r(t) = 100 exp(-t/5) cos(t): first crossing at pi/2, then the minimum near t = pi
+    t = np.linspace(0, 30, 30001)
+    e = 100 * np.exp(-t / 5) * np.cos(t)
+    k = np.argmin(e)
+    assert overshoot_pct(e) == pytest.approx(-e[k], rel=1e-9)
+    assert overshoot_pct(np.linspace(50, 1, 100)) == 0.0  # never crosses
+
+
+def test_episode_metrics_steady_window_and_effort():
+    t = np.arange(0, 100, 0.05)
+    e_r = np.where(t < 50, 80.0 * (1 - t / 50), 0.5 * np.sin(t))
+    e_eta = np.where(t < 50, 0.5, 0.01)
+    e_xi = np.zeros_like(t)
+    roll = np.radians(np.arange(len(t)) % 2)  # alternating 0, 1 deg: per-step change 1 deg
+    airspeed = np.full_like(t, 24.0)
+    m = episode_metrics(t, e_r, e_eta, e_xi, roll, airspeed, settle_by_s=60, steady_window_s=20)
+    assert m.success
+    assert m.settling_time_s == pytest.approx(50.0)
+    assert m.range_rms_m == pytest.approx(0.5 / math.sqrt(2), rel=0.02)
+    assert m.azimuth_rms_deg == pytest.approx(math.degrees(0.01))
+    assert m.range_max_m == pytest.approx(0.5, rel=1e-3)
+    assert m.control_effort_roll_deg == pytest.approx(1.0)
+    assert m.control_effort_airspeed_mps == 0.0
+    late = episode_metrics(t, e_r, e_eta, e_xi, roll, airspeed, settle_by_s=40, steady_window_s=20)
+    assert not late.success
+    crashed = episode_metrics(t, e_r, e_eta, e_xi, roll, airspeed, settle_by_s=60, steady_window_s=20, failed=True)
+    assert not crashed.success
+
+
+def test_aggregate_pools_rms_and_takes_medians():
+    t = np.arange(0, 10, 0.1)
+    ms = [episode_metrics(t, np.full_like(t, v), np.zeros_like(t), np.zeros_like(t), np.zeros_like(t),
+                          np.zeros_like(t), settle_by_s=5, steady_window_s=5) for v in (1.0, 3.0)]
+    a = aggregate("x", ms, 12.0)
+    assert a["range_rms_m"] == pytest.approx(math.sqrt((1 + 9) / 2))
+    assert a["range_max_m"] == pytest.approx(3.0)
+    assert a["success_rate"] == 0.5
+    assert a["settling_time_s"] == 0.0
+    assert a["policy_step_us"] == 12.0
