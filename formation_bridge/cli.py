@@ -162,11 +162,16 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from formation_bridge.sensors import sensor_profile
 
     if args.controller == "baseline":
-        raise NotImplementedYet(f"{PROG} eval --controller baseline: not implemented yet")
-    from formation_bridge.policy import load_policy
+        from formation_bridge.baseline import Baseline, baseline_config
 
-    policy = load_policy(args.policy)
-    config = from_dict(EnvConfig, policy.manifest.get("env", {}), source=f"{args.policy}/policy.yaml: env")
+        config = baseline_config(EnvConfig())
+        controller, factory, who = Baseline, True, "baseline"
+    else:
+        from formation_bridge.policy import load_policy
+
+        policy = load_policy(args.policy)
+        config = from_dict(EnvConfig, policy.manifest.get("env", {}), source=f"{args.policy}/policy.yaml: env")
+        controller, factory, who = policy.act, False, str(args.policy)
     if args.sim == "jsbsim":
         if "sim" not in {f.name for f in __import__("dataclasses").fields(EnvConfig)}:
             raise NotImplementedYet(f"{PROG} eval --sim jsbsim: not implemented yet")
@@ -176,9 +181,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         load_scenario(name, airframe)  # bad names/files and unflyable scenarios: exit 2 before any work
     if args.noise:
         sensor_profile(args.noise)
-    result = evaluate_controller(policy.act, config, scenarios=tuple(args.scenario), episodes=args.episodes,
-                                 seed=args.seed, noise=args.noise, time_policy=True)
-    result["policy"] = str(args.policy)
+    result = evaluate_controller(controller, config, scenarios=tuple(args.scenario), episodes=args.episodes,
+                                 seed=args.seed, noise=args.noise, time_policy=True, factory=factory)
+    result["policy"] = who
     result["sim"] = args.sim
     result["noise"] = args.noise
     sys.stderr.write(format_table(result) + "\n")

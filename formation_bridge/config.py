@@ -221,3 +221,11 @@ def require(condition: bool, key: str, message: str) -> None:
     """Raise FieldError(key, message) unless ``condition``: a one-liner for ``__post_init__``."""
     if not condition:
         raise FieldError(key, message)
+
+
+def merge_dicts(base: dict, override: dict) -> dict:
+    """Deep merge of plain YAML data: mappings merge key by key, anything else in ``override`` wins."""
+    out = dict(base)
+    for k, v in override.items():
+        out[k] = merge_dicts(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out

@@ -20,8 +20,18 @@ Reward
     termination.
 Termination vs truncation
     ``terminated``: the follower came within ``collision_range_m`` of the leader or lost it
-    beyond ``lost_range_m`` (a real end). ``truncated``: the episode reached its length (a
-    time limit: learners must bootstrap).
+    beyond ``lost_range_m``, or (JSBSim) an aircraft's simulation ended early — NaN state,
+    stall or ground contact — flagged by ``info["failure"]`` (always False on the kinematic
+    world; the reason is in ``info["failure_reason"]``). ``truncated``: the episode reached
+    its length (a time limit: learners must bootstrap).
+World backend (``EnvConfig.sim``)
+    ``kinematic`` (default): :class:`~formation_bridge.kinematic.KinematicWorld`, the batched
+    lag model for training. ``jsbsim``: :class:`~formation_bridge.jsbsim_world.JSBSimWorld`,
+    one 6-DOF :class:`~formation_bridge.twin.TwinSim` per world behind its autopilots, for
+    evaluation (imported only then: this module does not import jsbsim). Both start from the
+    same initial-condition sampling and take the same setpoints; on JSBSim the sensor model
+    uses the follower's real pitch and heading and the leader's real heading (the kinematic
+    world has theta = gamma, psi = chi).
 
 :class:`FormationVecEnv` steps N worlds as one array with automatic reset;
 :class:`FormationEnv` is the single-world ``gymnasium.Env`` (``check_env`` passes).
@@ -100,6 +110,8 @@ class EnvConfig:
     lost_range_m: float = 1500.0
     random_duration_s: float = 120.0
     """Length of the programme of a "random" scenario (it repeats after)."""
+    sim: Literal["kinematic", "jsbsim"] = "kinematic"
+    """World backend: the batched kinematic lag model, or JSBSim 6-DOF twins (evaluation)."""
 
     def __post_init__(self) -> None:
         require(len(self.scenarios) > 0, "scenarios", "needs at least one scenario")
@@ -113,6 +125,16 @@ class EnvConfig:
             require(0 < self.control_hz <= 200, "control_hz", "must be in (0, 200]")
         require(0 < self.collision_range_m < self.lost_range_m, "collision_range_m",
                 "needs 0 < collision_range_m < lost_range_m")
+        require(self.sim in ("kinematic", "jsbsim"), "sim", f"must be kinematic or jsbsim (got {self.sim!r})")
+
+
+def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float) -> Any:
+    """The world backend: a :class:`KinematicWorld`, or a JSBSim world (imported only here)."""
+    if sim == "jsbsim":
+        from formation_bridge.jsbsim_world import JSBSimWorld  # imports jsbsim: only on demand
+
+        return JSBSimWorld(airframe, n_worlds, dt_s)
+    return KinematicWorld(airframe, n_worlds, dt_s)
 
 
 class FormationVecEnv:
@@ -145,7 +167,10 @@ class FormationVecEnv:
         self.action_size = config.action.size
         self.observation_size = _observation_size(config.observation, self.action_size)
 
-        self.world = KinematicWorld(self.airframe, n_worlds, self.dt_s)
+        self.world = make_world(config.sim, self.airframe, n_worlds, self.dt_s)
+        self._jsbsim = config.sim == "jsbsim"
+        self._no_failure = np.zeros(n_worlds, dtype=bool)
+        self._read_world()
         self.world.program = ProgramTable([[(1.0, env.airspeed_min_mps, 0.0, 0.0)]] * n_worlds, MAX_SEGMENTS)
         self.timing = SensorTiming(self.sensor, self.dt_s, n_worlds)
         self.rng = rng if rng is not None else np.random.default_rng(seed)
@@ -204,6 +229,7 @@ class FormationVecEnv:
             self.episode_steps[i] = self.config.episode_steps or int(round(scn.duration_s * self.control_hz))
             self.scenario_names[i] = scn.name
         self.world.set_state(mask, x_new, wind)
+        self._read_world()
         self.steps[mask] = 0
         self.prev_action[mask] = 0.0
         self.timing.reset(mask)
@@ -214,19 +240,27 @@ class FormationVecEnv:
         self.timing.step(self.rng)
         return self._observe(), {}
 
+    def _read_world(self) -> None:
+        """Read both aircraft views once per world change (sensing, reward and observation share them)."""
+        self._views = (self.world.leader, self.world.follower)
+
     # -- sensing -----------------------------------------------------------------------------
 
     def _measure(self) -> np.ndarray:
         """One noisy measurement of every world, as (4, N): r, eta_l, eta_f, xi_f. Truth if obs_source=truth."""
-        leader, follower = self.world.leader, self.world.follower
+        leader, follower = self._views
         if self.config.obs_source == "truth":
             rel = relative_state(leader.position_ned, leader.velocity_air_ned, follower.position_ned,
                                  follower.velocity_air_ned)
             return np.stack([rel.r, rel.eta_l, rel.eta_f, rel.xi_f])
-        theta_f, psi_f = follower.gamma_rad, follower.chi_rad
+        if self._jsbsim:  # the real attitude of the 6-DOF aircraft
+            theta_f, psi_f = self.world.theta_rad[FOLLOWER].copy(), self.world.psi_rad[FOLLOWER].copy()
+            heading_l = self.world.psi_rad[LEADER].copy()
+        else:  # the kinematic world has no angle of attack and no sideslip
+            theta_f, psi_f, heading_l = follower.gamma_rad, follower.chi_rad, leader.chi_rad
         m = add_noise(measure_body(leader.position_ned, follower.position_ned, follower.phi_rad, theta_f, psi_f),
                       self.sensor, self.rng)
-        heading_l = leader.chi_rad + self.sensor.sigma_eta_rad * self.rng.standard_normal(self.n)
+        heading_l = heading_l + self.sensor.sigma_eta_rad * self.rng.standard_normal(self.n)
         rel = measurement_to_relative(BodyMeasurement(*m), follower.phi_rad, theta_f, psi_f, heading_l)
         return np.stack([rel.r, rel.eta_l, rel.eta_f, rel.xi_f])
 
@@ -240,7 +274,7 @@ class FormationVecEnv:
             self._held[:, cols] = self._ring[source[cols] % self.timing.history, :, cols].T
 
     def _observe(self) -> np.ndarray:
-        leader, follower = self.world.leader, self.world.follower
+        leader, follower = self._views
         v_l, v_f = leader.airspeed_mps, follower.airspeed_mps
         if self.config.obs_source == "sensor" and self.sensor.sigma_v_mps > 0:
             noise = self.sensor.sigma_v_mps * self.rng.standard_normal((2, self.n))
@@ -284,21 +318,24 @@ class FormationVecEnv:
             "roll_clamped": np.abs(roll_cmd) > env.bank_limit_rad(v_f),
         }
         self.world.step(roll_cmd, airspeed_cmd, altitude_cmd)
+        self._read_world()
         self.steps += 1
         action_change = action - self.prev_action
         self.prev_action = action
 
-        leader, follower = self.world.leader, self.world.follower
+        leader, follower = self._views
         truth = relative_state(leader.position_ned, leader.velocity_air_ned, follower.position_ned,
                                follower.velocity_air_ned)
         rew = reward(self.config.reward, RewardInputs(truth.r, truth.eta_l, truth.xi_f, self.r_d, self.eta_l_d,
                                                       self.xi_f_d, action_change))
-        terminated = (truth.r < self.config.collision_range_m) | (truth.r > self.config.lost_range_m)
+        failure = self.world.failed.copy() if self._jsbsim else self._no_failure.copy()
+        terminated = (truth.r < self.config.collision_range_m) | (truth.r > self.config.lost_range_m) | failure
         rew = rew - self.config.reward.terminal_penalty * terminated
         truncated = (self.steps >= self.episode_steps) & ~terminated
         info.update(e_r=truth.r - self.r_d, e_eta=azimuth_error(truth.eta_l, self.eta_l_d),
                     e_xi=truth.xi_f - self.xi_f_d, r=truth.r, t_s=self.world.t_s.copy(),
-                    command_airspeed_mps=airspeed_cmd, command_roll_rad=roll_cmd)
+                    command_airspeed_mps=airspeed_cmd, command_roll_rad=roll_cmd, failure=failure,
+                    failure_reason=np.array(self.world.end_reason, dtype=str) if self._jsbsim else np.full(self.n, ""))
         self._sense()
         obs = self._observe()
         done = terminated | truncated

@@ -22,11 +22,21 @@ from formation_bridge.metrics import EpisodeMetrics, aggregate, episode_metrics
 Controller = Callable[[np.ndarray], np.ndarray]
 
 
-def run_scenario(controller: Controller, config: EnvConfig, episodes: int, seed: int,
-                 episode_steps: int | None = None) -> tuple[list[EpisodeMetrics], list[float], dict[str, Any]]:
-    """Fly ``episodes`` episodes of ``config`` (one scenario) at once; per-episode metrics and returns."""
+ControllerFactory = Callable[[FormationVecEnv], Controller]
+
+
+def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, episodes: int, seed: int,
+                 episode_steps: int | None = None, *, factory: bool = False
+                 ) -> tuple[list[EpisodeMetrics], list[float], dict[str, Any]]:
+    """Fly ``episodes`` episodes of ``config`` (one scenario) at once; per-episode metrics and returns.
+
+    With ``factory``, ``controller(env)`` builds the controller for this scenario's env (the
+    baseline reads the formation set-point from it).
+    """
     cfg = replace(config, episode_steps=episode_steps)
     env = FormationVecEnv(cfg, episodes, seed=seed, autoreset=False)
+    if factory:
+        controller = controller(env)
     scenario = env.base_scenario
     obs, _ = env.reset()
     n, steps = episodes, int(env.episode_steps.max())
@@ -73,18 +83,25 @@ def policy_step_us(controller: Controller, obs_size: int, repeats: int = 2000) -
     return float(np.median(times) * 1e6)
 
 
-def evaluate_controller(controller: Controller, config: EnvConfig, *, scenarios: tuple[str, ...] | None = None,
-                        episodes: int = 10, seed: int = 0, noise: str | None = None,
-                        episode_steps: int | None = None, time_policy: bool = False) -> dict[str, Any]:
-    """The SPEC's eval JSON: per scenario and pooled; plus ``mean_return`` over all episodes."""
+def evaluate_controller(controller: Controller | ControllerFactory, config: EnvConfig, *,
+                        scenarios: tuple[str, ...] | None = None, episodes: int = 10, seed: int = 0,
+                        noise: str | None = None, episode_steps: int | None = None, time_policy: bool = False,
+                        factory: bool = False) -> dict[str, Any]:
+    """The SPEC's eval JSON: per scenario and pooled; plus ``mean_return`` over all episodes.
+
+    Episode ``k`` of scenario ``j`` sees the same initial conditions for every controller
+    evaluated with the same seed (the env draws them before the first action).
+    """
     names = scenarios or config.scenarios
     step_us = None
     results, pooled, all_returns = [], [], []
     for j, name in enumerate(names):
         cfg = replace(config, scenarios=(name,), sensor=noise or config.sensor)
-        metrics, returns, extra = run_scenario(controller, cfg, episodes, seed + 7919 * j, episode_steps)
+        metrics, returns, extra = run_scenario(controller, cfg, episodes, seed + 7919 * j, episode_steps,
+                                               factory=factory)
         if time_policy and step_us is None:
-            step_us = policy_step_us(controller, FormationVecEnv(cfg, 1, seed=0).observation_size)
+            one = FormationVecEnv(cfg, 1, seed=0)
+            step_us = policy_step_us(controller(one) if factory else controller, one.observation_size)
         entry = aggregate(extra["name"], metrics, step_us)
         entry["mean_return"] = float(np.mean(returns))
         entry["airspeed_clamp_fraction"] = extra["airspeed_clamp_fraction"]

@@ -20,8 +20,9 @@ import copy
 import csv
 import os
 import shutil
+import signal
 import sys
-import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,10 +34,11 @@ import yaml
 from torch import nn
 
 from formation_bridge import paths
-from formation_bridge.config import from_dict, read_yaml, require, to_dict
+from formation_bridge.config import from_dict, merge_dicts, read_yaml, require, to_dict
 from formation_bridge.env import EnvConfig, FormationVecEnv
 from formation_bridge.errors import InputError
 from formation_bridge.evaluate import evaluate_controller
+from formation_bridge.files import write_directory_atomically
 from formation_bridge.observations import FEATURES
 from formation_bridge.policy import Policy, mlp_manifest_layers, save_policy
 
@@ -115,13 +117,6 @@ class Preset:
 # -- presets -----------------------------------------------------------------------------------
 
 
-def _merge(base: dict, override: dict) -> dict:
-    out = dict(base)
-    for k, v in override.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def preset_names() -> list[str]:
     return sorted(p.stem for p in paths.presets_dir().glob("*.yaml"))
 
@@ -141,10 +136,10 @@ def load_preset(name_or_file: str | Path, config_file: str | Path | None = None,
         extra = read_yaml(config_file)
         if not isinstance(extra, dict):
             raise InputError("must be a mapping with env: and/or train:", source=str(config_file))
-        data = _merge(data or {}, extra)
+        data = merge_dicts(data or {}, extra)
         source = f"{p} + {config_file}"
     if overrides:
-        data = _merge(data or {}, overrides)
+        data = merge_dicts(data or {}, overrides)
     preset = from_dict(Preset, data, source=source)
     # the env's scenarios must be loadable and flyable: fail here, before training starts
     try:
@@ -304,24 +299,6 @@ class ExplorationNoise:
 
 
 # -- checkpoints --------------------------------------------------------------------------------
-
-
-def _atomic_dir(final: Path, write) -> None:
-    """Write a directory through ``write(tmp_dir)`` and rename it into place."""
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
-    try:
-        write(tmp)
-        old = None
-        if final.exists():
-            old = final.parent / f".{final.name}.old-{os.getpid()}"
-            os.replace(final, old)
-        os.replace(tmp, final)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
 
 
 def _optimizer_tensors(prefix: str, opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict]:
@@ -506,7 +483,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
                 "q_optimizer": q_meta, "actor_optimizer": a_meta, "last_eval": last_eval,
             }, sort_keys=False))
 
-        _atomic_dir(ckpt_dir, write)
+        write_directory_atomically(ckpt_dir, write)
 
     def export_policy(metrics: dict[str, Any] | None) -> None:
         manifest = policy_manifest(preset, envs, seed, global_step, metrics)
@@ -535,6 +512,17 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
 
     from tqdm import tqdm
 
+    # Ctrl-C (SIGINT) and SIGTERM (batch schedulers) stop the run between two steps, so the
+    # checkpoint written on the way out never holds a half-applied update.
+    stop = {"requested": False}
+    previous_handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        def request_stop(signum, frame):
+            stop["requested"] = True
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous_handlers[sig] = signal.signal(sig, request_stop)
+
     bar = tqdm(total=cfg.total_steps, initial=global_step, unit="step", file=log, disable=not progress,
                dynamic_ncols=True, desc=f"train {preset.name}")
     t_start = time.perf_counter()
@@ -547,6 +535,8 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
     steps_at_start, sps = global_step, 0.0
     try:
         while global_step < cfg.total_steps:
+            if stop["requested"]:
+                raise KeyboardInterrupt
             # act: the actor plus exploration noise (uniform random during the first random_steps)
             if global_step < cfg.random_steps:
                 actions = noise.rng.uniform(-1.0, 1.0, (cfg.n_envs, act_size))
@@ -639,6 +629,8 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
         interrupted = True
     finally:
         bar.close()
+        for sig, handler in previous_handlers.items():
+            signal.signal(sig, handler)
     wall = wall_before + time.perf_counter() - t_start
     final_metrics = last_eval if not interrupted else None
     if not interrupted:

@@ -21,9 +21,6 @@ scaling layer), then scaled per action: ``low + (a + 1) / 2 (high - low)``.
 from __future__ import annotations
 
 import hashlib
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +29,7 @@ import numpy as np
 import yaml
 
 from formation_bridge.errors import InputError
+from formation_bridge.files import write_directory_atomically
 
 FORMAT = "formation_bridge.policy/1"
 WEIGHTS = "policy.safetensors"
@@ -240,27 +238,12 @@ def save_policy(directory: str | Path, manifest: dict[str, Any], weights: dict[s
     expected = manifest_tensors(manifest)
     if set(expected) != set(weights):
         raise ValueError(f"weights {sorted(weights)} do not match the manifest's {sorted(expected)}")
-    d = Path(directory)
-    d.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{d.name}.", dir=d.parent))
-    try:
+    def write(tmp: Path) -> None:
         save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in weights.items()}, str(tmp / WEIGHTS))
         manifest["weights_sha256"] = _sha256(tmp / WEIGHTS)
         (tmp / MANIFEST).write_text(yaml.safe_dump(manifest, sort_keys=False), encoding="utf-8")
-        for f in (tmp / WEIGHTS, tmp / MANIFEST):
-            with open(f, "rb") as fh:
-                os.fsync(fh.fileno())
-        old = None
-        if d.exists():
-            old = d.parent / f".{d.name}.old-{os.getpid()}"
-            os.replace(d, old)
-        os.replace(tmp, d)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return d
+
+    return write_directory_atomically(directory, write)
 
 
 def mlp_manifest_layers(prefix: str, sizes: list[int], hidden_activation: str = "relu") -> list[dict[str, Any]]:

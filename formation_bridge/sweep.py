@@ -20,7 +20,7 @@ from typing import Any, Literal
 import numpy as np
 
 from formation_bridge import paths
-from formation_bridge.config import load_yaml, require, to_dict
+from formation_bridge.config import load_yaml, merge_dicts, require, to_dict
 from formation_bridge.errors import InputError
 
 OBJECTIVES = {
@@ -82,13 +82,6 @@ def _nested(dotted: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def default_storage(config: SweepConfig) -> str:
     folder = paths.project_root() / "runs" / "sweeps"
     folder.mkdir(parents=True, exist_ok=True)
@@ -116,7 +109,7 @@ def _objective_fn(config: SweepConfig, out_dir: Path):
             params = {k: trial.suggest_categorical(k, list(v)) for k, v in config.grid.items()}
         else:
             params = {k: trial.suggest_float(k, p.low, p.high, log=p.log) for k, p in config.search.items()}
-        preset = load_preset(config.preset, overrides=_merge(dict(config.overrides), _nested(params)))
+        preset = load_preset(config.preset, overrides=merge_dicts(dict(config.overrides), _nested(params)))
         result = train(preset, out_dir / f"trial-{trial.number:04d}", seed=config.seed, progress=False)
         metrics = load_policy(result.policy_dir).manifest.get("metrics", {})
         value = _score(metrics, config.objective)

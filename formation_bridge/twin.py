@@ -27,6 +27,15 @@ from formation_bridge.sim import (
 )
 
 
+class AutopilotTrim(NamedTuple):
+    """Start values of the autopilot's trim integrators (as after a settled flight)."""
+
+    theta_int_rad: float
+    """Pitch integrator (absorbs the trim angle of attack and elevator), rad."""
+    throttle: float
+    """Throttle integrator, [0, 1]."""
+
+
 def end_limits(envelope: Envelope) -> EndLimits:
     """Episode-end limits from an airframe envelope (stall by airspeed and by alpha)."""
     alpha = getattr(envelope, "alpha_stall_deg", None)
@@ -69,9 +78,13 @@ class PilotedAircraft:
         return self.aircraft.ended
 
     def reset(self, initial: InitialState, wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
-              throttle: float | None = None) -> AircraftState:
+              throttle: float | None = None, trim: AutopilotTrim | None = None) -> AircraftState:
+        """New episode; the autopilot's integrators start at the gains' guesses, or at ``trim``
+        (``throttle`` alone overrides the throttle integrator)."""
         s = self.aircraft.reset(initial, wind_ned_mps)
         st = autopilot.initial_state(self.aircraft.measure(), self.gains)
+        if trim is not None:
+            st = st._replace(theta_int=float(trim.theta_int_rad), throttle_int=float(trim.throttle))
         if throttle is not None:
             st = st._replace(throttle_int=throttle)
         self.ap_state = st
@@ -138,8 +151,11 @@ class TwinSim:
         return self.leader.ended or self.follower.ended
 
     def reset(self, leader: InitialState, follower: InitialState,
-              wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> TwinStates:
-        return TwinStates(self.leader.reset(leader, wind_ned_mps), self.follower.reset(follower, wind_ned_mps))
+              wind_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0), *,
+              leader_trim: AutopilotTrim | None = None, follower_trim: AutopilotTrim | None = None) -> TwinStates:
+        """Both aircraft on fresh JSBSim instances in the same uniform wind (m/s, NED)."""
+        return TwinStates(self.leader.reset(leader, wind_ned_mps, trim=leader_trim),
+                          self.follower.reset(follower, wind_ned_mps, trim=follower_trim))
 
     def step(self, leader_roll_rad: float, leader_airspeed_mps: float, leader_climb_mps: float | None,
              follower_roll_rad: float, follower_airspeed_mps: float, follower_altitude_m: float | None,

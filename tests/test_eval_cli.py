@@ -76,7 +76,12 @@ def test_eval_unknown_scenario_and_noise(policy_dir):
         assert len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_baseline_is_not_built_yet():
-    proc = _eval("--controller", "baseline")
-    assert proc.returncode == 1
-    assert "not implemented yet" in proc.stderr
+@pytest.mark.slow
+def test_baseline_holds_the_paper_circle():
+    proc = _eval("--controller", "baseline", "--scenario", "circle_paper", "--episodes", "4", "--noise", "none",
+                 "--json")
+    assert proc.returncode == 0, proc.stderr
+    e = json.loads(proc.stdout)["scenarios"][0]
+    # a steady circle with exact sensing: the virtual-point law settles and holds the band
+    assert e["success_rate"] == 1.0
+    assert e["range_rms_m"] < 0.1 and e["azimuth_rms_deg"] < 0.2

@@ -144,3 +144,39 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
     result = train(preset, tmp_path / "run", seed=1, resume=True, progress=False)
     assert result.global_step == 400
     load_policy(tmp_path / "run")
+
+
+@pytest.mark.slow
+def test_sigterm_leaves_a_usable_checkpoint(tmp_path):
+    """A run stopped by SIGTERM (or Ctrl-C) writes its checkpoint and a loadable policy, then resumes."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cfg = tmp_path / "long.yaml"
+    cfg.write_text(yaml.safe_dump({"train": {**TINY["train"], "total_steps": 10_000_000, "eval_every_steps": 10**9,
+                                             "checkpoint_every_steps": 10**9}, "env": TINY["env"]}))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "formation_bridge", "train", "--preset", "paper", "--config",
+                             str(cfg), "--out", str(out)], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "train" / "metrics.csv").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    policy = load_policy(out)
+    step = policy.manifest["global_step"]
+    assert step > 0
+    assert (out / "train" / "checkpoint" / "progress.yaml").is_file()
+    # --resume continues from the checkpoint; stop it the same way and check it went further
+    proc = subprocess.Popen([sys.executable, "-m", "formation_bridge", "train", "--resume", str(out)],
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(8.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert load_policy(out).manifest["global_step"] > step

@@ -5,8 +5,10 @@
 # alpha 23.7 deg), steady level flight 17.5-36.6 m/s (36.6 = full throttle), level turns held
 # at 45 deg from 18 m/s. Command range: 17.5 m/s (slowest steady level flight, > 1.1 x stall)
 # to 34 m/s (throttle 0.69 in level flight: keeps a climb reserve).
-# response: kinematic stand-in of the closed-loop autopilot, fitted to JSBSim by
-# scripts/calibrate_kinematic.py.
+# response: kinematic stand-in of the closed-loop autopilot (formation_bridge.kinematic),
+# fitted to the JSBSim twin by scripts/calibrate_kinematic.py: per channel, a grid search
+# on 30 s open-loop replays of roll steps, turns, airspeed and altitude steps
+# (docs/calibration.md has the method and the divergence before/after).
 name: aerosonde
 jsbsim_model: aerosonde
 envelope:
@@ -20,9 +22,12 @@ envelope:
   sink_rate_max_mps: 4.0
   alpha_stall_deg: 23.7
 response:
-  roll_tau_s: 0.35
-  roll_rate_max_deg_s: 60.0
-  airspeed_tau_s: 2.0
-  accel_max_mps2: 2.0
-  altitude_gain_per_s: 0.25
-  climb_tau_s: 1.0
+  # fitted to the roll of both aircraft: RMS residual 0.578 deg
+  roll_tau_s: 0.14
+  roll_rate_max_deg_s: 89.8
+  # fitted to the airspeed of both aircraft: RMS residual 0.717 m/s
+  airspeed_tau_s: 2.12
+  accel_max_mps2: 1.15
+  # fitted to the follower altitude: RMS residual 0.45 m
+  climb_tau_s: 0.367
+  altitude_gain_per_s: 0.405
