@@ -17,3 +17,8 @@ lidar: {sigma_range_m: 0.10, sigma_eta_rad: 0.0035, sigma_xi_rad: 0.0035, sigma_
 # 0.1 deg angles, 15 Hz, 70 ms latency, 10% of frames lost.
 stereo: {sigma_rho: 0.0005, sigma_eta_rad: 0.0017, sigma_xi_rad: 0.0017, sigma_v_mps: 0.1,
          dropout_prob: 0.10, latency_s: 0.07, rate_hz: 15}
+
+# What the relative-state EKF delivers from the `paper` or `lidar` sensor (docs/estimator.md:
+# ~0.3 m range, ~0.1-0.2 deg angles): the observation noise for training policies that the
+# bridge will feed with EKF estimates rather than raw measurements.
+estimate: {sigma_range_m: 0.3, sigma_eta_rad: 0.003, sigma_xi_rad: 0.003, sigma_v_mps: 0.1, rate_hz: 20}

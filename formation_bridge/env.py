@@ -14,7 +14,8 @@ Action
     ``info["airspeed_clamped"]``/``info["roll_clamped"]`` flag when it had to.
     Without an altitude action the follower's altitude follows ``altitude_mode``: ``hold``
     (ArduPlane GUIDED keeps the entry altitude) or ``formation`` (a geometric altitude
-    setpoint from the measured range and elevation that realises ``xi_f_d``).
+    setpoint from the measured range and elevation that realises ``xi_f_d``, with the leader's
+    broadcast climb rate fed forward: :func:`formation_altitude_setpoint`).
 Reward
     :mod:`formation_bridge.rewards` on simulator truth, minus ``terminal_penalty`` on a
     termination.
@@ -135,6 +136,17 @@ def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float) -> Any:
 
         return JSBSimWorld(airframe, n_worlds, dt_s)
     return KinematicWorld(airframe, n_worlds, dt_s)
+
+
+def formation_altitude_setpoint(altitude_f, r, xi_f, r_d, xi_f_d, climb_l, altitude_gain_per_s):
+    """Altitude setpoint (m) that realises the elevation set-point xi_f_d, for 2D policies.
+
+    The leader is ``r sin(xi_f)`` above the follower and should be ``r_d sin(xi_f_d)`` above
+    it, so the follower climbs by the difference. The leader's broadcast climb rate is fed
+    forward through the altitude-hold gain (climb = gain * (h_cmd - h)), so a climbing
+    leader is tracked without the steady lag climb_l / gain a pure set-point would leave.
+    """
+    return altitude_f + r * np.sin(xi_f) - r_d * np.sin(xi_f_d) + climb_l / altitude_gain_per_s
 
 
 class FormationVecEnv:
@@ -308,7 +320,9 @@ class FormationVecEnv:
             altitude_cmd = altitude_f + offset
         elif self.config.altitude_mode == "formation":
             r, _, _, xi_f = self._held
-            altitude_cmd = altitude_f + r * np.sin(xi_f) - self.r_d * np.sin(self.xi_f_d)
+            altitude_cmd = formation_altitude_setpoint(altitude_f, r, xi_f, self.r_d, self.xi_f_d,
+                                                       self.world.x[CLIMB_, LEADER],
+                                                       self.airframe.response.altitude_gain_per_s)
         else:
             altitude_cmd = None
         env = self.airframe.envelope

@@ -523,8 +523,11 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous_handlers[sig] = signal.signal(sig, request_stop)
 
+    interactive = hasattr(log, "isatty") and log.isatty()
+    # On a terminal the bar redraws in place; in a log file it writes a line every 30 s.
     bar = tqdm(total=cfg.total_steps, initial=global_step, unit="step", file=log, disable=not progress,
-               dynamic_ncols=True, desc=f"train {preset.name}")
+               dynamic_ncols=interactive, ncols=None if interactive else 110, mininterval=0.5 if interactive else 30.0,
+               desc=f"train {preset.name}")
     t_start = time.perf_counter()
     ep_return = np.zeros(cfg.n_envs)
     ep_length = np.zeros(cfg.n_envs, dtype=np.int64)

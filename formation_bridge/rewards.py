@@ -5,6 +5,11 @@ r_t = -(rho - rho_d)^2 - (eta_l - eta_l_d)^2, the azimuth difference taken on [0
 without wrapping, exactly as typeset. The other terms weigh range in metres, wrap the
 azimuth, add elevation and command smoothness: what the paper's conclusion asks for
 ("normalizing it so that ... various leader trajectories").
+
+Unbounded costs (``position_abs``, ``range_abs``) make ending an episode early cheaper than
+flying it far from the set-point, so a learner can prefer to lose the leader: the bounded
+``*_capped`` / ``*_fine`` terms (each in [0, 1]) with a ``terminal_penalty`` above
+max-cost / (1 - gamma) do not have that flaw.
 """
 
 from __future__ import annotations
@@ -57,9 +62,34 @@ def term_range_sq(x: RewardInputs) -> np.ndarray:
 
 def term_position_abs(x: RewardInputs) -> np.ndarray:
     """Horizontal distance to the set-point position, / 10 m (range and azimuth in one metric term)."""
+    return _position_error_m(x) / 10.0
+
+
+def _position_error_m(x: RewardInputs) -> np.ndarray:
     dx = x.r * np.cos(x.eta_l) - x.r_d * np.cos(x.eta_l_d)
     dy = x.r * np.sin(x.eta_l) - x.r_d * np.sin(x.eta_l_d)
-    return np.hypot(dx, dy) / 10.0
+    return np.hypot(dx, dy)
+
+
+def term_position_capped(x: RewardInputs) -> np.ndarray:
+    """min(|dp| / 200 m, 1): a constant pull from far away, bounded so that no episode is
+    costlier than ending it (termination must never pay)."""
+    return np.minimum(_position_error_m(x) / 200.0, 1.0)
+
+
+def term_position_fine(x: RewardInputs) -> np.ndarray:
+    """1 - exp(-|dp| / 5 m): sharp near the set-point, bounded by 1."""
+    return -np.expm1(-_position_error_m(x) / 5.0)
+
+
+def term_eta_fine(x: RewardInputs) -> np.ndarray:
+    """1 - exp(-|wrap(eta_l - eta_l_d)| / 0.05 rad): sharp within a few degrees, bounded by 1."""
+    return -np.expm1(-np.abs(wrap_pi(x.eta_l - x.eta_l_d)) / 0.05)
+
+
+def term_xi_fine(x: RewardInputs) -> np.ndarray:
+    """1 - exp(-|xi_f - xi_f_d| / 0.05 rad)."""
+    return -np.expm1(-np.abs(x.xi_f - x.xi_f_d) / 0.05)
 
 
 def term_xi_sq(x: RewardInputs) -> np.ndarray:
@@ -79,6 +109,10 @@ TERMS = {
     "range_abs": term_range_abs,
     "range_sq": term_range_sq,
     "position_abs": term_position_abs,
+    "position_capped": term_position_capped,
+    "position_fine": term_position_fine,
+    "eta_fine": term_eta_fine,
+    "xi_fine": term_xi_fine,
     "xi_sq": term_xi_sq,
     "action_rate_sq": term_action_rate_sq,
 }
@@ -94,6 +128,10 @@ class RewardConfig:
     range_abs: float = 0.0
     range_sq: float = 0.0
     position_abs: float = 0.0
+    position_capped: float = 0.0
+    position_fine: float = 0.0
+    eta_fine: float = 0.0
+    xi_fine: float = 0.0
     xi_sq: float = 0.0
     action_rate_sq: float = 0.0
     terminal_penalty: float = 0.0
