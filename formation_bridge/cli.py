@@ -192,6 +192,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sim(args: argparse.Namespace) -> int:
+    if args.follower_endpoint:
+        raise NotImplementedYet(f"{PROG} sim --follower-endpoint: not implemented yet (use `fly --connect`)")
+    from formation_bridge.simrun import format_summary, run_sim
+
+    summary = run_sim(args.scenario, args.policy, args.duration, args.seed, args.realtime, args.out,
+                      plots=not args.no_plots)
+    sys.stderr.write(format_summary(summary) + "\n")
+    if args.json:
+        _emit_json(summary)
+    return 0
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from formation_bridge.sweep import format_ranking, load_sweep_config, run_sweep
 
@@ -233,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--follower-endpoint", metavar="URL", help="fly an external autopilot (e.g. ArduPlane SITL)")
     p.add_argument("--no-plots", action="store_true")
-    p.set_defaults(run=_not_implemented("sim"))
+    p.set_defaults(run=_cmd_sim)
 
     p = sub.add_parser("train", help="train a policy", description="Train a policy; writes a policy directory.")
     p.add_argument("--preset", default="default", metavar="default|paper|FILE")

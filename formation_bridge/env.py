@@ -50,7 +50,14 @@ import numpy as np
 from formation_bridge.airframe import Airframe, load_airframe
 from formation_bridge.config import FieldError, require
 from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, KinematicWorld
-from formation_bridge.observations import PAPER_FEATURES, ObsInputs, azimuth_error, check_features, observe
+from formation_bridge.observations import (
+    PAPER_FEATURES,
+    ObsInputs,
+    azimuth_error,
+    check_features,
+    formation_altitude_setpoint,
+    observe,
+)
 from formation_bridge.observations import observation_size as _observation_size
 from formation_bridge.relative import formation_offset_ned, relative_state
 from formation_bridge.rewards import PAPER_REWARD, RewardConfig, RewardInputs, reward
@@ -136,17 +143,6 @@ def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float) -> Any:
 
         return JSBSimWorld(airframe, n_worlds, dt_s)
     return KinematicWorld(airframe, n_worlds, dt_s)
-
-
-def formation_altitude_setpoint(altitude_f, r, xi_f, r_d, xi_f_d, climb_l, altitude_gain_per_s):
-    """Altitude setpoint (m) that realises the elevation set-point xi_f_d, for 2D policies.
-
-    The leader is ``r sin(xi_f)`` above the follower and should be ``r_d sin(xi_f_d)`` above
-    it, so the follower climbs by the difference. The leader's broadcast climb rate is fed
-    forward through the altitude-hold gain (climb = gain * (h_cmd - h)), so a climbing
-    leader is tracked without the steady lag climb_l / gain a pure set-point would leave.
-    """
-    return altitude_f + r * np.sin(xi_f) - r_d * np.sin(xi_f_d) + climb_l / altitude_gain_per_s
 
 
 class FormationVecEnv:

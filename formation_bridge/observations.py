@@ -70,6 +70,14 @@ FEATURES: dict[str, Feature] = {
                          lambda o: np.clip(_offset(o)[0] / RANGE_SCALE_M, -4.0, 4.0)),
     "e_cross_m": Feature(f"{RANGE_SCALE_M} m", "set-point error across the leader's course (+ right), /50 m",
                          lambda o: np.clip(_offset(o)[1] / RANGE_SCALE_M, -4.0, 4.0)),
+    "sin_dchi": Feature("1", "sin of the follower's course relative to the leader's, eta_l - eta_f + pi",
+                        lambda o: np.sin(o.eta_l - o.eta_f + np.pi)),
+    "cos_dchi": Feature("1", "cos of the follower's course relative to the leader's",
+                        lambda o: np.cos(o.eta_l - o.eta_f + np.pi)),
+    "sp_fwd_m": Feature(f"{RANGE_SCALE_M} m", "set-point ahead of the follower's nose (+) or behind, /50 m, clipped",
+                        lambda o: np.clip(_setpoint_in_follower_axes(o)[0] / RANGE_SCALE_M, -4.0, 4.0)),
+    "sp_right_m": Feature(f"{RANGE_SCALE_M} m", "set-point right (+) or left of the follower's track, /50 m, clipped",
+                          lambda o: np.clip(_setpoint_in_follower_axes(o)[1] / RANGE_SCALE_M, -4.0, 4.0)),
     "dV": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_l - V_f) / 6 m/s",
                   lambda o: (o.airspeed_l - o.airspeed_f) / AIRSPEED_SCALE_MPS),
     "V_f_n": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_f - 22) / 6 m/s",
@@ -97,6 +105,18 @@ def _offset(o: ObsInputs) -> tuple[np.ndarray, np.ndarray]:
     return h * np.cos(o.eta_l) - h_d * np.cos(o.eta_l_d), h * np.sin(o.eta_l) - h_d * np.sin(o.eta_l_d)
 
 
+def _setpoint_in_follower_axes(o: ObsInputs) -> tuple[np.ndarray, np.ndarray]:
+    """Vector follower -> set-point in the follower's horizontal course axes (forward, right), m.
+
+    The set-point error e (follower minus set-point, leader course axes) rotated by the
+    follower's relative course dchi = eta_l - eta_f + pi and negated.
+    """
+    along, cross = _offset(o)
+    dchi = o.eta_l - o.eta_f + np.pi
+    c, s = np.cos(dchi), np.sin(dchi)
+    return -(c * along + s * cross), -(-s * along + c * cross)
+
+
 def check_features(names: tuple[str, ...]) -> None:
     unknown = [n for n in names if n not in FEATURES and n != "prev_action"]
     if unknown:
@@ -121,3 +141,14 @@ def observation_size(names: tuple[str, ...], action_size: int) -> int:
 def azimuth_error(eta_l: np.ndarray, eta_l_d: np.ndarray) -> np.ndarray:
     """e_eta = wrap(eta_l - eta_l_d) in (-pi, pi] (SPEC metrics)."""
     return wrap_pi(eta_l - eta_l_d)
+
+
+def formation_altitude_setpoint(altitude_f, r, xi_f, r_d, xi_f_d, climb_l, altitude_gain_per_s):
+    """Altitude setpoint (m) that realises the elevation set-point xi_f_d, for 2D policies.
+
+    The leader is ``r sin(xi_f)`` above the follower and should be ``r_d sin(xi_f_d)`` above
+    it, so the follower climbs by the difference. The leader's broadcast climb rate is fed
+    forward through the altitude-hold gain (climb = gain * (h_cmd - h)), so a climbing
+    leader is tracked without the steady lag climb_l / gain a pure set-point would leave.
+    """
+    return altitude_f + r * np.sin(xi_f) - r_d * np.sin(xi_f_d) + climb_l / altitude_gain_per_s

@@ -6,8 +6,8 @@ env:
   scenarios: [circle_paper, figure8, racetrack, speed_steps, spiral, random, random, random]
   obs_source: sensor
   sensor: estimate                       # the bridge feeds the policy EKF estimates (configs/sensors.yaml)
-  observation: [e_r, sin_e_eta, cos_e_eta, e_along_m, e_cross_m, sin_eta_f, cos_eta_f, e_xi, dV, V_f_n,
-                phi_l, phi_f, climb_l, prev_action]
+  observation: [sp_fwd_m, sp_right_m, e_along_m, e_cross_m, sin_dchi, cos_dchi, e_r, sin_e_eta, cos_e_eta,
+                sin_eta_f, cos_eta_f, e_xi, dV, V_f_n, phi_l, phi_f, climb_l, prev_action]
   action: {roll_deg: 45.0}               # airspeed command range = the envelope's [min, max]
   # bounded costs (max 1.6 per step): ending an episode early (-300 > -1.6 / (1 - gamma)) never pays
   reward: {position_capped: 0.5, position_fine: 0.5, eta_fine: 0.3, xi_fine: 0.2, action_rate_sq: 0.1,

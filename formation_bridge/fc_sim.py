@@ -1,0 +1,678 @@
+"""Simulated ArduPlane-compatible flight controllers around the JSBSim twin, as a separate process.
+
+One process, three loopback UDP endpoints (each a server: it answers every peer it has heard
+from, as ArduPilot's ``udpin`` serial ports do):
+
+- **follower FC** (sysid 1, component 1): HEARTBEAT (MAV_TYPE_FIXED_WING,
+  MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode), SET_MODE / MAV_CMD_DO_SET_MODE, arm,
+  SET_MESSAGE_INTERVAL (COMMAND_ACK; < 25 ms DENIED), streams ATTITUDE / VFR_HUD / SYS_STATUS /
+  NAV_CONTROLLER_OUTPUT; SET_ATTITUDE_TARGET only in GUIDED with ArduPlane's type_mask
+  reading (198 = roll only), the 3 s override timeout after which the roll returns to a loiter
+  around the point where GUIDED was entered; GUIDED_CHANGE_SPEED / GUIDED_CHANGE_ALTITUDE as
+  COMMAND_INT with ArduPlane's checks (FAILED outside GUIDED, DENIED outside the envelope).
+- **leader FC** (sysid 2): broadcasts HEARTBEAT, ATTITUDE, VFR_HUD while flying the
+  scenario's programme (its own autopilot, as in :class:`~formation_bridge.jsbsim_world.JSBSimWorld`).
+- **relative sensor** (sysid 1, component 100): LANDING_TARGET in MAV_FRAME_BODY_FRD at the
+  scenario's sensor profile (rate, noise, dropouts, latency: :mod:`formation_bridge.sensors`);
+  ``time_usec`` is the sample time.
+
+Clock: every timestamp (time_boot_ms, time_usec) is SIM time. Lockstep (default): after the
+messages of a world step the follower FC sends a TIMESYNC request (tc1 = 0, ts1 = sim time
+ns) and advances one control period when a peer answers it (tc1 != 0, ts1 echoed) -- the
+bridge answers after it has sent its setpoints for that step -- or when ``lockstep_timeout_s``
+of wall time passes (counted; a plain ground station never answers). ``--realtime`` paces the
+steps by the wall clock instead. Initial conditions are drawn exactly as ``eval --sim jsbsim``
+draws them (:class:`~formation_bridge.env.FormationVecEnv` with the same seed).
+
+Order of the messages of one step (the bridge relies on it): leader link, sensor link, then
+the follower link with ATTITUDE last before the TIMESYNC request.
+
+Run: ``python -m formation_bridge.fc_sim --scenario circle_paper --follower-port 0 ...``;
+it prints JSON lines on stdout: ``{"event": "ready", "ports": {...}}``, periodic
+``status`` lines and a final ``done`` line with its statistics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import select
+import socket
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple, TextIO
+
+import numpy as np
+
+from formation_bridge import mavlink_codec as mc
+from formation_bridge.airframe import Envelope
+from formation_bridge.relative import relative_state, wrap_pi
+
+STREAMABLE = (mc.MSG_ID_HEARTBEAT, mc.MSG_ID_SYS_STATUS, mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD,
+              mc.MSG_ID_NAV_CONTROLLER_OUTPUT)
+DEFAULT_INTERVAL_US = {mc.MSG_ID_HEARTBEAT: 1_000_000, mc.MSG_ID_SYS_STATUS: 1_000_000,
+                       mc.MSG_ID_ATTITUDE: 250_000, mc.MSG_ID_VFR_HUD: 250_000,
+                       mc.MSG_ID_NAV_CONTROLLER_OUTPUT: 250_000}
+"""Streams before anyone asks (ArduPilot's SRn_ defaults are of this order: a few Hz)."""
+# Follower-link send order within a step: ATTITUDE last (the bridge ticks on it).
+STREAM_ORDER = (mc.MSG_ID_HEARTBEAT, mc.MSG_ID_SYS_STATUS, mc.MSG_ID_NAV_CONTROLLER_OUTPUT, mc.MSG_ID_VFR_HUD,
+                mc.MSG_ID_ATTITUDE)
+ACCEPTED_MODES = (mc.MODE_GUIDED, mc.MODE_LOITER, mc.MODE_RTL, mc.MODE_AUTO, mc.MODE_CIRCLE)
+"""Modes the simulated FC flies; MANUAL/FBWA etc. need RC sticks and are DENIED."""
+FORCE_DISARM_MAGIC = 21196
+
+
+# -- the flight controller's logic (no sockets: messages in, messages out) ------------------------------
+
+
+@dataclass(frozen=True)
+class FcParams:
+    envelope: Envelope
+    airspeed_cruise_mps: float
+    """GUIDED/LOITER airspeed until a GUIDED_CHANGE_SPEED (ArduPlane AIRSPEED_CRUISE)."""
+    sysid: int = mc.FOLLOWER_SYSID
+    override_timeout_s: float = 3.0
+    """ArduPlane's hard-coded expiry of a forced roll/pitch/yaw (mode_guided.cpp)."""
+    loiter_radius_m: float = 80.0
+    """WP_LOITER_RAD; clockwise."""
+    altitude_min_m: float = 20.0
+    """Our floor for GUIDED_CHANGE_ALTITUDE (height above home): DENIED below. ArduPlane only refuses 0 and -1."""
+    home_altitude_amsl_m: float = 0.0
+
+
+class OwnState(NamedTuple):
+    """What the FC knows about its own aircraft (its own nav solution; the bridge never sees position)."""
+
+    north_m: float
+    east_m: float
+    up_m: float
+    course_rad: float
+    airspeed_mps: float
+
+
+class Setpoints(NamedTuple):
+    roll_rad: float
+    airspeed_mps: float
+    altitude_up_m: float
+    roll_forced: bool
+    """The roll comes from a SET_ATTITUDE_TARGET (not the loiter controller)."""
+
+
+def loiter_roll(own: OwnState, centre_ne: tuple[float, float], radius_m: float, roll_limit_rad: float) -> float:
+    """Clockwise loiter around ``centre_ne``: a vector field (course toward the circle's tangent,
+    bent in by atan of the radial error) plus the circle's turn-rate feed-forward; roll, rad."""
+    dn, de = own.north_m - centre_ne[0], own.east_m - centre_ne[1]
+    d = math.hypot(dn, de)
+    theta = math.atan2(de, dn)
+    course_d = theta + 0.5 * math.pi + math.atan(2.0 * (d - radius_m) / radius_m)
+    v = max(own.airspeed_mps, 1.0)
+    omega = (v / radius_m if d < 3 * radius_m else 0.0) + 0.6 * float(wrap_pi(course_d - own.course_rad))
+    return max(-roll_limit_rad, min(roll_limit_rad, math.atan(v * omega / 9.80665)))
+
+
+class FlightController:
+    """ArduPlane's GUIDED interface for one aircraft: mode, arming, overrides, targets, streams.
+
+    ``handle(msg, t_s, own)`` applies one received message and returns the replies;
+    ``setpoints(t_s, own)`` the inner-loop setpoints for the next world step;
+    ``due_streams(t_us)`` which telemetry is due. All times are sim time.
+    """
+
+    def __init__(self, params: FcParams, t_s: float, own: OwnState, mode: int = mc.MODE_GUIDED,
+                 armed: bool = True) -> None:
+        self.p = params
+        self.armed = armed
+        self.mode = mc.MODE_INITIALISING
+        self.intervals_us = dict(DEFAULT_INTERVAL_US)
+        self.next_due_us = {m: 0 for m in STREAMABLE}
+        self.forced_roll_rad = 0.0
+        self.forced_roll_t_s = -math.inf
+        self.stats = {"set_attitude_target": 0, "set_attitude_target_dropped": 0, "unsupported_axes": 0,
+                      "change_speed": 0, "change_altitude": 0, "denied": 0}
+        self._enter(mode, t_s, own)
+
+    # -- modes ----------------------------------------------------------------------------------
+
+    def _enter(self, mode: int, t_s: float, own: OwnState) -> None:
+        self.mode = mode
+        self.loiter_centre = (0.0, 0.0) if mode == mc.MODE_RTL else (own.north_m, own.east_m)
+        self.target_airspeed_mps = self.p.airspeed_cruise_mps
+        self.airspeed_accel_mps2 = 0.0
+        self.target_altitude_up_m = own.up_m
+        self.altitude_rate_mps = 0.0
+        self.altitude_sp_up_m = own.up_m
+        self.airspeed_sp_mps = self.p.airspeed_cruise_mps
+        self.forced_roll_t_s = -math.inf  # a new mode drops any override
+
+    def roll_forced(self, t_s: float) -> bool:
+        return self.mode == mc.MODE_GUIDED and t_s - self.forced_roll_t_s < self.p.override_timeout_s - 1e-9
+
+    # -- messages ----------------------------------------------------------------------------------
+
+    def handle(self, msg, t_s: float, own: OwnState) -> list:
+        kind = msg.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            if msg.target_system != self.p.sysid:
+                return []
+            if self.mode != mc.MODE_GUIDED:  # ArduPlane drops it silently outside GUIDED (no ACK)
+                self.stats["set_attitude_target_dropped"] += 1
+                return []
+            o = mc.decode_set_attitude_target(msg)
+            self.stats["set_attitude_target"] += 1
+            if o.pitch or o.yaw or o.throttle:
+                self.stats["unsupported_axes"] += 1  # honoured by ArduPlane, not by this sim (docs/mavlink.md)
+            if o.roll and math.isfinite(o.roll_rad):
+                lim = self.p.envelope.roll_limit_rad  # ROLL_LIMIT_DEG
+                self.forced_roll_rad = max(-lim, min(lim, o.roll_rad))
+                self.forced_roll_t_s = t_s
+            return []
+        if kind == "COMMAND_INT":
+            if msg.target_system != self.p.sysid:
+                return []
+            return [self._ack(msg, self._command_int(msg, t_s))]
+        if kind == "COMMAND_LONG":
+            if msg.target_system != self.p.sysid:
+                return []
+            return [self._ack(msg, self._command_long(msg, t_s, own))]
+        if kind == "SET_MODE":
+            if msg.target_system != self.p.sysid:
+                return []
+            result = self._set_mode(int(msg.custom_mode), t_s, own)
+            return [mc.command_ack(mc.MSG_ID_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent())]
+        return []
+
+    def _ack(self, msg, result: int):
+        if result != mc.RESULT_ACCEPTED:
+            self.stats["denied"] += 1
+        return mc.command_ack(msg.command, result, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _set_mode(self, mode: int, t_s: float, own: OwnState) -> int:
+        if mode not in ACCEPTED_MODES:
+            return mc.RESULT_DENIED
+        if mode != self.mode:
+            self._enter(mode, t_s, own)
+        return mc.RESULT_ACCEPTED
+
+    def _command_long(self, msg, t_s: float, own: OwnState) -> int:
+        cmd = msg.command
+        m = mc.mavlink
+        if cmd == m.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval = int(msg.param1), msg.param2
+            if msg_id not in STREAMABLE or not math.isfinite(interval):
+                return mc.RESULT_UNSUPPORTED if msg_id not in STREAMABLE else mc.RESULT_DENIED
+            if interval == 0:
+                self.intervals_us[msg_id] = DEFAULT_INTERVAL_US[msg_id]
+            elif interval < 0:
+                self.intervals_us[msg_id] = -1
+            elif interval < mc.MIN_MESSAGE_INTERVAL_US:
+                return mc.RESULT_DENIED  # ArduPlane 4.6+: nothing faster than 40 Hz
+            else:
+                self.intervals_us[msg_id] = int(interval)
+            self.next_due_us[msg_id] = 0
+            return mc.RESULT_ACCEPTED
+        if cmd == m.MAV_CMD_DO_SET_MODE:
+            if not int(msg.param1) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return mc.RESULT_UNSUPPORTED
+            return self._set_mode(int(msg.param2), t_s, own)
+        if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.param1 == 1:
+                self.armed = True
+                return mc.RESULT_ACCEPTED
+            if int(msg.param2) == FORCE_DISARM_MAGIC:
+                self.armed = False
+                return mc.RESULT_ACCEPTED
+            return mc.RESULT_DENIED  # in flight: refuses to disarm without force
+        return mc.RESULT_UNSUPPORTED
+
+    def _command_int(self, msg, t_s: float) -> int:
+        # ArduPlane/GCS_Mavlink.cpp handle_command_int_guided_slew_commands
+        m = mc.mavlink
+        env = self.p.envelope
+        if msg.command == m.MAV_CMD_GUIDED_CHANGE_SPEED:
+            if self.mode != mc.MODE_GUIDED:
+                return mc.RESULT_FAILED
+            if int(msg.param1) != mc.SPEED_TYPE_AIRSPEED:
+                return mc.RESULT_DENIED
+            v = msg.param2
+            if not math.isfinite(v) or v > env.airspeed_max_mps or v < env.airspeed_min_mps:
+                return mc.RESULT_DENIED
+            if v == self.target_airspeed_mps:  # identical repeat: accepted, nothing changes
+                return mc.RESULT_ACCEPTED
+            self.stats["change_speed"] += 1
+            self.target_airspeed_mps = float(v)
+            self.airspeed_accel_mps2 = abs(msg.param3) if math.isfinite(msg.param3) else 0.0
+            return mc.RESULT_ACCEPTED
+        if msg.command == m.MAV_CMD_GUIDED_CHANGE_ALTITUDE:
+            if self.mode != mc.MODE_GUIDED:
+                return mc.RESULT_FAILED
+            z = msg.z
+            if not math.isfinite(z) or z in (0.0, -1.0):
+                return mc.RESULT_DENIED
+            if msg.frame == m.MAV_FRAME_GLOBAL_RELATIVE_ALT:
+                up = float(z)
+            elif msg.frame == m.MAV_FRAME_GLOBAL:
+                up = float(z) - self.p.home_altitude_amsl_m
+            else:
+                return mc.RESULT_DENIED
+            if up < self.p.altitude_min_m:
+                return mc.RESULT_DENIED
+            if up == self.target_altitude_up_m:
+                return mc.RESULT_ACCEPTED
+            self.stats["change_altitude"] += 1
+            self.target_altitude_up_m = up
+            self.altitude_rate_mps = abs(msg.param3) if math.isfinite(msg.param3) else 0.0
+            return mc.RESULT_ACCEPTED
+        return mc.RESULT_UNSUPPORTED
+
+    # -- outputs -----------------------------------------------------------------------------------
+
+    def setpoints(self, t_s: float, own: OwnState, dt_s: float) -> Setpoints:
+        """Inner-loop setpoints for the next ``dt_s``: forced roll (GUIDED, < 3 s old) or loiter;
+        airspeed and altitude targets slewed at the commanded rates (0: at once)."""
+        forced = self.roll_forced(t_s)
+        roll = self.forced_roll_rad if forced else loiter_roll(
+            own, self.loiter_centre, self.p.loiter_radius_m, self.p.envelope.roll_limit_rad)
+        self.airspeed_sp_mps = _slew(self.airspeed_sp_mps, self.target_airspeed_mps, self.airspeed_accel_mps2, dt_s)
+        self.altitude_sp_up_m = _slew(self.altitude_sp_up_m, self.target_altitude_up_m, self.altitude_rate_mps, dt_s)
+        return Setpoints(roll, self.airspeed_sp_mps, self.altitude_sp_up_m, forced)
+
+    def due_streams(self, t_us: int) -> list[int]:
+        out = []
+        for msg_id in STREAM_ORDER:
+            interval = self.intervals_us[msg_id]
+            if interval <= 0 or t_us < self.next_due_us[msg_id]:
+                continue
+            out.append(msg_id)
+            nxt = self.next_due_us[msg_id] + interval
+            self.next_due_us[msg_id] = nxt if nxt > t_us else t_us + interval
+        return out
+
+
+def _slew(value: float, target: float, rate: float, dt_s: float) -> float:
+    if rate <= 0:
+        return target
+    step = rate * dt_s
+    return value + max(-step, min(step, target - value))
+
+
+# -- the process: world, sockets, lockstep ------------------------------------------------------------
+
+
+class Endpoint:
+    """One bound UDP socket that answers every peer it has heard from."""
+
+    def __init__(self, host: str, port: int, sysid: int, compid: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.peers: list[tuple[str, int]] = []
+        self.tx = mc.new_mav(sysid, compid)
+        self.rx = mc.new_mav(sysid, compid)
+        self.sent = 0
+
+    def send(self, msg, tx=None) -> None:
+        buf = mc.pack(msg, tx or self.tx)
+        for peer in self.peers:
+            try:
+                self.sock.sendto(buf, peer)
+            except OSError:
+                pass
+        self.sent += 1
+
+    def receive(self) -> list:
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:  # ICMP port unreachable from a peer that left
+                continue
+            if addr not in self.peers:
+                self.peers.append(addr)
+            out.extend(mc.parse(self.rx, data))
+
+
+@dataclass
+class FcSimConfig:
+    scenario: str = "circle_paper"
+    seed: int = 0
+    duration_s: float | None = None
+    host: str = "127.0.0.1"
+    follower_port: int = 0
+    leader_port: int = 0
+    sensor_port: int = 0
+    single_port: bool = False
+    """Leader and sensor traffic on the follower's endpoint (one link)."""
+    realtime: bool = False
+    lockstep_timeout_s: float = 1.0
+    start_timeout_s: float = 30.0
+    initial_mode: int = mc.MODE_GUIDED
+    truth_log: str | None = None
+    status_interval_s: float = 0.5
+    leader_interval_s: float = 0.05
+    """Leader broadcast of ATTITUDE and VFR_HUD (and HEARTBEAT at 1 Hz)."""
+    extra: dict = field(default_factory=dict)
+
+
+TRUTH_COLUMNS = ("t_s", "leader_n_m", "leader_e_m", "leader_d_m", "follower_n_m", "follower_e_m", "follower_d_m",
+                 "leader_airspeed_mps", "follower_airspeed_mps", "leader_roll_deg", "follower_roll_deg",
+                 "r_m", "eta_l_deg", "eta_f_deg", "xi_f_deg", "e_r_m", "e_eta_deg", "e_xi_deg",
+                 "mode", "roll_forced", "roll_sp_deg", "airspeed_sp_mps", "altitude_sp_m")
+
+
+class FcSim:
+    """The simulated follower FC, leader FC and relative sensor on one JSBSim twin (one world)."""
+
+    def __init__(self, cfg: FcSimConfig, out: TextIO = sys.stdout) -> None:
+        from formation_bridge.env import EnvConfig, FormationVecEnv
+        from formation_bridge.kinematic import FOLLOWER, LEADER
+        from formation_bridge.sensors import SensorTiming
+
+        self.cfg = cfg
+        self.out = out
+        env = FormationVecEnv(replace(EnvConfig(), scenarios=(cfg.scenario,), sim="jsbsim"), 1, seed=cfg.seed,
+                              autoreset=False)
+        env.reset()
+        self.env = env
+        self.world = env.world
+        self.scenario = env.base_scenario
+        self.dt_s = env.dt_s
+        self.duration_s = cfg.duration_s or self.scenario.duration_s
+        self.n_steps = int(round(self.duration_s / self.dt_s))
+        self.sensor = env.sensor
+        self.rng = np.random.default_rng([cfg.seed, 0xFC])
+        self.timing = SensorTiming(self.sensor, self.dt_s, 1)
+        self._ring: list = [None] * self.timing.history
+        self._LEADER, self._FOLLOWER = LEADER, FOLLOWER
+        self.origin_alt_m = self.world.origin.alt_m
+        own = self.own_state()
+        self.fc = FlightController(FcParams(env.airframe.envelope, airspeed_cruise_mps=own.airspeed_mps,
+                                            home_altitude_amsl_m=self.origin_alt_m),
+                                   0.0, own, mode=cfg.initial_mode)
+        self.follower_ep = Endpoint(cfg.host, cfg.follower_port, mc.FOLLOWER_SYSID, mc.AUTOPILOT_COMPONENT)
+        if cfg.single_port:
+            self.leader_ep = self.sensor_ep = self.follower_ep
+        else:
+            self.leader_ep = Endpoint(cfg.host, cfg.leader_port, mc.LEADER_SYSID, mc.AUTOPILOT_COMPONENT)
+            self.sensor_ep = Endpoint(cfg.host, cfg.sensor_port, mc.FOLLOWER_SYSID, mc.SENSOR_COMPONENT)
+        # distinct identities even when the endpoints share a socket
+        self.leader_tx = mc.new_mav(mc.LEADER_SYSID, mc.AUTOPILOT_COMPONENT)
+        self.sensor_tx = mc.new_mav(mc.FOLLOWER_SYSID, mc.SENSOR_COMPONENT)
+        self.leader_next_us = 0
+        self.leader_hb_next_us = 0
+        self.k = 0
+        self.lockstep_timeouts = 0
+        self.setpoint_latency_s: list[float] = []
+        self._attitude_sent: tuple[int, float] | None = None
+        self._timesync_pending: int | None = None
+        self.failed = False
+        self.end_reason = ""
+        self.sp = self.fc.setpoints(0.0, own, 0.0)
+        self._truth_file = open(cfg.truth_log, "w", newline="") if cfg.truth_log else None  # noqa: SIM115
+        self._truth = csv.writer(self._truth_file) if self._truth_file else None
+        if self._truth:
+            self._truth.writerow(TRUTH_COLUMNS)
+        self.last_truth: dict = {}
+
+    # -- truth -------------------------------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float:
+        return self.k * self.dt_s
+
+    def _state(self, who: int):
+        twin = self.world.twins[0]
+        return (twin.leader if who == self._LEADER else twin.follower).state()
+
+    def own_state(self) -> OwnState:
+        x = self.world.x[:, self._FOLLOWER, 0]
+        v = self.world.follower.velocity_air_ned[0]
+        return OwnState(float(x[0]), float(x[1]), float(-x[2]), math.atan2(v[1], v[0]), float(x[3]))
+
+    def _record_truth(self) -> None:
+        leader, follower = self.world.leader, self.world.follower
+        rel = relative_state(leader.position_ned[0], leader.velocity_air_ned[0], follower.position_ned[0],
+                             follower.velocity_air_ned[0])
+        f = self.scenario.formation
+        e_r = float(rel.r - f.range_m)
+        e_eta = float(wrap_pi(rel.eta_l - f.eta_l_rad))
+        e_xi = float(rel.xi_f - f.xi_f_rad)
+        self.last_truth = {"t_s": self.t_s, "r": float(rel.r), "e_r": e_r, "e_eta_deg": math.degrees(e_eta),
+                           "e_xi_deg": math.degrees(e_xi)}
+        if rel.r < self.env.config.collision_range_m:
+            self.failed, self.end_reason = True, f"collision (r = {float(rel.r):.1f} m)"
+        elif rel.r > self.env.config.lost_range_m:
+            self.failed, self.end_reason = True, f"leader lost (r = {float(rel.r):.0f} m)"
+        if self._truth:
+            pl, pf = leader.position_ned[0], follower.position_ned[0]
+            self._truth.writerow([f"{self.t_s:.3f}", *(f"{v:.3f}" for v in pl), *(f"{v:.3f}" for v in pf),
+                                  f"{leader.airspeed_mps[0]:.3f}", f"{follower.airspeed_mps[0]:.3f}",
+                                  f"{math.degrees(leader.phi_rad[0]):.3f}", f"{math.degrees(follower.phi_rad[0]):.3f}",
+                                  f"{float(rel.r):.4f}", f"{math.degrees(float(rel.eta_l)):.4f}",
+                                  f"{math.degrees(float(rel.eta_f)):.4f}", f"{math.degrees(float(rel.xi_f)):.4f}",
+                                  f"{e_r:.4f}", f"{math.degrees(e_eta):.4f}", f"{math.degrees(e_xi):.4f}",
+                                  mc.MODE_NAMES.get(self.fc.mode, str(self.fc.mode)), int(self.sp.roll_forced),
+                                  f"{math.degrees(self.sp.roll_rad):.4f}", f"{self.sp.airspeed_mps:.4f}",
+                                  f"{self.sp.altitude_up_m:.3f}"])
+
+    # -- outputs of one step -------------------------------------------------------------------------
+
+    def _emit(self, lockstep: bool) -> None:
+        t_s, t_us = self.t_s, int(round(self.t_s * 1e6))
+        noise_v = self.sensor.sigma_v_mps
+        # leader link: the leader's own autopilot broadcast
+        if t_us >= self.leader_next_us:
+            self.leader_next_us = t_us + int(round(self.cfg.leader_interval_s * 1e6))
+            s = self._state(self._LEADER)
+            if t_us >= self.leader_hb_next_us:
+                self.leader_hb_next_us = t_us + 1_000_000
+                self.leader_ep.send(mc.heartbeat_autopilot(mc.MODE_AUTO, True), self.leader_tx)
+            yaw = s.psi_rad + self.sensor.sigma_eta_rad * self.rng.standard_normal()
+            vs = s.airspeed_mps + noise_v * self.rng.standard_normal()
+            self.leader_ep.send(mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, 0.5,
+                                           s.altitude_m, -float(s.velocity_ned_mps[2])), self.leader_tx)
+            self.leader_ep.send(mc.attitude(t_s, s.phi_rad, s.theta_rad, yaw, s.p_rad_s, s.q_rad_s, s.r_rad_s),
+                                self.leader_tx)
+        # sensor link: a fix taken now enters the latency ring; what arrives now is sent
+        self._sense()
+        # follower link
+        s = self._state(self._FOLLOWER)
+        up = -float(self.world.x[2, self._FOLLOWER, 0])
+        for msg_id in self.fc.due_streams(t_us):
+            if msg_id == mc.MSG_ID_HEARTBEAT:
+                self.follower_ep.send(mc.heartbeat_autopilot(self.fc.mode, self.fc.armed))
+            elif msg_id == mc.MSG_ID_SYS_STATUS:
+                self.follower_ep.send(mc.sys_status())
+            elif msg_id == mc.MSG_ID_NAV_CONTROLLER_OUTPUT:
+                own = self.own_state()
+                centre = self.fc.loiter_centre
+                bearing = math.atan2(centre[1] - own.east_m, centre[0] - own.north_m)
+                self.follower_ep.send(mc.nav_controller_output(
+                    self.sp.roll_rad, s.theta_rad, own.course_rad, bearing,
+                    math.hypot(centre[0] - own.north_m, centre[1] - own.east_m),
+                    self.sp.altitude_up_m - up, self.sp.airspeed_mps - s.airspeed_mps))
+            elif msg_id == mc.MSG_ID_VFR_HUD:
+                vs = s.airspeed_mps + noise_v * self.rng.standard_normal()
+                throttle = self.world.twins[0].follower.last_cmds.throttle
+                self.follower_ep.send(mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, throttle,
+                                                 up + self.origin_alt_m, -float(s.velocity_ned_mps[2])))
+            elif msg_id == mc.MSG_ID_ATTITUDE:
+                self.follower_ep.send(mc.attitude(t_s, s.phi_rad, s.theta_rad, s.psi_rad, s.p_rad_s, s.q_rad_s,
+                                                  s.r_rad_s))
+                self._attitude_sent = (int(round(t_s * 1000)), time.perf_counter())
+        if lockstep:
+            ts1 = int(round(t_s * 1e9)) + 1  # +1: never 0 (tc1 = 0 marks a request)
+            self._timesync_pending = ts1
+            self.follower_ep.send(mc.timesync(0, ts1))
+
+    def _sense(self) -> None:
+        from formation_bridge.sensors import add_noise, measure_body
+
+        leader, follower = self.world.leader, self.world.follower
+        theta_f, psi_f = self.world.theta_rad[self._FOLLOWER], self.world.psi_rad[self._FOLLOWER]
+        m = add_noise(measure_body(leader.position_ned, follower.position_ned, follower.phi_rad, theta_f, psi_f),
+                      self.sensor, self.rng)
+        k = self.timing.step_index[0]
+        self._ring[k % self.timing.history] = (self.t_s, float(m.range_m[0]), float(m.azimuth_rad[0]),
+                                               float(m.elevation_rad[0]))
+        arrived, source = self.timing.step(self.rng)
+        if arrived[0]:
+            t_sample, r, az, el = self._ring[int(source[0]) % self.timing.history]
+            self.sensor_ep.send(mc.landing_target_body_frd(t_sample, r, az, el), self.sensor_tx)
+
+    # -- inputs -------------------------------------------------------------------------------------
+
+    def _endpoints(self) -> list[Endpoint]:
+        eps = [self.follower_ep]
+        for ep in (self.leader_ep, self.sensor_ep):
+            if ep not in eps:
+                eps.append(ep)
+        return eps
+
+    def _poll(self) -> bool:
+        """Handle everything waiting on every endpoint; True if the lockstep barrier was answered."""
+        answered = False
+        own = None
+        for ep in self._endpoints():
+            for msg in ep.receive():
+                if ep is not self.follower_ep:
+                    continue  # the leader's and the sensor's links only learn peers here
+                kind = msg.get_type()
+                if kind == "TIMESYNC":
+                    if msg.tc1 == 0:  # a request: answer with our (sim) clock
+                        self.follower_ep.send(mc.timesync(int(round(self.t_s * 1e9)) + 1, msg.ts1))
+                    elif self._timesync_pending is not None and msg.ts1 == self._timesync_pending:
+                        answered = True
+                    continue
+                if kind == "SET_ATTITUDE_TARGET" and self._attitude_sent is not None \
+                        and msg.time_boot_ms == self._attitude_sent[0]:
+                    self.setpoint_latency_s.append(time.perf_counter() - self._attitude_sent[1])
+                    self._attitude_sent = None
+                if own is None:
+                    own = self.own_state()
+                for reply in self.fc.handle(msg, self.t_s, own):
+                    self.follower_ep.send(reply)
+        return answered
+
+    def _wait(self, until_wall: float, barrier: bool) -> bool:
+        """Poll until the barrier is answered (if ``barrier``) or the wall time passes; True if answered."""
+        socks = [ep.sock for ep in self._endpoints()]
+        while True:
+            if self._poll() and barrier:
+                return True
+            left = until_wall - time.perf_counter()
+            if left <= 0:
+                return False
+            select.select(socks, [], [], left)
+
+    # -- main loop ------------------------------------------------------------------------------------
+
+    def _say(self, event: str, **fields) -> None:
+        self.out.write(json.dumps({"event": event, **fields}) + "\n")
+        self.out.flush()
+
+    def run(self) -> dict:
+        cfg = self.cfg
+        self._say("ready", ports={"follower": self.follower_ep.port, "leader": self.leader_ep.port,
+                                  "sensor": self.sensor_ep.port}, dt_s=self.dt_s, steps=self.n_steps,
+                  scenario=self.scenario.name)
+        deadline = time.perf_counter() + cfg.start_timeout_s
+        while not self.follower_ep.peers and time.perf_counter() < deadline:  # wait for a first peer
+            self._wait(min(deadline, time.perf_counter() + 0.05), barrier=False)
+        self._wait(time.perf_counter() + 0.05, barrier=False)  # let it reach the other endpoints too
+        lockstep = not cfg.realtime
+        wall0 = time.perf_counter()
+        next_status = wall0
+        self._record_truth()
+        while True:
+            self._poll()
+            last = self.k >= self.n_steps or self.failed or self.world.failed[0]
+            self._emit(lockstep and not last)
+            if last:
+                break
+            if lockstep:
+                if not self._wait(time.perf_counter() + cfg.lockstep_timeout_s, barrier=True):
+                    self.lockstep_timeouts += 1
+                self._timesync_pending = None
+            else:
+                self._wait(wall0 + (self.k + 1) * self.dt_s, barrier=False)
+            own = self.own_state()
+            self.sp = self.fc.setpoints(self.t_s, own, self.dt_s)
+            self.world.step(np.array([self.sp.roll_rad]), np.array([self.sp.airspeed_mps]),
+                            np.array([self.sp.altitude_up_m]))
+            self.k += 1
+            self._record_truth()
+            now = time.perf_counter()
+            if now >= next_status:
+                next_status = now + cfg.status_interval_s
+                self._say("status", mode=mc.MODE_NAMES.get(self.fc.mode, self.fc.mode), forced=self.sp.roll_forced,
+                          wall_s=now - wall0, **self.last_truth)
+        if self.world.failed[0]:
+            self.failed, self.end_reason = True, self.world.end_reason[0]
+        wall = time.perf_counter() - wall0
+        lat = np.array(self.setpoint_latency_s) * 1e6
+        result = {"t_s": self.t_s, "steps": self.k, "wall_s": wall,
+                  "sim_speedup": self.t_s / wall if wall > 0 else None,
+                  "lockstep_timeouts": self.lockstep_timeouts, "failed": self.failed, "end_reason": self.end_reason,
+                  "setpoint_latency_us": ({"median": float(np.median(lat)), "p90": float(np.percentile(lat, 90)),
+                                           "max": float(lat.max()), "n": len(lat)} if len(lat) else None),
+                  "fc": dict(self.fc.stats), "sent": self.follower_ep.sent}
+        self.close()
+        self._say("done", **result)
+        return result
+
+    def close(self) -> None:
+        if self._truth_file:
+            self._truth_file.close()
+            self._truth_file = None
+        for ep in self._endpoints():
+            ep.sock.close()
+
+
+def _mode(text: str) -> int:
+    names = {v.lower(): k for k, v in mc.MODE_NAMES.items()}
+    if text.lower() in names:
+        return names[text.lower()]
+    return int(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m formation_bridge.fc_sim", description=__doc__.split("\n")[0])
+    p.add_argument("--scenario", default="circle_paper")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float)
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--follower-port", type=int, default=0)
+    p.add_argument("--leader-port", type=int, default=0)
+    p.add_argument("--sensor-port", type=int, default=0)
+    p.add_argument("--single-port", action="store_true", help="leader and sensor on the follower's endpoint")
+    p.add_argument("--realtime", action="store_true")
+    p.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall seconds to wait for the barrier")
+    p.add_argument("--start-timeout", type=float, default=30.0)
+    p.add_argument("--initial-mode", type=_mode, default=mc.MODE_GUIDED)
+    p.add_argument("--truth-log", help="CSV of simulator truth per step")
+    a = p.parse_args(argv)
+    cfg = FcSimConfig(scenario=a.scenario, seed=a.seed, duration_s=a.duration, host=a.host,
+                      follower_port=a.follower_port, leader_port=a.leader_port, sensor_port=a.sensor_port,
+                      single_port=a.single_port, realtime=a.realtime, lockstep_timeout_s=a.lockstep_timeout,
+                      start_timeout_s=a.start_timeout, initial_mode=a.initial_mode, truth_log=a.truth_log)
+    try:
+        sim = FcSim(cfg)
+    except Exception as err:  # bad scenario etc.: one line for the parent
+        sys.stdout.write(json.dumps({"event": "error", "message": f"{err.__class__.__name__}: {err}"}) + "\n")
+        return 2
+    try:
+        sim.run()
+    except KeyboardInterrupt:
+        sim.close()
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

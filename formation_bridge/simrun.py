@@ -1,0 +1,279 @@
+"""``formation-bridge sim``: the world and the bridge as separate processes over loopback UDP.
+
+1. ``python -m formation_bridge.fc_sim`` (follower FC, leader FC, relative sensor around the
+   JSBSim twin; lockstep) binds three ephemeral loopback ports and reports them;
+2. ``python -m formation_bridge.bridge`` connects to them (``udpout:``), flies the follower
+   with the policy (or the classical baseline) and logs ``mavlink.tlog`` + ``telemetry.csv``;
+3. afterwards: SPEC metrics on the simulator's truth (``truth.csv`` from the FC process),
+   truth columns joined into ``telemetry.csv``, ``summary.json``, PNG plots.
+
+The run directory is ``<out>/<UTC timestamp>-<scenario>/`` (default ``runs/``).
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import json
+import math
+import os
+import select
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formation_bridge import paths
+
+TRUTH_FILE = "truth.csv"
+
+
+def _utc_stamp() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def _read_line(proc: subprocess.Popen, timeout_s: float) -> dict | None:
+    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
+    if not ready:
+        return None
+    line = proc.stdout.readline()
+    return json.loads(line) if line.strip() else None
+
+
+def resolve_controller(policy: str | None) -> tuple[str | None, str]:
+    """(policy directory or None for the baseline, a description). A given but bad directory: InputError."""
+    from formation_bridge.policy import load_policy
+
+    if policy is not None:
+        load_policy(policy)  # InputError names what is wrong
+        return str(policy), str(policy)
+    default = paths.project_root() / "policies" / "default"
+    if (default / "policy.yaml").is_file():
+        load_policy(default)
+        return str(default), str(default)
+    sys.stderr.write(f"note: no policy at {default} yet: flying the classical baseline controller "
+                     "(formation_bridge.baseline) instead\n")
+    return None, "baseline"
+
+
+def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_s: float | None = None,
+            seed: int = 0, realtime: bool = False, out: str | None = None, plots: bool = True,
+            quiet: bool = False) -> dict[str, Any]:
+    from formation_bridge.airframe import load_airframe
+    from formation_bridge.scenarios import load_scenario, scenario_path
+
+    airframe = load_airframe(None)
+    scn = load_scenario(scenario, airframe)  # unknown name, bad file, unflyable: InputError (exit 2)
+    policy_dir, who = resolve_controller(policy)
+    duration = float(duration_s or scn.duration_s)
+    run_dir = Path(out or paths.project_root() / "runs") / f"{_utc_stamp()}-{scn.name}"
+    run_dir.mkdir(parents=True, exist_ok=False)
+    scenario_arg = str(scenario_path(scenario).resolve())
+    env = {**os.environ, "MAVLINK20": "1"}
+    fc_cmd = [sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", scenario_arg, "--seed", str(seed),
+              "--duration", repr(duration), "--truth-log", str(run_dir / TRUTH_FILE)]
+    if realtime:
+        fc_cmd.append("--realtime")
+    fc = subprocess.Popen(fc_cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "fc_sim.log", "w"),  # noqa: SIM115
+                          text=True, env=env)
+    bridge = None
+    try:
+        ready = _read_line(fc, 60.0)
+        if not ready or ready.get("event") != "ready":
+            raise RuntimeError(f"the simulated FC did not start: {ready}")
+        ports = ready["ports"]
+        url = "udpout:127.0.0.1:{}"
+        br_cmd = [sys.executable, "-m", "formation_bridge.bridge", "--connect", url.format(ports["follower"]),
+                  "--leader", url.format(ports["leader"]), "--sensor", url.format(ports["sensor"]),
+                  "--scenario", scenario_arg, "--until", repr(duration), "--idle-timeout", "15",
+                  "--log", str(run_dir)]
+        if policy_dir:
+            br_cmd += ["--policy", policy_dir]
+        bridge = subprocess.Popen(br_cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "bridge.log", "w"),  # noqa: SIM115
+                                  text=True, env=env)
+        done = None
+        while done is None:
+            line = _read_line(fc, 30.0)
+            if line is None:
+                if fc.poll() is not None:
+                    raise RuntimeError(f"the simulated FC exited with {fc.returncode} (see {run_dir}/fc_sim.log)")
+                continue
+            if line.get("event") == "status" and not quiet:
+                sys.stderr.write(f"\r t {line['t_s']:6.1f}/{duration:.0f} s  r {line['r']:6.1f} m"
+                                 f"  e_r {line['e_r']:+7.1f} m"
+                                 f"  e_eta {line['e_eta_deg']:+7.1f} deg  e_xi {line['e_xi_deg']:+5.1f} deg  "
+                                 f"{line['mode']}{' cmd' if line['forced'] else ''}  "
+                                 f"x{line['t_s'] / max(line['wall_s'], 1e-9):.1f} ")
+                sys.stderr.flush()
+            elif line.get("event") == "done":
+                done = line
+        if not quiet:
+            sys.stderr.write("\n")
+        try:
+            bridge.wait(20)
+        except subprocess.TimeoutExpired:
+            bridge.terminate()
+            bridge.wait(10)
+        bridge_out = bridge.stdout.read().strip().splitlines()
+        bridge_summary = json.loads(bridge_out[-1]) if bridge_out else json.loads(
+            (run_dir / "bridge.json").read_text())
+    finally:
+        for proc in (fc, bridge):
+            if proc is not None and proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+    truth = read_truth(run_dir / TRUTH_FILE)
+    summary = summarize(scn, truth, done, bridge_summary, who, duration)
+    summary["run_dir"] = str(run_dir)
+    summary["sim_speedup"] = done.get("sim_speedup")
+    join_truth(run_dir / "telemetry.csv", truth)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
+    if plots:
+        make_plots(run_dir, truth)
+    return summary
+
+
+def read_truth(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    cols: dict[str, np.ndarray] = {}
+    for key in rows[0] if rows else []:
+        if key == "mode":
+            cols[key] = np.array([r[key] for r in rows])
+        else:
+            cols[key] = np.array([float(r[key]) for r in rows])
+    return cols
+
+
+def summarize(scn, truth: dict[str, np.ndarray], fc_done: dict, bridge: dict, who: str, duration: float) -> dict:
+    from formation_bridge.metrics import aggregate, episode_metrics
+
+    keep = truth["t_s"] > 0  # as eval: one sample after each control step
+    t = truth["t_s"][keep]
+    metrics = episode_metrics(
+        t, truth["e_r_m"][keep], np.radians(truth["e_eta_deg"][keep]), np.radians(truth["e_xi_deg"][keep]),
+        np.radians(truth["roll_sp_deg"][keep]), truth["airspeed_sp_mps"][keep],
+        settle_by_s=min(scn.settle_by_s, duration), steady_window_s=min(scn.steady_window_s, duration),
+        failed=bool(fc_done.get("failed")))
+    entry = aggregate(scn.name, [metrics], bridge.get("step_us_median"))
+    overall = dict(entry)
+    overall.pop("scenario")
+
+    def clean(obj):
+        if isinstance(obj, float) and not math.isfinite(obj):
+            return None
+        if isinstance(obj, dict):
+            return {k: clean(v) for k, v in obj.items()}
+        if isinstance(obj, list):
+            return [clean(v) for v in obj]
+        return obj
+
+    return clean({"scenarios": [entry], "overall": overall, "policy": who, "duration_s": duration,
+                  "end_reason": fc_done.get("end_reason") or None,
+                  "lockstep_timeouts": fc_done.get("lockstep_timeouts"),
+                  "setpoint_latency_us": fc_done.get("setpoint_latency_us"),
+                  "bridge": {k: bridge.get(k) for k in ("ticks", "commands", "denied", "fixes", "fixes_fused",
+                                                        "step_us_median", "step_us_p90", "events", "tlog_packets",
+                                                        "estimator")},
+                  "fc": fc_done.get("fc")})
+
+
+TRUTH_JOIN = ("r_m", "eta_l_deg", "xi_f_deg", "e_r_m", "e_eta_deg", "e_xi_deg", "leader_n_m", "leader_e_m",
+              "leader_d_m", "follower_n_m", "follower_e_m", "follower_d_m")
+
+
+def join_truth(telemetry: Path, truth: dict[str, np.ndarray]) -> None:
+    """Add the simulator's truth (same autopilot time) to every row of telemetry.csv (atomic rewrite)."""
+    if not telemetry.is_file():
+        return
+    index = {f"{t:.3f}": i for i, t in enumerate(truth["t_s"])}
+    with open(telemetry, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return
+    head, body = rows[0], rows[1:]
+    tmp = telemetry.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow([*head, *(f"truth_{k}" for k in TRUTH_JOIN)])
+        for row in body:
+            i = index.get(row[0])
+            w.writerow([*row, *(("" if i is None else f"{truth[k][i]:.4f}") for k in TRUTH_JOIN)])
+    tmp.replace(telemetry)
+
+
+def make_plots(run_dir: Path, truth: dict[str, np.ndarray]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = truth["t_s"]
+    fig, ax = plt.subplots(figsize=(7, 7))
+    ax.plot(truth["leader_e_m"], truth["leader_n_m"], color="red", label="leader")
+    ax.plot(truth["follower_e_m"], truth["follower_n_m"], color="blue", label="follower")
+    ax.plot(truth["leader_e_m"][:1], truth["leader_n_m"][:1], "o", color="red")
+    ax.plot(truth["follower_e_m"][:1], truth["follower_n_m"][:1], "o", color="blue")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal")
+    ax.legend()
+    ax.set_title("top-down trajectory (truth)")
+    fig.savefig(run_dir / "trajectory.png", dpi=100)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    axes[0].plot(t, truth["roll_sp_deg"], label="roll setpoint")
+    axes[0].plot(t, truth["follower_roll_deg"], label="roll", alpha=0.7)
+    axes[0].set_ylabel("deg")
+    axes[1].plot(t, truth["airspeed_sp_mps"], label="airspeed setpoint")
+    axes[1].plot(t, truth["follower_airspeed_mps"], label="airspeed", alpha=0.7)
+    axes[1].plot(t, truth["leader_airspeed_mps"], label="leader airspeed", alpha=0.7)
+    axes[1].set_ylabel("m/s")
+    axes[2].plot(t, truth["altitude_sp_m"], label="altitude setpoint")
+    axes[2].plot(t, -truth["follower_d_m"], label="altitude", alpha=0.7)
+    axes[2].set_ylabel("m")
+    axes[2].set_xlabel("t (s)")
+    for a in axes:
+        a.legend(loc="upper right", fontsize=8)
+        a.grid(alpha=0.3)
+    fig.suptitle("follower commands (as applied by the FC)")
+    fig.savefig(run_dir / "commands.png", dpi=100)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for a, key, unit, band in ((axes[0], "e_r_m", "m", 2.0), (axes[1], "e_eta_deg", "deg", 3.0),
+                               (axes[2], "e_xi_deg", "deg", 3.0)):
+        a.plot(t, truth[key])
+        a.axhspan(-band, band, color="green", alpha=0.15)
+        a.set_ylabel(f"{key.split('_')[1]} ({unit})")
+        a.grid(alpha=0.3)
+    axes[2].set_xlabel("t (s)")
+    fig.suptitle("formation errors (truth; settle band shaded)")
+    fig.savefig(run_dir / "errors.png", dpi=100)
+    plt.close(fig)
+
+
+def format_summary(summary: dict) -> str:
+    from formation_bridge.evaluate import format_table
+
+    lines = [format_table(summary)]
+    lat = summary.get("setpoint_latency_us") or {}
+    b = summary.get("bridge") or {}
+    lines.append(f"controller: {summary['policy']}   "
+                 f"sim speed-up x{summary.get('sim_speedup') or 0:.1f} (lockstep)   "
+                 f"bridge step {b.get('step_us_median') or 0:.0f} µs median   setpoint latency "
+                 f"{lat.get('median', float('nan')):.0f} µs median   "
+                 f"lockstep timeouts {summary.get('lockstep_timeouts')}")
+    if summary.get("end_reason"):
+        lines.append(f"ended early: {summary['end_reason']}")
+    lines.append(f"run directory: {summary['run_dir']}")
+    return "\n".join(lines)
+
+
+__all__ = ["format_summary", "join_truth", "make_plots", "read_truth", "resolve_controller", "run_sim", "summarize"]

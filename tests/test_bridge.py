@@ -1,0 +1,130 @@
+"""BridgeCore on synthetic message streams (no sockets): commands, filters, failsafes, NaN."""
+
+import math
+
+import numpy as np
+import pytest
+
+from formation_bridge import mavlink_codec as mc
+from formation_bridge.airframe import load_airframe
+from formation_bridge.bridge import AUTOPILOT, LEADER, SENSOR, BaselineController, BridgeConfig, BridgeCore
+from formation_bridge.sensors import sensor_profile
+
+ENV = load_airframe("aerosonde").envelope
+TX = {(1, 1): mc.new_mav(1, 1), (2, 1): mc.new_mav(2, 1), (1, 100): mc.new_mav(1, 100), (9, 1): mc.new_mav(9, 1)}
+RX = mc.new_mav(1, 191)
+
+
+def wire(msg, sysid, compid):
+    """Through real encoding and parsing, so source ids are set as on a link."""
+    return mc.parse(RX, mc.pack(msg, TX[(sysid, compid)]))[0]
+
+
+def make_core(**overrides):
+    cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), **overrides)
+    return BridgeCore(cfg, BaselineController(ENV, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad))
+
+
+def step(core, k, mode=mc.MODE_GUIDED, heartbeat=True, leader=True, fix=True, own_sysid=1):
+    """One 50 ms step of a steady formation: leader north at 24 m/s, follower 30 m behind-left."""
+    t = 0.05 * k
+    out = []
+    if leader:
+        out += core.on_message(LEADER, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 2, 1))
+        out += core.on_message(LEADER, wire(mc.attitude(t, 0.0, 0.0, 0.0), 2, 1))
+    if fix:
+        out += core.on_message(SENSOR, wire(mc.landing_target_body_frd(t, 30.0, math.radians(45.0), 0.0), 1, 100))
+    if heartbeat and k % 20 == 0:
+        out += core.on_message(AUTOPILOT, wire(mc.heartbeat_autopilot(mode, True), own_sysid, 1))
+    out += core.on_message(AUTOPILOT, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), own_sysid, 1))
+    out += core.on_message(AUTOPILOT, wire(mc.attitude(t, 0.0, 0.0, 0.0), own_sysid, 1))
+    return [m for _, m in out]
+
+
+def kinds(msgs):
+    return [m.get_type() for m in msgs]
+
+
+def run(core, k0, k1, **kw):
+    out = []
+    for k in range(k0, k1):
+        out += step(core, k, **kw)
+    return out
+
+
+def test_commands_in_guided_roll_only_and_speed_on_change():
+    core = make_core()
+    out = run(core, 0, 40)
+    sat = [m for m in out if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert len(sat) > 30 and all(m.type_mask == 198 and m.target_system == 1 for m in sat)
+    assert kinds(out).count("SET_MESSAGE_INTERVAL") == 0
+    intervals = [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == 511]
+    assert {int(m.param1) for m in intervals} == {30, 74, 62, 1} and all(m.param2 >= 25000 for m in intervals)
+    speeds = [m.param2 for m in out if m.get_type() == "COMMAND_INT" and m.command == 43000]
+    assert speeds and len(speeds) < len(sat)  # on change only
+    assert all(ENV.airspeed_min_mps <= v <= ENV.airspeed_max_mps for v in speeds)
+    # near the set-point the baseline holds the leader's airspeed and flies straight
+    assert speeds[-1] == pytest.approx(24.0, abs=1.0)
+    assert abs(mc.decode_set_attitude_target(sat[-1]).roll_rad) < math.radians(5)
+    assert core.t_s == pytest.approx(1.95)
+
+
+def test_mode_change_stops_at_once_and_resumes():
+    core = make_core()
+    run(core, 0, 40)
+    assert core.commanding
+    # a LOITER heartbeat: no setpoint from the very next tick on
+    core.on_message(AUTOPILOT, wire(mc.heartbeat_autopilot(mc.MODE_LOITER, True), 1, 1))
+    assert not core.commanding
+    out = run(core, 41, 80, mode=mc.MODE_LOITER)
+    assert "SET_ATTITUDE_TARGET" not in kinds(out) and "COMMAND_INT" not in kinds(out)
+    out = run(core, 80, 100)
+    assert "SET_ATTITUDE_TARGET" in kinds(out)
+    assert "COMMAND_INT" in kinds(out)  # speed re-sent after re-entering GUIDED
+
+
+def test_heartbeat_timeout_stops_commanding():
+    core = make_core()
+    run(core, 0, 40)
+    assert core.last_heartbeat_s == pytest.approx(0.95)  # the heartbeat before the t = 1.0 ATTITUDE
+    run(core, 40, 78, heartbeat=False)  # t = 3.85: 2.9 s since the heartbeat, still commanding
+    assert core.commanding
+    out = run(core, 80, 130, heartbeat=False)
+    assert "SET_ATTITUDE_TARGET" not in kinds(out) and "heartbeat" in core.reason
+
+
+def test_leader_lost_stops_commanding():
+    core = make_core()
+    run(core, 0, 40)
+    out = run(core, 40, 78, fix=False)  # fixes 1.85 s old: still commanding
+    assert kinds(out)[-1] == "SET_ATTITUDE_TARGET"
+    out = run(core, 82, 100, fix=False)  # > 2 s: leader lost
+    assert "SET_ATTITUDE_TARGET" not in kinds(out) and "leader lost" in core.reason
+    out = run(core, 100, 140)
+    assert "SET_ATTITUDE_TARGET" in kinds(out)
+
+
+def test_other_systems_are_filtered():
+    core = make_core()
+    run(core, 0, 40)
+    n = core.stats["ticks"]
+    # ATTITUDE and HEARTBEAT of sysid 9 on the autopilot link: no ticks, no mode change
+    core.on_message(AUTOPILOT, wire(mc.heartbeat_autopilot(mc.MODE_LOITER, True), 9, 1))
+    for k in range(40, 60):
+        core.on_message(AUTOPILOT, wire(mc.attitude(0.05 * k, 0.0, 0.0, 0.0), 9, 1))
+    assert core.stats["ticks"] == n and core.commanding and core.mode == mc.MODE_GUIDED
+
+
+def test_nan_is_never_sent():
+    core = make_core()
+    core.controller.act = lambda obs: np.array([np.nan, 0.0])
+    out = run(core, 0, 40)
+    assert "SET_ATTITUDE_TARGET" not in kinds(out) and "COMMAND_INT" not in kinds(out)
+    assert core.stats["nonfinite_skipped"] > 0
+
+
+def test_timesync_request_is_answered_with_autopilot_time():
+    core = make_core()
+    run(core, 0, 10)
+    out = core.on_message(AUTOPILOT, wire(mc.timesync(0, 123), 1, 1))
+    assert len(out) == 1 and out[0][1].ts1 == 123 and out[0][1].tc1 == int(round(0.45 * 1e9)) + 1
