@@ -8,7 +8,7 @@ azimuth, add elevation and command smoothness: what the paper's conclusion asks 
 
 Unbounded costs (``position_abs``, ``range_abs``) make ending an episode early cheaper than
 flying it far from the set-point, so a learner can prefer to lose the leader: the bounded
-``*_capped`` / ``*_fine`` terms (each in [0, 1]) with a ``terminal_penalty`` above
+``position_log`` / ``*_fine`` terms (each in [0, 1]) with a ``terminal_penalty`` above
 max-cost / (1 - gamma) do not have that flaw.
 """
 
@@ -71,10 +71,11 @@ def _position_error_m(x: RewardInputs) -> np.ndarray:
     return np.hypot(dx, dy)
 
 
-def term_position_capped(x: RewardInputs) -> np.ndarray:
-    """min(|dp| / 200 m, 1): a constant pull from far away, bounded so that no episode is
-    costlier than ending it (termination must never pay)."""
-    return np.minimum(_position_error_m(x) / 200.0, 1.0)
+def term_position_log(x: RewardInputs) -> np.ndarray:
+    """log(1 + |dp| / 20 m) / log(1 + 1500 / 20), capped at 1: a pull that never vanishes out to
+    the lost-leader range (a capped linear cost is flat beyond its cap and gives a follower that
+    strayed no gradient back), yet bounded, so no episode is costlier than ending it."""
+    return np.minimum(np.log1p(_position_error_m(x) / 20.0) / np.log1p(1500.0 / 20.0), 1.0)
 
 
 def term_position_fine(x: RewardInputs) -> np.ndarray:
@@ -109,7 +110,7 @@ TERMS = {
     "range_abs": term_range_abs,
     "range_sq": term_range_sq,
     "position_abs": term_position_abs,
-    "position_capped": term_position_capped,
+    "position_log": term_position_log,
     "position_fine": term_position_fine,
     "eta_fine": term_eta_fine,
     "xi_fine": term_xi_fine,
@@ -128,7 +129,7 @@ class RewardConfig:
     range_abs: float = 0.0
     range_sq: float = 0.0
     position_abs: float = 0.0
-    position_capped: float = 0.0
+    position_log: float = 0.0
     position_fine: float = 0.0
     eta_fine: float = 0.0
     xi_fine: float = 0.0

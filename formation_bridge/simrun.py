@@ -131,6 +131,7 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
     summary = summarize(scn, truth, done, bridge_summary, who, duration)
     summary["run_dir"] = str(run_dir)
     summary["sim_speedup"] = done.get("sim_speedup")
+    summary["clock"] = "realtime" if realtime else "lockstep"
     join_truth(run_dir / "telemetry.csv", truth)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
     if plots:
@@ -266,7 +267,7 @@ def format_summary(summary: dict) -> str:
     lat = summary.get("setpoint_latency_us") or {}
     b = summary.get("bridge") or {}
     lines.append(f"controller: {summary['policy']}   "
-                 f"sim speed-up x{summary.get('sim_speedup') or 0:.1f} (lockstep)   "
+                 f"sim speed-up x{summary.get('sim_speedup') or 0:.1f} ({summary.get('clock', 'lockstep')})   "
                  f"bridge step {b.get('step_us_median') or 0:.0f} µs median   setpoint latency "
                  f"{lat.get('median', float('nan')):.0f} µs median   "
                  f"lockstep timeouts {summary.get('lockstep_timeouts')}")

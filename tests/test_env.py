@@ -126,3 +126,20 @@ def test_paper_reward_value():
     x = RewardInputs(r=np.array([20.0]), eta_l=np.array([3.0]), xi_f=np.zeros(1), r_d=np.array([21.0]),
                      eta_l_d=np.array([3.5]), xi_f_d=np.zeros(1), action_change=np.zeros((1, 2)))
     assert reward(PAPER_REWARD, x)[0] == pytest.approx(-((1 / 20 - 1 / 21) ** 2) - 0.25)
+
+
+def test_bounded_reward_terms():
+    """The default preset's terms are in [0, 1], grow with the error, and still pull at 1000 m."""
+    from formation_bridge.rewards import RewardInputs, term_eta_fine, term_position_fine, term_position_log
+
+    r = np.array([30.0, 35.0, 60.0, 300.0, 1000.0, 1400.0, 5000.0])
+    n = len(r)
+    x = RewardInputs(r=r, eta_l=np.full(n, np.radians(225.0)), xi_f=np.zeros(n), r_d=np.full(n, 30.0),
+                     eta_l_d=np.full(n, np.radians(225.0)), xi_f_d=np.zeros(n), action_change=np.zeros((n, 2)))
+    for term in (term_position_log, term_position_fine):
+        v = term(x)
+        assert v[0] == 0.0 and np.all((v >= 0) & (v <= 1)) and np.all(np.diff(v) >= 0)
+    log = term_position_log(x)
+    assert log[4] < log[5] < 1.0 and log[6] == 1.0  # a gradient out to the lost range, capped beyond
+    eta = term_eta_fine(x._replace(eta_l=np.radians(225.0 + np.array([0, 1, 3, 10, 90, 180, -180]))))
+    assert eta[0] == 0 and np.all(eta <= 1) and eta[3] > 0.9

@@ -10,7 +10,7 @@ env:
                 sin_eta_f, cos_eta_f, e_xi, dV, V_f_n, phi_l, phi_f, climb_l, prev_action]
   action: {roll_deg: 45.0}               # airspeed command range = the envelope's [min, max]
   # bounded costs (max 1.6 per step): ending an episode early (-300 > -1.6 / (1 - gamma)) never pays
-  reward: {position_capped: 0.5, position_fine: 0.5, eta_fine: 0.3, xi_fine: 0.2, action_rate_sq: 0.1,
+  reward: {position_log: 0.5, position_fine: 0.5, eta_fine: 0.3, xi_fine: 0.2, action_rate_sq: 0.1,
            terminal_penalty: 300.0}
   altitude_mode: formation
   episode_steps: 1200                    # 60 s at 20 Hz
