@@ -98,12 +98,6 @@ def _cmd_aircraft(args: argparse.Namespace) -> int:
     return 0
 
 
-def _utc_stamp() -> str:
-    import datetime
-
-    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-
-
 def _cmd_train(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -126,7 +120,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         preset = load_preset(args.preset, args.config)
         seed = args.seed
-        out = Path(args.out) if args.out else paths.project_root() / "runs" / f"train-{_utc_stamp()}-{preset.name}"
+        from formation_bridge.simrun import utc_stamp
+
+        out = Path(args.out) if args.out else paths.project_root() / "runs" / f"train-{utc_stamp()}-{preset.name}"
         if (out / "train" / "checkpoint").exists():
             raise InputError("already holds a training run; use --resume to continue it or pick another --out",
                              source=str(out))
@@ -172,9 +168,10 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         policy = load_policy(args.policy)
         config = from_dict(EnvConfig, policy.manifest.get("env", {}), source=f"{args.policy}/policy.yaml: env")
         controller, factory, who = policy.act, False, str(args.policy)
+        if tuple(config.observation) != policy.features:
+            raise InputError(f"manifest env.observation {list(config.observation)} differs from observation.features "
+                             f"{list(policy.features)}", source=f"{args.policy}/policy.yaml")
     if args.sim == "jsbsim":
-        if "sim" not in {f.name for f in __import__("dataclasses").fields(EnvConfig)}:
-            raise NotImplementedYet(f"{PROG} eval --sim jsbsim: not implemented yet")
         config = replace(config, sim="jsbsim")
     airframe = load_airframe(config.airframe)
     for name in args.scenario:

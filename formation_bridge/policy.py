@@ -21,6 +21,7 @@ scaling layer), then scaled per action: ``low + (a + 1) / 2 (high - low)``.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ import yaml
 
 from formation_bridge.errors import InputError
 from formation_bridge.files import write_directory_atomically
+from formation_bridge.observations import FEATURES, observation_size
 
 FORMAT = "formation_bridge.policy/1"
 WEIGHTS = "policy.safetensors"
@@ -149,20 +151,41 @@ def _check_manifest(m: Any, source: str) -> None:
             bad(f"{key}.inputs", f"{layer['inputs']} does not match the previous layer's {prev} outputs")
         prev = layer["outputs"]
     n_in, n_out = arch["layers"][0]["inputs"], arch["layers"][-1]["outputs"]
+
+    def numbers(values: list) -> bool:
+        return all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values)
+
     obs = m["observation"]
+    if not isinstance(obs, dict):
+        bad("observation", "must be a mapping with features, offset, scale")
     for key in ("features", "offset", "scale"):
         if not isinstance(obs.get(key), list):
             bad(f"observation.{key}", "must be a list")
     if not (len(obs["offset"]) == len(obs["scale"]) == n_in):
         bad("observation", f"offset/scale need {n_in} entries, the first layer's inputs")
-    if not all(isinstance(s, (int, float)) and s > 0 for s in obs["scale"]):
+    if not numbers(obs["offset"]):
+        bad("observation.offset", "must be finite numbers")
+    if not (numbers(obs["scale"]) and all(s > 0 for s in obs["scale"])):
         bad("observation.scale", "must be positive numbers")
+    unknown = [f for f in obs["features"] if f != "prev_action" and f not in FEATURES]
+    if unknown:
+        bad("observation.features", f"unknown feature {unknown[0]!r} (known: {', '.join(FEATURES)}, prev_action)")
+    if observation_size(tuple(obs["features"]), n_out) != n_in:
+        bad("observation.features", f"make {observation_size(tuple(obs['features']), n_out)} inputs; the first "
+            f"layer takes {n_in}")
     act = m["action"]
+    if not isinstance(act, dict):
+        bad("action", "must be a mapping with names, low, high")
     for key in ("names", "low", "high"):
         if not isinstance(act.get(key), list) or len(act[key]) != n_out:
             bad(f"action.{key}", f"must be a list of {n_out} entries, the last layer's outputs")
+    if not (numbers(act["low"]) and numbers(act["high"])):
+        bad("action", "low and high must be finite numbers")
     if not all(lo < hi for lo, hi in zip(act["low"], act["high"], strict=True)):
         bad("action", "needs low < high for every action")
+    missing = [n for n in ("airspeed_mps", "roll_rad") if n not in act["names"]]
+    if missing:
+        bad("action.names", f"must include {missing[0]!r} (a flight controller takes airspeed and roll)")
     if not isinstance(m["control_hz"], (int, float)) or not m["control_hz"] > 0:
         bad("control_hz", "must be a positive number")
 

@@ -26,12 +26,31 @@ from typing import Any
 import numpy as np
 
 from formation_bridge import paths
+from formation_bridge.errors import InputError
 
 TRUTH_FILE = "truth.csv"
 
 
-def _utc_stamp() -> str:
+def utc_stamp() -> str:
     return datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def make_run_dir(parent: Path, scenario: str) -> Path:
+    """A new ``<parent>/<UTC timestamp>-<scenario>[-k]`` (a suffix if one already exists this second).
+
+    A parent that cannot hold it (a file, no permission) is bad input.
+    """
+    stamp = f"{utc_stamp()}-{scenario}"
+    for k in range(1000):
+        run_dir = parent / (stamp if k == 0 else f"{stamp}-{k}")
+        try:
+            run_dir.mkdir(parents=True, exist_ok=False)
+            return run_dir
+        except FileExistsError:
+            continue
+        except OSError as err:
+            raise InputError(f"cannot create the run directory ({err.strerror})", source=str(parent)) from None
+    raise InputError("too many runs with the same timestamp", source=str(parent))
 
 
 def _read_line(proc: subprocess.Popen, timeout_s: float) -> dict | None:
@@ -68,8 +87,7 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
     scn = load_scenario(scenario, airframe)  # unknown name, bad file, unflyable: InputError (exit 2)
     policy_dir, who = resolve_controller(policy)
     duration = float(duration_s or scn.duration_s)
-    run_dir = Path(out or paths.project_root() / "runs") / f"{_utc_stamp()}-{scn.name}"
-    run_dir.mkdir(parents=True, exist_ok=False)
+    run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name)
     scenario_arg = str(scenario_path(scenario).resolve())
     env = {**os.environ, "MAVLINK20": "1"}
     fc_cmd = [sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", scenario_arg, "--seed", str(seed),
@@ -116,6 +134,11 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
         except subprocess.TimeoutExpired:
             bridge.terminate()
             bridge.wait(10)
+        if bridge.returncode != 0:
+            log = run_dir / "bridge.log"
+            last = log.read_text().strip().splitlines()[-1:] if log.is_file() else []
+            raise RuntimeError(f"the bridge exited with {bridge.returncode}"
+                               f"{': ' + last[0] if last else ''} (see {log})")
         bridge_out = bridge.stdout.read().strip().splitlines()
         bridge_summary = json.loads(bridge_out[-1]) if bridge_out else json.loads(
             (run_dir / "bridge.json").read_text())

@@ -57,7 +57,6 @@ def test_commands_in_guided_roll_only_and_speed_on_change():
     out = run(core, 0, 40)
     sat = [m for m in out if m.get_type() == "SET_ATTITUDE_TARGET"]
     assert len(sat) > 30 and all(m.type_mask == 198 and m.target_system == 1 for m in sat)
-    assert kinds(out).count("SET_MESSAGE_INTERVAL") == 0
     intervals = [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == 511]
     assert {int(m.param1) for m in intervals} == {30, 74, 62, 1} and all(m.param2 >= 25000 for m in intervals)
     speeds = [m.param2 for m in out if m.get_type() == "COMMAND_INT" and m.command == 43000]

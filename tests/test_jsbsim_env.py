@@ -150,7 +150,10 @@ def test_wind_drifts_both_aircraft_alike(tmp_path):
     for k in (0, 1):  # leader, follower
         np.testing.assert_allclose(traj["windy"][0][k], traj["calm"][0][k], atol=1e-6)  # same start
         drift = (traj["windy"][1][k] - traj["windy"][0][k]) - (traj["calm"][1][k] - traj["calm"][0][k])
-        np.testing.assert_allclose(drift, w * t_s, atol=0.3)
+        # 50 m of drift to within 0.5 m: JSBSim applies the wind only from the first step, so the
+        # start transient (air-relative velocity off by the wind for one step, then re-trimmed by
+        # the autopilot) leaves a few decimetres on a turning aircraft.
+        np.testing.assert_allclose(drift, w * t_s, atol=0.5)
     assert traj["windy"][2] == pytest.approx(traj["calm"][2], abs=0.2)  # the formation does not see the wind
 
 

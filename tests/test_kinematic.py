@@ -75,11 +75,12 @@ def test_roll_lag_and_rate_limit(airframe):
     step_max = math.radians(airframe.response.roll_rate_max_deg_s) * dt
     x = transition(x, cmd, p, np.zeros((3, n)), dt)
     assert x[PHI_, FOLLOWER, 1] == pytest.approx(step_max, rel=1e-12)  # the large step starts rate-limited
-    for _ in range(int(round(tau / dt)) - 1):
+    steps = max(2, int(round(tau / dt)))
+    for _ in range(steps - 1):
         x = transition(x, cmd, p, np.zeros((3, n)), dt)
-    # the small step is a pure first-order lag: 1 - 1/e of the step after one time constant
-    assert x[PHI_, FOLLOWER, 0] == pytest.approx(math.radians(5) * (1 - math.exp(-1)), rel=1e-9)
-    assert x[PHI_, FOLLOWER, 1] <= step_max * tau / dt + 1e-12
+    # the small step is a pure first-order lag: 1 - exp(-t / tau) of the step at t = steps * dt
+    assert x[PHI_, FOLLOWER, 0] == pytest.approx(math.radians(5) * (1 - math.exp(-steps * dt / tau)), rel=1e-9)
+    assert x[PHI_, FOLLOWER, 1] <= step_max * steps + 1e-12
 
 
 def test_envelope_clamps(airframe):

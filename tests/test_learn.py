@@ -90,6 +90,23 @@ def test_artefact_rejects_corruption_and_mismatch(tmp_path):
         load_policy(tmp_path / "empty")
 
 
+@pytest.mark.parametrize("edit, phrase", [
+    (lambda m: m["observation"].update(features=["rho", "eta_l", "bogus", "V_l", "V_f"]), "unknown feature"),
+    (lambda m: m["observation"].update(features=["rho", "eta_l", "eta_f"]), "make 3 inputs"),
+    (lambda m: m["action"].update(names=["thrust", "roll_rad"]), "airspeed_mps"),
+    (lambda m: m.update(observation=["rho"]), "must be a mapping"),
+    (lambda m: m["observation"].update(offset=["a"] * 5), "finite numbers"),
+])
+def test_self_contradicting_manifest_is_refused(tmp_path, edit, phrase):
+    actor = Actor(5, 2, (8,), "tanh")
+    d = save_policy(tmp_path / "p", _manifest(actor, "tanh"), actor.numpy_weights())
+    m = yaml.safe_load((d / "policy.yaml").read_text())
+    edit(m)
+    (d / "policy.yaml").write_text(yaml.safe_dump(m))
+    with pytest.raises(InputError, match=phrase):
+        load_policy(d)
+
+
 def test_loading_executes_no_code(tmp_path):
     actor = Actor(5, 2, (8,), "tanh")
     d = save_policy(tmp_path / "p", _manifest(actor, "tanh"), actor.numpy_weights())

@@ -62,4 +62,12 @@ def test_sim_bad_input_exits_2(tmp_path):
     assert proc.returncode == 2 and "no_such_scenario" in proc.stderr and "Traceback" not in proc.stderr
     proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--policy", str(tmp_path / "nope"),
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "policy" in proc.stderr.lower() or "nope" in proc.stderr
+    assert proc.returncode == 2, proc.stderr
+    assert "nope" in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    # an --out that cannot hold a run directory (it is a file) is bad input too
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--duration", "1",
+                           "--out", str(blocker / "runs")], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "a_file" in proc.stderr and "Traceback" not in proc.stderr

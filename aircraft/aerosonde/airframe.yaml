@@ -22,12 +22,12 @@ envelope:
   sink_rate_max_mps: 4.0
   alpha_stall_deg: 23.7
 response:
-  # fitted to the roll of both aircraft: RMS residual 0.578 deg
-  roll_tau_s: 0.14
-  roll_rate_max_deg_s: 89.8
+  # fitted to the roll of both aircraft: RMS residual 0.583 deg
+  roll_tau_s: 0.136
+  roll_rate_max_deg_s: 90.2
   # fitted to the airspeed of both aircraft: RMS residual 0.717 m/s
   airspeed_tau_s: 2.12
   accel_max_mps2: 1.15
-  # fitted to the follower altitude: RMS residual 0.45 m
+  # fitted to the follower altitude: RMS residual 0.451 m
   climb_tau_s: 0.367
   altitude_gain_per_s: 0.405
