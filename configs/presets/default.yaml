@@ -9,9 +9,10 @@ env:
   observation: [sp_fwd_m, sp_right_m, e_along_m, e_cross_m, sin_dchi, cos_dchi, e_r, sin_e_eta, cos_e_eta,
                 sin_eta_f, cos_eta_f, e_xi, dV, V_f_n, phi_l, phi_f, climb_l, prev_action]
   action: {roll_deg: 45.0}               # airspeed command range = the envelope's [min, max]
-  # bounded costs (max 1.6 per step): ending an episode early (-300 > -1.6 / (1 - gamma)) never pays
-  reward: {position_log: 0.5, position_fine: 0.5, eta_fine: 0.3, xi_fine: 0.2, action_rate_sq: 0.1,
-           terminal_penalty: 300.0}
+  # bounded costs (max 3.6 per step): the far-field pull dominates so that every metre of closing
+  # pays; ending an episode early (-500 < -3.6 / (1 - gamma)) never pays
+  reward: {position_log: 3.0, position_fine: 0.3, eta_fine: 0.2, xi_fine: 0.1, action_rate_sq: 0.1,
+           terminal_penalty: 500.0}
   altitude_mode: formation
   episode_steps: 1200                    # 60 s at 20 Hz
   control_hz: 20
