@@ -51,14 +51,21 @@ def baseline_config(config: EnvConfig) -> EnvConfig:
 class Baseline:
     """Callable controller: observations (N, 7) of :data:`FEATURES` -> actions in [-1, 1] (N, 2)."""
 
-    def __init__(self, env: FormationVecEnv, gains: BaselineGains | None = None) -> None:
+    def __init__(self, airspeed_range: tuple[float, float], roll_max_rad: float, r_d: float, eta_l_d: float,
+                 xi_f_d: float, gains: BaselineGains | None = None) -> None:
+        """``airspeed_range``/``roll_max_rad``: the action scaling (m/s, rad); the set-point (m, rad)."""
         self.gains = gains or BaselineGains()
-        self.airspeed_range = env.airspeed_range
-        self.roll_max_rad = env.roll_max_rad
-        scn = env.base_scenario
-        self.r_d = scn.formation.range_m
-        self.eta_l_d = scn.formation.eta_l_rad
-        self.xi_f_d = scn.formation.xi_f_rad
+        self.airspeed_range = airspeed_range
+        self.roll_max_rad = roll_max_rad
+        self.r_d = r_d
+        self.eta_l_d = eta_l_d
+        self.xi_f_d = xi_f_d
+
+    @classmethod
+    def for_env(cls, env: FormationVecEnv, gains: BaselineGains | None = None) -> Baseline:
+        """The baseline for an env's action scaling and its scenario's formation set-point."""
+        f = env.base_scenario.formation
+        return cls(env.airspeed_range, env.roll_max_rad, f.range_m, f.eta_l_rad, f.xi_f_rad, gains)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         g = self.gains

@@ -108,18 +108,13 @@ class BaselineController(Controller):
     """The classical virtual-point law of :mod:`formation_bridge.baseline` on the estimate."""
 
     def __init__(self, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float, roll_deg: float = 45.0) -> None:
-        from types import SimpleNamespace
-
         from formation_bridge.baseline import FEATURES, Baseline
 
         self.features = FEATURES
         self.action_size = 2
         self.airspeed_range = (envelope.airspeed_min_mps, envelope.airspeed_max_mps)
         self.roll_max_rad = math.radians(roll_deg)
-        formation = SimpleNamespace(range_m=r_d, eta_l_rad=eta_l_d, xi_f_rad=xi_f_d)
-        env = SimpleNamespace(airspeed_range=self.airspeed_range, roll_max_rad=self.roll_max_rad,
-                              base_scenario=SimpleNamespace(formation=formation))
-        self.law = Baseline(env)
+        self.law = Baseline(self.airspeed_range, self.roll_max_rad, r_d, eta_l_d, xi_f_d)
         self.name = "baseline"
 
     def act(self, obs: np.ndarray) -> np.ndarray:

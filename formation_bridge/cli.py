@@ -87,10 +87,8 @@ def _emit_json(obj: Any) -> None:
 
 
 def _cmd_aircraft(args: argparse.Namespace) -> int:
-    try:
-        from formation_bridge.aircraft_check import check_aircraft, format_report
-    except ImportError:
-        raise NotImplementedYet(f"{PROG} aircraft: not implemented yet") from None
+    from formation_bridge.aircraft_check import check_aircraft, format_report
+
     report = check_aircraft(args.aircraft)
     sys.stderr.write(format_report(report) + "\n")
     if args.json:
@@ -161,7 +159,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         from formation_bridge.baseline import Baseline, baseline_config
 
         config = baseline_config(EnvConfig())
-        controller, factory, who = Baseline, True, "baseline"
+        controller, factory, who = Baseline.for_env, True, "baseline"
     else:
         from formation_bridge.policy import load_policy
 
