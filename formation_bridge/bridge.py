@@ -19,11 +19,14 @@ broadcast and a fix younger than the timeouts, and an estimate whose 1-sigma is 
 limits; a heartbeat reporting another mode stops commanding at once. Commands are clamped to
 the airframe envelope; NaN is never sent (the tick is skipped and counted).
 
-:func:`run_bridge` is the I/O shell: pymavlink connections with explicit target system, every
-packet received (message hooks) and sent (send callback) into ``mavlink.tlog``
-(8-byte big-endian µs wall time + raw packet), a row per tick into ``telemetry.csv``, both
-flushed as they go. In the simulator's lockstep it answers the FC's TIMESYNC requests after
-the tick's setpoints (docs/mavlink.md).
+:func:`run_bridge` is the I/O shell: pymavlink connections (checked connection strings, one
+connection per distinct string, a message's input told by :func:`link_role` when a link
+carries several) with explicit target system and optional MAVLink 2 signing
+(:mod:`formation_bridge.signing`); every packet received (message hooks) and sent (send
+callback) into ``mavlink.tlog`` (8-byte big-endian µs wall time + raw packet, unbuffered), a
+row per tick into ``telemetry.csv`` (flushed per tick), so both survive a SIGKILL. In the
+simulator's lockstep it answers the FC's TIMESYNC requests after the tick's setpoints
+(docs/mavlink.md). :func:`make_bridge` builds the core that ``sim`` and ``fly`` both run.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ import numpy as np
 
 from formation_bridge import mavlink_codec as mc
 from formation_bridge.airframe import Envelope
+from formation_bridge.errors import InputError
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
 from formation_bridge.observations import ObsInputs, formation_altitude_setpoint, observe
 from formation_bridge.sensors import SensorProfile
@@ -72,14 +76,17 @@ class Setpoint(NamedTuple):
 
 
 class Controller:
-    """``features`` for observe(); ``act(obs) -> a in [-1, 1]``; ``command(a) -> Command``."""
+    """``features`` for observe(); ``act(obs, inputs) -> a in [-1, 1]``; ``command(a) -> Command``.
+
+    ``inputs`` (:class:`ObsInputs`) are what ``obs`` was computed from: a residual policy's base
+    law reads them."""
 
     features: tuple[str, ...]
     action_size: int
     altitude_mode: str = "formation"
     name: str = ""
 
-    def act(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
+    def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
     def command(self, action: np.ndarray) -> Command:  # pragma: no cover - interface
@@ -94,8 +101,8 @@ class PolicyController(Controller):
         self.altitude_mode = str(policy.manifest.get("env", {}).get("altitude_mode", "formation"))
         self.name = policy.source
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        return self.policy.act(obs)[0]
+    def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
+        return self.policy.applied_action(obs, inputs)[0]
 
     def command(self, action: np.ndarray) -> Command:
         phys = self.policy.scale(action)
@@ -117,7 +124,7 @@ class BaselineController(Controller):
         self.law = Baseline(self.airspeed_range, self.roll_max_rad, r_d, eta_l_d, xi_f_d)
         self.name = "baseline"
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
+    def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
         return self.law(obs)[0]
 
     def command(self, action: np.ndarray) -> Command:
@@ -400,7 +407,7 @@ class BridgeCore:
         if not np.all(np.isfinite(obs)):
             self.stats["nonfinite_skipped"] += 1
             return None
-        action = np.asarray(self.controller.act(obs), dtype=float)
+        action = np.asarray(self.controller.act(obs, inputs), dtype=float)
         if not np.all(np.isfinite(action)):
             self.stats["nonfinite_skipped"] += 1
             return None
@@ -463,153 +470,371 @@ class BridgeCore:
         return {**self.stats, "estimator": self.estimator.stats._asdict(),
                 "step_us_median": float(np.median(steps)) if len(steps) else None,
                 "step_us_p90": float(np.percentile(steps, 90)) if len(steps) else None,
-                "events": [{"t_s": t, "event": e} for t, e in self.events], "t_s": self.t_s}
+                "events": [{"t_s": t, "event": e} for t, e in self.events], "t_s": self.t_s,
+                "config": self.config_record()}
+
+    def config_record(self) -> dict:
+        """The configuration as plain JSON data (``bridge.json`` "config"): what ``replay`` needs to
+        rebuild this core exactly (floats survive JSON). Values that are not plain data, and any
+        field named like a key or secret, are left out."""
+        import dataclasses
+
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self.cfg):
+            value = getattr(self.cfg, f.name)
+            if any(word in f.name for word in ("key", "secret", "password")):
+                continue
+            if dataclasses.is_dataclass(value):
+                value = dataclasses.asdict(value)
+            elif isinstance(value, dict):
+                value = {str(k): v for k, v in value.items()}
+            elif not (value is None or isinstance(value, (bool, int, float, str))):
+                continue
+            out[f.name] = value
+        policy = getattr(self.controller, "policy", None)
+        out["controller"] = self.controller.name
+        out["controller_sha256"] = policy.manifest.get("weights_sha256") if policy is not None else None
+        return out
 
 
 # -- the I/O shell ---------------------------------------------------------------------------------------
 
 
 class TlogWriter:
-    """Standard tlog: per packet, 8-byte big-endian µs (wall clock) + the raw MAVLink packet."""
+    """Standard tlog: per packet, 8-byte big-endian µs (wall clock) + the raw MAVLink packet.
+
+    Unbuffered: each record reaches the OS in one ``write`` as it happens, so a process killed
+    at any moment (SIGKILL included) leaves a log readable up to its last packet. Nothing is
+    fsync'ed: a power cut can still lose what the OS had not yet written to the disk."""
 
     def __init__(self, path: str | Path) -> None:
-        self.f = open(path, "wb")  # noqa: SIM115
+        self.f = open(path, "wb", buffering=0)  # noqa: SIM115
         self.packets = 0
 
     def write(self, buf: bytes) -> None:
-        self.f.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+        view = memoryview(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+        while view:  # a regular file takes it whole; loop for the rare short write (disk nearly full)
+            view = view[self.f.write(view):]
         self.packets += 1
 
     def flush(self) -> None:
-        self.f.flush()
+        """Nothing is held back (unbuffered); kept for callers that flush."""
 
     def close(self) -> None:
         self.f.close()
 
 
+class LinkAddress(NamedTuple):
+    """A checked pymavlink connection string."""
+
+    url: str
+    kind: str
+    """udpin, udpout, tcp, tcpin or serial."""
+    device: str
+    """What mavutil.mavlink_connection gets."""
+    baud: int | None = None
+
+
+CONNECTION_FORMS = ("udpin:HOST:PORT, udpout:HOST:PORT, udp:HOST:PORT (= udpin), tcp:HOST:PORT, tcpin:HOST:PORT "
+                    "or a serial device /dev/...[,BAUD]")
+
+
+def parse_link_url(url: str, flag: str = "--connect") -> LinkAddress:
+    """Check a connection string before anything is opened; a bad one is an InputError naming it.
+
+    Only live links: a file path (a tlog is for ``replay``; mavutil would even *execute* some
+    files) and the other mavutil forms are refused."""
+    where = f"{flag} {url}"
+    scheme, sep, rest = url.partition(":")
+    if sep and scheme in ("udpin", "udpout", "udp", "tcp", "tcpin"):
+        host, sep2, port_text = rest.rpartition(":")
+        if not sep2 or not host:
+            raise InputError(f"expected {scheme}:HOST:PORT", source=where)
+        try:
+            port = int(port_text)
+        except ValueError:
+            raise InputError(f"port {port_text!r} is not a number", source=where) from None
+        if not 1 <= port <= 65535:
+            raise InputError(f"port {port} is outside 1-65535", source=where)
+        kind = "udpin" if scheme == "udp" else scheme
+        return LinkAddress(url, kind, f"{kind}:{host}:{port}")
+    if url.startswith("/dev/") or url.upper().startswith("COM"):
+        device, _, baud_text = url.partition(",")
+        baud = 115200
+        if baud_text:
+            try:
+                baud = int(baud_text)
+            except ValueError:
+                raise InputError(f"baud rate {baud_text!r} is not a number", source=where) from None
+            if baud <= 0:
+                raise InputError(f"baud rate {baud} must be positive", source=where)
+        if url.startswith("/dev/"):
+            try:
+                st = os.stat(device)
+            except OSError as err:
+                raise InputError(f"no such serial device ({err.strerror})", source=where) from None
+            import stat
+
+            if not stat.S_ISCHR(st.st_mode):
+                raise InputError("not a serial (character) device", source=where)
+        return LinkAddress(url, "serial", device, baud)
+    raise InputError(f"not a MAVLink connection string; use {CONNECTION_FORMS}", source=where)
+
+
+def open_connection(addr: LinkAddress, source_system: int, source_component: int, flag: str = "--connect"):
+    """A pymavlink connection for ``addr``; failures (port in use, unknown host, refused, no
+    pyserial) are InputErrors naming the link. mavutil's own chatter goes to stderr, not stdout."""
+    import contextlib
+    import sys
+
+    from pymavlink import mavutil
+
+    where = f"{flag} {addr.url}"
+    if addr.kind != "serial":
+        import socket
+
+        host, _, port = addr.device.partition(":")[2].rpartition(":")
+        try:  # udpout would otherwise "send" to an unknown host without a word
+            socket.getaddrinfo(host, int(port), socket.AF_INET)
+        except OSError as err:
+            raise InputError(f"unknown host {host!r} ({err.strerror or err})", source=where) from None
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            if addr.kind == "serial":
+                return mavutil.mavlink_connection(addr.device, baud=addr.baud, source_system=source_system,
+                                                  source_component=source_component, robust_parsing=True)
+            return mavutil.mavlink_connection(addr.device, source_system=source_system,
+                                              source_component=source_component, robust_parsing=True, retries=0)
+    except ModuleNotFoundError as err:
+        raise InputError(f"cannot open: {err.name} is not installed (pip install pyserial)", source=where) from None
+    except (OSError, ValueError) as err:
+        reason = getattr(err, "strerror", None) or str(err) or err.__class__.__name__
+        raise InputError(f"cannot open ({reason})", source=where) from None
+
+
+def link_role(roles: frozenset[str] | set[str], msg, leader_sysid: int) -> str:
+    """Which of the bridge's inputs a message is, on a link that serves ``roles`` (one link may
+    carry all three): a LANDING_TARGET is the sensor's, the leader's sysid the leader's, the rest
+    the autopilot's (:meth:`BridgeCore.on_message` then filters by source)."""
+    if SENSOR in roles and msg.get_type() == "LANDING_TARGET":
+        return SENSOR
+    if LEADER in roles and msg.get_srcSystem() == leader_sysid:
+        return LEADER
+    if AUTOPILOT in roles:
+        return AUTOPILOT
+    return SENSOR if SENSOR in roles else LEADER
+
+
 class Link:
-    """One pymavlink connection, logged both ways into the tlog."""
+    """One pymavlink connection serving one or more of the bridge's inputs, logged both ways into the tlog.
 
-    def __init__(self, url: str, name: str, cfg: BridgeConfig, tlog: TlogWriter | None) -> None:
-        from pymavlink import mavutil
+    With a signing key it signs what it sends and drops (as BAD_DATA, counted) every frame not
+    signed with that key, RADIO_STATUS excepted (:mod:`formation_bridge.signing`)."""
 
-        self.url, self.name = url, name
-        self.conn = mavutil.mavlink_connection(url, source_system=cfg.sysid, source_component=cfg.compid,
-                                               robust_parsing=True)
-        self.conn.target_system = cfg.target_sysid  # never the first heartbeat's (maybe the leader's)
+    def __init__(self, addr: LinkAddress | str, roles: set[str] | str, *, sysid: int, target_sysid: int,
+                 compid: int = mc.ONBOARD_COMPUTER_COMPONENT, tlog: TlogWriter | None = None, signing_key=None,
+                 link_id: int = 0, flag: str = "--connect") -> None:
+        self.addr = addr if isinstance(addr, LinkAddress) else parse_link_url(addr, flag)
+        self.url = self.addr.url
+        self.roles = {roles} if isinstance(roles, str) else set(roles)
+        self.flag = flag
+        self.conn = open_connection(self.addr, sysid, compid, flag)
+        self.conn.target_system = target_sysid  # never the first heartbeat's (maybe the leader's)
         self.conn.target_component = mc.AUTOPILOT_COMPONENT
-        if tlog is not None:
-            def rx(conn, msg):
-                if msg.get_type() != "BAD_DATA":
-                    tlog.write(msg.get_msgbuf())
+        self.signed = signing_key is not None
+        if signing_key is not None:
+            from formation_bridge import signing
 
-            def tx(msg):
+            signing.enable(self.conn.mav, signing_key, link_id)
+        self.received = 0
+        self.bad = 0
+        """BAD_DATA: corrupt frames and, with signing, frames that failed the signature check."""
+        if tlog is not None:
+            self.attach(tlog)
+
+    def attach(self, tlog: TlogWriter) -> None:
+        def rx(conn, msg):
+            if msg.get_type() != "BAD_DATA":
                 tlog.write(msg.get_msgbuf())
 
-            self.conn.message_hooks.append(rx)
-            self.conn.mav.set_send_callback(tx)
+        def tx(msg):
+            tlog.write(msg.get_msgbuf())
+
+        self.conn.message_hooks.append(rx)
+        self.conn.mav.set_send_callback(tx)
 
     def fileno(self) -> int:
-        return self.conn.fd if getattr(self.conn, "fd", None) is not None else self.conn.port.fileno()
+        """The descriptor that becomes readable when data arrives (for a tcpin link: the accepted
+        connection once there is one, else the listening socket)."""
+        port = getattr(self.conn, "port", None)
+        if port is not None and hasattr(port, "fileno"):
+            try:
+                return port.fileno()
+            except (OSError, ValueError):
+                pass
+        return self.conn.fd
 
     def recv(self):
-        return self.conn.recv_msg()
+        msg = self.conn.recv_msg()
+        if msg is not None:
+            if msg.get_type() == "BAD_DATA":
+                self.bad += 1
+            else:
+                self.received += 1
+        return msg
 
     def send(self, msg) -> None:
         self.conn.mav.send(msg)
+
+    def stats(self) -> dict:
+        from formation_bridge import signing
+
+        return {"url": self.url, "roles": sorted(self.roles), "received": self.received, "bad": self.bad,
+                "sent": self.conn.mav.total_packets_sent,
+                "signing": signing.stats(self.conn.mav) if self.signed else None}
 
     def close(self) -> None:
         self.conn.close()
 
 
-def run_bridge(core: BridgeCore, connect: str, sensor: str | None = None, leader: str | None = None,
+def open_links(connect: str, sensor: str | None = None, leader: str | None = None, *, sysid: int,
+               target_sysid: int, compid: int = mc.ONBOARD_COMPUTER_COMPONENT, signing_key=None) -> dict[str, Link]:
+    """The three inputs -> their Links (one Link per distinct connection string), speaking as
+    ``sysid``/``compid`` to ``target_sysid``. All strings are checked before any is opened; on a
+    failure the ones already open are closed."""
+    urls = {AUTOPILOT: (connect, "--connect"), SENSOR: (sensor or connect, "--sensor" if sensor else "--connect"),
+            LEADER: (leader or connect, "--leader" if leader else "--connect")}
+    addrs = {role: parse_link_url(url, flag) for role, (url, flag) in urls.items()}
+    by_device: dict[str, Link] = {}
+    links: dict[str, Link] = {}
+    try:
+        for role in (AUTOPILOT, SENSOR, LEADER):
+            addr = addrs[role]
+            if addr.device not in by_device:
+                by_device[addr.device] = Link(addr, set(), sysid=sysid, target_sysid=target_sysid, compid=compid,
+                                              signing_key=signing_key, link_id=len(by_device), flag=urls[role][1])
+            link = by_device[addr.device]
+            link.roles.add(role)
+            links[role] = link
+    except BaseException:
+        for link in by_device.values():
+            link.close()
+        raise
+    return links
+
+
+def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None = None, leader: str | None = None,
                log_dir: str | Path | None = None, idle_timeout_s: float | None = None,
-               status=None) -> dict:
-    """Fly until the core is done, a signal arrives, or (if set) nothing was received for
-    ``idle_timeout_s`` wall seconds. Returns the core's summary (also written to bridge.json)."""
+               status=None, signing_key=None, summary_file: str | None = "bridge.json",
+               links: dict[str, Link] | None = None) -> dict:
+    """Fly until the core is done, SIGINT/SIGTERM arrives, or (if set) no valid message was
+    received for ``idle_timeout_s`` wall seconds. ``links`` (from :func:`open_links`) instead of
+    the connection strings: already open (they are closed here). Returns the core's summary plus
+    the shell's (end reason, wall time, per-link counts), also written to ``log_dir/summary_file``.
+
+    ``mavlink.tlog`` is written unbuffered and ``telemetry.csv`` flushed every tick, so both
+    survive a SIGKILL up to the last packet / tick (docs/mavlink.md "Logs")."""
     import json
     import select
 
+    wall0 = time.monotonic()
+    if links is None:
+        c = core.cfg  # InputError before any file is made
+        links = open_links(connect, sensor, leader, sysid=c.sysid, target_sysid=c.target_sysid, compid=c.compid,
+                           signing_key=signing_key)
+    unique = list({id(lk): lk for lk in links.values()}.values())
     log = Path(log_dir) if log_dir else None
     tlog = csv_file = writer = None
-    if log:
-        log.mkdir(parents=True, exist_ok=True)
-        tlog = TlogWriter(log / "mavlink.tlog")
-        csv_file = open(log / "telemetry.csv", "w", newline="")  # noqa: SIM115
-        writer = csv.writer(csv_file)
-        writer.writerow(TELEMETRY_COLUMNS)
-    links: dict[str, Link] = {}
-    by_url: dict[str, Link] = {}
-    for name, url in ((SENSOR, sensor or connect), (LEADER, leader or connect), (AUTOPILOT, connect)):
-        if url not in by_url:
-            by_url[url] = Link(url, name, core.cfg, tlog)
-        links[name] = by_url[url]
-    stop = []
+    try:
+        if log:
+            log.mkdir(parents=True, exist_ok=True)
+            tlog = TlogWriter(log / "mavlink.tlog")
+            csv_file = open(log / "telemetry.csv", "w", newline="")  # noqa: SIM115
+            writer = csv.writer(csv_file)
+            writer.writerow(TELEMETRY_COLUMNS)
+            csv_file.flush()
+            for lk in unique:
+                lk.attach(tlog)
+    except BaseException:
+        for lk in unique:
+            lk.close()
+        if csv_file:
+            csv_file.close()
+        if tlog:
+            tlog.close()
+        raise
+    stop: list[int] = []
 
     def on_signal(signum, frame):
         stop.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     autopilot = links[AUTOPILOT]
-    others = [lk for lk in by_url.values() if lk is not autopilot]
-    names = {id(lk): n for n, lk in links.items() if lk is links[n]}
-    names[id(autopilot)] = AUTOPILOT
-    for lk in [*others, autopilot]:  # the autopilot link last: the simulated FC starts when it hears us
-        lk.send(mc.heartbeat_companion())
-    last_rx = time.monotonic()
-    last_flush = last_status = time.monotonic()
-    fds = [lk.fileno() for lk in by_url.values()]
+    others = [lk for lk in unique if lk is not autopilot]
+    last_rx = last_status = time.monotonic()
+    end_reason = ""
+    leader_sysid = core.cfg.leader_sysid
 
     def feed(lk: Link, msg) -> None:
-        for link_name, out in core.on_message(names[id(lk)], msg):
+        for link_name, out in core.on_message(link_role(lk.roles, msg, leader_sysid), msg):
             links[link_name].send(out)
 
     try:
-        while not stop and not core.done:
-            got = False
+        for lk in [*others, autopilot]:  # the autopilot link last: the simulated FC starts when it hears us
+            lk.send(mc.heartbeat_companion())
+        while not core.done:
+            if stop:
+                end_reason = signal.Signals(stop[0]).name
+                break
+            got = valid = False  # BAD_DATA (e.g. a failed signature) is not traffic for the idle timeout
             for lk in others:  # drain sensor and leader before each autopilot message (docs/mavlink.md)
                 while (msg := lk.recv()) is not None:
                     got = True
+                    valid = valid or msg.get_type() != "BAD_DATA"
                     feed(lk, msg)
             msg = autopilot.recv()
             if msg is not None:
                 got = True
+                valid = valid or msg.get_type() != "BAD_DATA"
                 feed(autopilot, msg)
             now = time.monotonic()
-            if got:
+            if valid:
                 last_rx = now
-            else:
-                if idle_timeout_s is not None and now - last_rx > idle_timeout_s:
-                    core._event("idle timeout: nothing received")
-                    break
-                select.select(fds, [], [], 0.2)
-            if writer and core.rows:
+            elif idle_timeout_s is not None and now - last_rx > idle_timeout_s:
+                end_reason = f"idle timeout: no valid message for {idle_timeout_s:g} s"
+                core._event(end_reason)
+                break
+            if not got:
+                select.select([lk.fileno() for lk in unique], [], [], 0.2)
+            if writer and core.rows:  # every tick's row reaches the OS at once (survives a kill)
                 writer.writerows(core.rows)
                 core.rows.clear()
-            if now - last_flush > 0.5:
-                last_flush = now
-                if tlog:
-                    tlog.flush()
-                if csv_file:
-                    csv_file.flush()
+                csv_file.flush()
             if status and now - last_status > 0.5:
                 last_status = now
                 status(core)
+        else:
+            end_reason = "done"
     finally:
         for s, h in old.items():
             signal.signal(s, h)
         summary = core.summary()
         summary["tlog_packets"] = tlog.packets if tlog else None
+        summary["end_reason"] = end_reason or "failed"
+        summary["wall_s"] = time.monotonic() - wall0
+        summary["links"] = {"+".join(sorted(lk.roles)): lk.stats() for lk in unique}
+        summary["signing"] = any(lk.signed for lk in unique)
         if writer and core.rows:
             writer.writerows(core.rows)
+            core.rows.clear()
         if csv_file:
             csv_file.close()
         if tlog:
             tlog.close()
-        for lk in by_url.values():
+        for lk in unique:
             lk.close()
-        if log:
-            (log / "bridge.json").write_text(json.dumps(summary, indent=1))
+        if log and summary_file:
+            (log / summary_file).write_text(json.dumps(summary, indent=1))
     return summary
 
 
@@ -623,14 +848,54 @@ def make_controller(policy_dir: str | None, envelope: Envelope, r_d: float, eta_
     return PolicyController(load_policy(policy_dir))
 
 
+MAX_RATE_HZ = 1e6 / mc.MIN_MESSAGE_INTERVAL_US
+"""The bridge ticks on the autopilot's ATTITUDE, which ArduPlane streams at most at 40 Hz."""
+
+
+class BridgeSetup(NamedTuple):
+    core: BridgeCore
+    scenario: Any
+    """The loaded scenario: the formation set-point and the sensor profile."""
+    rate_hz: float
+    controller_rate_hz: float | None
+    """The policy's own control rate (None for the baseline)."""
+
+
+def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe: str | None = "aerosonde", *,
+                target_sysid: int = mc.FOLLOWER_SYSID, leader_sysid: int = mc.LEADER_SYSID,
+                sysid: int = mc.FOLLOWER_SYSID, rate_hz: float | None = None, until_s: float | None = None,
+                flag: str = "--rate") -> BridgeSetup:
+    """The BridgeCore that ``sim``'s bridge process and ``fly`` both run: set-point and sensor
+    profile from the scenario, controller from the policy (or the baseline), the rate from
+    ``rate_hz``, else the policy's ``control_hz``, else the scenario's. Bad input: InputError."""
+    from formation_bridge.airframe import load_airframe
+    from formation_bridge.scenarios import load_scenario
+
+    af = load_airframe(airframe)
+    scn = load_scenario(scenario, af)
+    f = scn.formation
+    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad)
+    policy_hz = getattr(getattr(controller, "policy", None), "control_hz", None)
+    rate = float(rate_hz or policy_hz or scn.control_hz)
+    if not (math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
+        raise InputError(f"{rate:g} Hz is outside (0, {MAX_RATE_HZ:g}] Hz: the bridge ticks on the autopilot's "
+                         f"ATTITUDE, which ArduPlane streams at most at {MAX_RATE_HZ:g} Hz", source=flag)
+    streams = dict(DEFAULT_STREAMS_S)
+    streams[mc.MSG_ID_ATTITUDE] = min(streams[mc.MSG_ID_ATTITUDE], 1.0 / rate)  # at least one ATTITUDE per tick
+    cfg = BridgeConfig(envelope=af.envelope, sensor=scn.sensor_profile, r_d_m=f.range_m, eta_l_d_rad=f.eta_l_rad,
+                       xi_f_d_rad=f.xi_f_rad, target_sysid=target_sysid, leader_sysid=leader_sysid, sysid=sysid,
+                       control_hz=rate, altitude_gain_per_s=af.response.altitude_gain_per_s, streams_s=streams,
+                       until_s=until_s)
+    return BridgeSetup(BridgeCore(cfg, controller), scn, rate, policy_hz)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m formation_bridge.bridge``: the bridge as its own process (what ``sim`` starts)."""
+    """``python -m formation_bridge.bridge``: the bridge as its own process (what ``sim`` starts).
+
+    Bad input (a connection string, a key file, a policy): one line on stderr, exit 2."""
     import argparse
     import json
     import sys
-
-    from formation_bridge.airframe import load_airframe
-    from formation_bridge.scenarios import load_scenario
 
     p = argparse.ArgumentParser(prog="python -m formation_bridge.bridge")
     p.add_argument("--connect", required=True)
@@ -646,17 +911,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--until", type=float)
     p.add_argument("--idle-timeout", type=float)
     p.add_argument("--log")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (docs/mavlink.md)")
     a = p.parse_args(argv)
-    airframe = load_airframe(a.airframe)
-    scn = load_scenario(a.scenario, airframe)
-    controller = make_controller(a.policy, airframe.envelope, scn.formation.range_m, scn.formation.eta_l_rad,
-                                 scn.formation.xi_f_rad)
-    rate = a.rate or (getattr(getattr(controller, "policy", None), "control_hz", None) or scn.control_hz)
-    cfg = BridgeConfig(envelope=airframe.envelope, sensor=scn.sensor_profile, r_d_m=scn.formation.range_m,
-                       eta_l_d_rad=scn.formation.eta_l_rad, xi_f_d_rad=scn.formation.xi_f_rad,
-                       target_sysid=a.target_sysid, leader_sysid=a.leader_sysid, sysid=a.sysid, control_hz=rate,
-                       altitude_gain_per_s=airframe.response.altitude_gain_per_s, until_s=a.until)
-    summary = run_bridge(BridgeCore(cfg, controller), a.connect, a.sensor, a.leader, a.log, a.idle_timeout)
+    try:
+        key = None
+        if a.signing_key:
+            from formation_bridge.signing import load_key
+
+            key = load_key(a.signing_key)
+        setup = make_bridge(a.policy, a.scenario, a.airframe, target_sysid=a.target_sysid,
+                            leader_sysid=a.leader_sysid, sysid=a.sysid, rate_hz=a.rate, until_s=a.until)
+        summary = run_bridge(setup.core, a.connect, a.sensor, a.leader, a.log, a.idle_timeout, signing_key=key)
+    except InputError as err:
+        sys.stderr.write(f"{p.prog}: error: {err.line()}\n")
+        return 2
     sys.stdout.write(json.dumps({"event": "done", **summary}) + "\n")
     return 0
 

@@ -62,6 +62,16 @@ def _count(text: str) -> int:
     return value
 
 
+def _seconds_or_zero(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 seconds (got {text!r})")
+    return value
+
+
 def _sysid(text: str) -> int:
     try:
         value = int(text)
@@ -176,11 +186,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         load_scenario(name, airframe)  # bad names/files and unflyable scenarios: exit 2 before any work
     if args.noise:
         sensor_profile(args.noise)
+        # A noise test observes through the sensor, also for a policy trained on truth (the bridge
+        # always does); without this the profile would be silently unused.
+        config = replace(config, obs_source="sensor")
+    # The estimator only exists between a sensor and the controller: truth needs none.
+    estimator = args.estimator if config.obs_source == "sensor" else "none"
     result = evaluate_controller(controller, config, scenarios=tuple(args.scenario), episodes=args.episodes,
-                                 seed=args.seed, noise=args.noise, time_policy=True, factory=factory)
+                                 seed=args.seed, noise=args.noise, time_policy=True, factory=factory,
+                                 estimator=estimator)
     result["policy"] = who
     result["sim"] = args.sim
     result["noise"] = args.noise
+    result["obs_source"] = config.obs_source
+    result["estimator"] = estimator
     sys.stderr.write(format_table(result) + "\n")
     if args.json:
         _emit_json(result)
@@ -193,10 +211,34 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     from formation_bridge.simrun import format_summary, run_sim
 
     summary = run_sim(args.scenario, args.policy, args.duration, args.seed, args.realtime, args.out,
-                      plots=not args.no_plots)
+                      plots=not args.no_plots, signing_key=args.signing_key)
     sys.stderr.write(format_summary(summary) + "\n")
     if args.json:
         _emit_json(summary)
+    return 0
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from formation_bridge.flyrun import FlyOptions, format_fly_summary, run_fly
+
+    opts = FlyOptions(connect=args.connect, sensor=args.sensor, leader=args.leader, policy=args.policy,
+                      scenario=args.scenario, sysid=args.sysid, target_sysid=args.target_sysid,
+                      leader_sysid=args.leader_sysid, rate_hz=args.rate, profile=args.profile,
+                      signing_key=args.signing_key, log=args.log, idle_timeout_s=args.idle_timeout or None)
+    summary = run_fly(opts)
+    sys.stderr.write(format_fly_summary(summary) + "\n")
+    if args.json:
+        _emit_json(summary)
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from formation_bridge.replay import format_report, replay
+
+    report = replay(args.log, policy=args.policy, plots=args.plots)
+    sys.stderr.write(format_report(report) + "\n")
+    if args.json:
+        _emit_json(report)
     return 0
 
 
@@ -241,6 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.add_argument("--follower-endpoint", metavar="URL", help="fly an external autopilot (e.g. ArduPlane SITL)")
     p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing in both processes (they read the file; "
+                   "32 raw bytes or 64 hex characters, mode 0600)")
     p.set_defaults(run=_cmd_sim)
 
     p = sub.add_parser("train", help="train a policy", description="Train a policy; writes a policy directory.")
@@ -259,7 +303,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", choices=["kinematic", "jsbsim"], default="kinematic")
     p.add_argument("--scenario", nargs="+", default=["circle_paper"], metavar="NAME|FILE")
     p.add_argument("--episodes", type=_count, default=10, metavar="N")
-    p.add_argument("--noise", metavar="NAME", help="sensor profile overriding the scenarios'")
+    p.add_argument("--noise", metavar="NAME", help="sensor profile overriding the scenarios' (configs/sensors.yaml); "
+                   "the controller then observes through the sensor, also a policy trained on truth")
+    p.add_argument("--estimator", choices=["ekf", "none"], default="ekf",
+                   help="what the controller sees of the sensor: ekf (default; what the bridge flies) the estimate "
+                   "of the relative-state EKF, one per world, fed every fix with its latency (it also runs with "
+                   "--noise none); none the raw inversion of the last delivered fix, held (the training env's "
+                   "default). No effect on a truth observation (a truth-trained policy without --noise)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_cmd_eval)
@@ -272,29 +322,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_cmd_sweep)
 
-    p = sub.add_parser("fly", help="companion-computer mode against any MAVLink endpoint",
-                       description="Fly the follower through a MAVLink endpoint (pymavlink connection strings).")
+    p = sub.add_parser("fly", help="companion-computer mode against any MAVLink endpoint", epilog=epilog,
+                       description="Fly the follower through a MAVLink endpoint: the bridge of `sim` against a "
+                       "real or SITL ArduPlane in GUIDED. Connection strings: udpin:HOST:PORT, udpout:HOST:PORT, "
+                       "tcp:HOST:PORT, tcpin:HOST:PORT or a serial device /dev/...[,BAUD]. Ctrl-C (or SIGTERM) ends "
+                       "the flight and writes the summary.")
     p.add_argument("--connect", required=True, metavar="URL", help="the link to the follower's autopilot")
     p.add_argument("--sensor", metavar="URL", help="relative sensor (LANDING_TARGET); default: --connect")
     p.add_argument("--leader", metavar="URL", help="datalink with the leader's broadcast; default: --connect")
-    p.add_argument("--policy", metavar="DIR")
-    p.add_argument("--sysid", type=_sysid, default=1, metavar="N", help="the bridge's own system id")
-    p.add_argument("--target-sysid", type=_sysid, default=1, metavar="N", help="the follower autopilot's system id")
-    p.add_argument("--leader-sysid", type=_sysid, default=2, metavar="N")
-    p.add_argument("--rate", type=_positive_float, default=20.0, metavar="HZ")
-    p.add_argument("--profile", choices=["arduplane", "px4"], default="arduplane")
-    p.add_argument("--signing-key", metavar="FILE")
-    p.add_argument("--log", metavar="DIR")
+    p.add_argument("--policy", metavar="DIR", help="policy directory (default: policies/default, else the "
+                   "classical baseline)")
+    p.add_argument("--scenario", default="circle_paper", metavar="NAME|FILE",
+                   help="where the formation set-point (range, eta_l, xi_f) and the sensor profile come from "
+                   "(default: circle_paper)")
+    p.add_argument("--sysid", type=_sysid, default=1, metavar="N", help="the bridge's own system id (default 1)")
+    p.add_argument("--target-sysid", type=_sysid, default=1, metavar="N",
+                   help="the follower autopilot's system id (default 1)")
+    p.add_argument("--leader-sysid", type=_sysid, default=2, metavar="N",
+                   help="the leader's system id: its broadcast is taken by this source id only (default 2)")
+    p.add_argument("--rate", type=_positive_float, metavar="HZ",
+                   help="control rate, at most 40 (default: the policy's control_hz, else the scenario's)")
+    p.add_argument("--profile", choices=["arduplane", "px4"], default="arduplane",
+                   help="autopilot interface (px4: not supported yet)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing on every link: 32 raw bytes or 64 hex characters, mode 0600")
+    p.add_argument("--log", metavar="DIR", help="the run directory (default: runs/<UTC timestamp>-fly)")
+    p.add_argument("--idle-timeout", type=_seconds_or_zero, default=30.0, metavar="S",
+                   help="stop after S seconds without a valid message (default 30; 0: never)")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_not_implemented("fly"))
+    p.set_defaults(run=_cmd_fly)
 
     p = sub.add_parser("replay", help="re-run estimator and policy over a recorded log",
-                       description="Re-run the estimator and a policy over a recorded .tlog.")
-    p.add_argument("log", metavar="LOG.tlog")
-    p.add_argument("--policy", metavar="DIR")
-    p.add_argument("--plots", metavar="DIR")
+                       description="Re-run the estimator and a controller over a recorded .tlog through the "
+                       "live bridge's code path; with the controller that flew, the recomputed setpoints must "
+                       "equal the logged ones bit for bit (docs/replay.md).")
+    p.add_argument("log", metavar="LOG.tlog", help="a tlog of the bridge (a run directory's mavlink.tlog) or of "
+                   "a ground station that saw the same traffic")
+    p.add_argument("--policy", metavar="DIR", help="recompute with this policy directory (or 'baseline') instead "
+                   "of the controller that flew")
+    p.add_argument("--plots", metavar="DIR", help="write replay_commands.png, replay_errors.png and "
+                   "replay_ticks.csv here")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(run=_not_implemented("replay"))
+    p.set_defaults(run=_cmd_replay)
 
     p = sub.add_parser("aircraft", help="check an airframe: envelope, trim, inner loops, turns",
                        description="Check an airframe (ours by default, or any JSBSim model directory).")

@@ -6,12 +6,21 @@ Observation
     state comes from the body-frame sensor model (noise, rate, latency, dropouts of the
     profile; sample-and-hold between deliveries) inverted with the follower's attitude and the
     leader's broadcast heading; airspeeds carry ``sigma_v_mps``. ``truth`` gives exact values.
+    With ``estimator: ekf`` (sensor only) the relative state is instead the estimate of one
+    :class:`~formation_bridge.estimator.RelativeEstimator` per world, fed every control step
+    with what the companion bridge receives (own attitude and airspeed/climb, the leader's
+    broadcast airspeed/climb/roll/noisy heading, and each delivered body-frame fix with its
+    sample and arrival times): what a deployed follower flies (docs/estimator.md, "The EKF in
+    evaluation"). Until a world's filter has its first fix it falls back to the held raw value.
 Action
     In [-1, 1] per dimension, scaled at the edge: airspeed command
     ``lo + (a + 1) / 2 * (hi - lo)`` m/s (default: the envelope's range), roll command
     ``a * roll_deg`` and, with ``action.altitude``, an altitude setpoint
     ``h_f + a * altitude_offset_m``. The flight controller then clamps to the envelope;
     ``info["airspeed_clamped"]``/``info["roll_clamped"]`` flag when it had to.
+    With ``action.base: baseline`` the policy is a residual: the applied action is the
+    guidance law's on the observation's inputs (:mod:`formation_bridge.guidance`) plus
+    ``residual_scale`` times the policy's action, clipped to [-1, 1] (:meth:`FormationVecEnv.compose`).
     Without an altitude action the follower's altitude follows ``altitude_mode``: ``hold``
     (ArduPlane GUIDED keeps the entry altitude) or ``formation`` (a geometric altitude
     setpoint from the measured range and elevation that realises ``xi_f_d``, with the leader's
@@ -49,6 +58,8 @@ import numpy as np
 
 from formation_bridge.airframe import Airframe, load_airframe
 from formation_bridge.config import FieldError, require
+from formation_bridge.estimator import EstimatorParams, RelativeEstimator
+from formation_bridge.guidance import GuidanceGains, compose_residual, guidance_action
 from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, KinematicWorld
 from formation_bridge.observations import (
     PAPER_FEATURES,
@@ -85,6 +96,13 @@ class ActionConfig:
     """Third action: altitude setpoint (3D formation)."""
     altitude_offset_m: float = 30.0
     """Altitude action range: own altitude +- this."""
+    base: Literal["none", "baseline"] = "none"
+    """``baseline``: a residual policy. The applied action is the guidance law's
+    (:mod:`formation_bridge.guidance`) plus ``residual_scale`` times the policy's, clipped to [-1, 1]."""
+    residual_scale: tuple[float, ...] = (0.25, 0.25)
+    """Per action: the largest correction a residual policy adds, in normalised action units."""
+    base_gains: GuidanceGains = field(default_factory=GuidanceGains)
+    """Gains of the base law (recorded in the policy manifest, so a policy flies as trained)."""
 
     def __post_init__(self) -> None:
         if self.airspeed_mps is not None:
@@ -92,6 +110,11 @@ class ActionConfig:
             require(0 < lo < hi, "airspeed_mps", f"needs 0 < lo < hi (got {list(self.airspeed_mps)})")
         require(0 < self.roll_deg < 90, "roll_deg", f"must be in (0, 90) (got {self.roll_deg})")
         require(self.altitude_offset_m > 0, "altitude_offset_m", "must be > 0")
+        require(self.base in ("none", "baseline"), "base", f"must be none or baseline (got {self.base!r})")
+        if self.base != "none":
+            require(not self.altitude, "base", "a residual policy is 2-D (airspeed, roll): set altitude: false")
+            require(len(self.residual_scale) == self.size and all(0 < s <= 2 for s in self.residual_scale),
+                    "residual_scale", f"needs {self.size} values in (0, 2] (got {list(self.residual_scale)})")
 
     @property
     def size(self) -> int:
@@ -120,6 +143,10 @@ class EnvConfig:
     """Length of the programme of a "random" scenario (it repeats after)."""
     sim: Literal["kinematic", "jsbsim"] = "kinematic"
     """World backend: the batched kinematic lag model, or JSBSim 6-DOF twins (evaluation)."""
+    estimator: Literal["none", "ekf"] = "none"
+    """Relative state of a ``sensor`` observation: ``none`` the held raw inversion of the last
+    delivered fix; ``ekf`` the relative-state EKF the bridge runs, one per world (per-world Python:
+    slower; for evaluation). Needs ``obs_source: sensor``."""
 
     def __post_init__(self) -> None:
         require(len(self.scenarios) > 0, "scenarios", "needs at least one scenario")
@@ -134,6 +161,9 @@ class EnvConfig:
         require(0 < self.collision_range_m < self.lost_range_m, "collision_range_m",
                 "needs 0 < collision_range_m < lost_range_m")
         require(self.sim in ("kinematic", "jsbsim"), "sim", f"must be kinematic or jsbsim (got {self.sim!r})")
+        require(self.estimator in ("none", "ekf"), "estimator", f"must be none or ekf (got {self.estimator!r})")
+        require(self.estimator == "none" or self.obs_source == "sensor", "estimator",
+                "ekf needs obs_source: sensor (there is nothing to estimate from truth)")
 
 
 def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float) -> Any:
@@ -192,6 +222,19 @@ class FormationVecEnv:
         # The sensor's delivered measurement (sample-and-hold), and the ring of taken samples.
         self._ring = np.zeros((self.timing.history, 4, n_worlds))
         self._held = np.zeros((4, n_worlds))
+        self._rel = self._held
+        """(4, N) r, eta_l, eta_f, xi_f of the latest observation (held raw, or the EKF's estimate)."""
+        self._arrived = np.zeros(n_worlds, dtype=bool)
+        self._source = np.full(n_worlds, -1, dtype=np.int64)
+        self.estimators: list[RelativeEstimator] | None = None
+        """With ``estimator: ekf``: each world's filter (a fresh one per episode)."""
+        if config.estimator == "ekf":
+            self._estimator_params = EstimatorParams.from_profile(self.sensor)  # as the bridge builds it
+            self.estimators = [self._new_estimator() for _ in range(n_worlds)]
+            # The body-frame fixes behind the ring's inversions, and each one's sample time (s, episode clock).
+            self._ring_body = np.zeros((self.timing.history, 3, n_worlds))
+            self._ring_t = np.zeros((self.timing.history, n_worlds))
+            self._last_fix_t = np.full(n_worlds, -np.inf)
 
     # -- episode start ---------------------------------------------------------------------
 
@@ -245,8 +288,16 @@ class FormationVecEnv:
         # The sensor has been tracking before the episode: its first delivery is the current truth.
         self._ring[:, :, mask] = meas[None][:, :, mask]
         self._held[:, mask] = meas[:, mask]
-        self.timing.step(self.rng)
-        return self._observe(), {}
+        if self.estimators is not None:
+            # A fresh filter per episode (the bridge's starts cold): it initialises from the first
+            # fix delivered in this episode, and the raw value stands in until then.
+            self._ring_body[:, :, mask] = self._body[None][:, :, mask]
+            self._ring_t[:, mask] = 0.0
+            self._last_fix_t[mask] = -np.inf
+            for i in rows:
+                self.estimators[i] = self._new_estimator()
+        self._arrived, self._source = self.timing.step(self.rng)
+        return self._observe(feed=mask), {}
 
     def _read_world(self) -> None:
         """Read both aircraft views once per world change (sensing, reward and observation share them)."""
@@ -269,25 +320,82 @@ class FormationVecEnv:
         m = add_noise(measure_body(leader.position_ned, follower.position_ned, follower.phi_rad, theta_f, psi_f),
                       self.sensor, self.rng)
         heading_l = heading_l + self.sensor.sigma_eta_rad * self.rng.standard_normal(self.n)
+        # What the bridge would receive this step besides the fix: own ATTITUDE, the leader's broadcast heading.
+        self._body = np.stack(m)
+        self._attitude_f = np.stack([follower.phi_rad, theta_f, psi_f])
+        self._heading_l = heading_l
         rel = measurement_to_relative(BodyMeasurement(*m), follower.phi_rad, theta_f, psi_f, heading_l)
         return np.stack([rel.r, rel.eta_l, rel.eta_f, rel.xi_f])
 
     def _sense(self) -> None:
         """Take this step's sample into the ring and deliver what arrives now (sample-and-hold)."""
         k = self.timing.step_index
-        self._ring[k % self.timing.history, :, np.arange(self.n)] = self._measure().T
+        slot, cols = k % self.timing.history, np.arange(self.n)
+        self._ring[slot, :, cols] = self._measure().T
+        if self.estimators is not None:
+            self._ring_body[slot, :, cols] = self._body.T
+            self._ring_t[slot, cols] = self.steps * self.dt_s
         arrived, source = self.timing.step(self.rng)
+        self._arrived, self._source = arrived, source
         if arrived.any():
             cols = np.nonzero(arrived)[0]
             self._held[:, cols] = self._ring[source[cols] % self.timing.history, :, cols].T
 
-    def _observe(self) -> np.ndarray:
+    def _new_estimator(self) -> RelativeEstimator:
+        # The attitude log must reach back to the oldest fix still in flight (latency).
+        return RelativeEstimator(self._estimator_params, attitude_history=max(64, self.timing.history + 4))
+
+    def _estimate(self, airspeed_l: np.ndarray, airspeed_f: np.ndarray, feed: np.ndarray) -> np.ndarray:
+        """Feed the filters of the worlds in ``feed`` this step's messages; (4, N) relative state.
+
+        At ``t = steps * dt_s`` (the episode clock, s) each filter gets, in the bridge's order
+        (:class:`~formation_bridge.bridge.BridgeCore`): own ATTITUDE (this step's attitude, as
+        the sensor model uses it), own VFR_HUD (``airspeed_f`` as observed, climb), the leader's
+        VFR_HUD (``airspeed_l`` as observed, climb) and ATTITUDE (roll, the noisy broadcast
+        heading), then the fix delivered now, if any, stamped with its sample time (the
+        estimator compensates the latency), then ``estimate(t)``. Each fix is fused once.
+        Columns of worlds not fed keep their previous value; a world without an estimate yet
+        (or a non-finite one) gets the held raw inversion.
+        """
+        leader, follower = self._views
+        rel = self._rel.copy()
+        t = (self.steps * self.dt_s).tolist()
+        attitude = self._attitude_f.T.tolist()
+        own = np.stack([airspeed_f, follower.climb_mps]).T.tolist()
+        broadcast = np.stack([airspeed_l, leader.climb_mps, leader.phi_rad, self._heading_l]).T.tolist()
+        history = self.timing.history
+        for i in np.nonzero(feed)[0].tolist():
+            e, t_i = self.estimators[i], t[i]
+            v_l, climb_l, phi_l, heading_l = broadcast[i]
+            e.on_attitude(t_i, *attitude[i])
+            e.on_vfr_hud(t_i, *own[i])
+            e.on_leader_vfr_hud(t_i, v_l, climb_l)
+            e.on_leader_attitude(t_i, phi_l, heading_l)
+            if self._arrived[i]:
+                slot = int(self._source[i]) % history
+                t_sample = float(self._ring_t[slot, i])
+                if t_sample > self._last_fix_t[i]:  # never the same fix twice
+                    self._last_fix_t[i] = t_sample
+                    e.on_measurement(t_i, t_sample, *self._ring_body[slot, :, i].tolist())
+            out = e.estimate(t_i)
+            if out is not None and math.isfinite(out.r + out.eta_l + out.eta_f + out.xi_f):
+                rel[:, i] = (out.r, out.eta_l, out.eta_f, out.xi_f)
+            else:
+                rel[:, i] = self._held[:, i]
+        return rel
+
+    def _observe(self, feed: np.ndarray | None = None) -> np.ndarray:
+        """The observation of every world; ``feed`` (bool (N,), default all): whose filters take this step."""
         leader, follower = self._views
         v_l, v_f = leader.airspeed_mps, follower.airspeed_mps
         if self.config.obs_source == "sensor" and self.sensor.sigma_v_mps > 0:
             noise = self.sensor.sigma_v_mps * self.rng.standard_normal((2, self.n))
             v_l, v_f = v_l + noise[0], v_f + noise[1]
-        r, eta_l, eta_f, xi_f = self._held
+        if self.estimators is None:
+            self._rel = self._held
+        else:
+            self._rel = self._estimate(v_l, v_f, np.ones(self.n, dtype=bool) if feed is None else feed)
+        r, eta_l, eta_f, xi_f = self._rel
         self._last_inputs = ObsInputs(
             r=r, eta_l=eta_l, eta_f=eta_f, xi_f=xi_f, airspeed_l=v_l, airspeed_f=v_f,
             phi_l=leader.phi_rad, phi_f=follower.phi_rad, climb_l=leader.climb_mps, climb_f=follower.climb_mps,
@@ -305,17 +413,30 @@ class FormationVecEnv:
         offset = action[:, 2] * self.config.action.altitude_offset_m if self.action_size == 3 else None
         return airspeed, roll, offset
 
+    def base_action(self) -> np.ndarray:
+        """The base law's action (N, 2) on the inputs of the latest observation."""
+        a = self.config.action
+        return guidance_action(self._last_inputs, self.airspeed_range, self.roll_max_rad, a.base_gains)
+
+    def compose(self, residual: np.ndarray) -> np.ndarray:
+        """Applied action of a residual policy for the latest observation."""
+        return compose_residual(self.base_action(), residual, self.config.action.residual_scale)
+
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=float).reshape(self.n, self.action_size)
         if not np.all(np.isfinite(action)):
             raise ValueError("FormationVecEnv.step: action contains NaN or inf; nothing was applied")
         action = np.clip(action, -1.0, 1.0)
+        residual = None
+        if self.config.action.base == "baseline":  # residual policy: the law's action plus the correction
+            residual = action
+            action = self.compose(action)
         airspeed_cmd, roll_cmd, offset = self.scale_action(action)
         altitude_f = -self.world.x[D_, FOLLOWER]
         if offset is not None:
             altitude_cmd = altitude_f + offset
-        elif self.config.altitude_mode == "formation":
-            r, _, _, xi_f = self._held
+        elif self.config.altitude_mode == "formation":  # on the observed relative state, as the bridge does
+            r, _, _, xi_f = self._rel
             altitude_cmd = formation_altitude_setpoint(altitude_f, r, xi_f, self.r_d, self.xi_f_d,
                                                        self.world.x[CLIMB_, LEADER],
                                                        self.airframe.response.altitude_gain_per_s)
@@ -337,7 +458,7 @@ class FormationVecEnv:
         truth = relative_state(leader.position_ned, leader.velocity_air_ned, follower.position_ned,
                                follower.velocity_air_ned)
         rew = reward(self.config.reward, RewardInputs(truth.r, truth.eta_l, truth.xi_f, self.r_d, self.eta_l_d,
-                                                      self.xi_f_d, action_change))
+                                                      self.xi_f_d, action_change, residual))
         failure = self.world.failed.copy() if self._jsbsim else self._no_failure.copy()
         terminated = (truth.r < self.config.collision_range_m) | (truth.r > self.config.lost_range_m) | failure
         rew = rew - self.config.reward.terminal_penalty * terminated

@@ -5,6 +5,11 @@ loaded :class:`~formation_bridge.policy.Policy`'s ``act``, or the classical base
 episodes of one scenario run side by side as the worlds of one :class:`FormationVecEnv`
 (no autoreset); a world that terminates (collision, lost leader, JSBSim failure) is a failed
 episode and stops being recorded.
+
+What the controller sees is the env's observation: with ``estimator="ekf"`` and sensor
+observations, the relative state is the estimate of the relative-state EKF the companion
+bridge runs (one per world), not the raw sensor inversion (docs/estimator.md, "The EKF in
+evaluation").
 """
 
 from __future__ import annotations
@@ -73,21 +78,25 @@ def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, 
 def policy_step_us(controller: Controller, obs_size: int, repeats: int = 2000) -> float:
     """Median wall time of one single-observation controller call, microseconds."""
     obs = np.zeros((1, obs_size), dtype=np.float32)
-    for _ in range(50):
-        controller(obs)
-    times = np.empty(repeats)
-    for i in range(repeats):
-        t0 = time.perf_counter()
-        controller(obs)
-        times[i] = time.perf_counter() - t0
+    with np.errstate(all="ignore"):  # an all-zero observation means rho = 0 (r = inf) to the baseline
+        for _ in range(50):
+            controller(obs)
+        times = np.empty(repeats)
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            controller(obs)
+            times[i] = time.perf_counter() - t0
     return float(np.median(times) * 1e6)
 
 
 def evaluate_controller(controller: Controller | ControllerFactory, config: EnvConfig, *,
                         scenarios: tuple[str, ...] | None = None, episodes: int = 10, seed: int = 0,
                         noise: str | None = None, episode_steps: int | None = None, time_policy: bool = False,
-                        factory: bool = False) -> dict[str, Any]:
+                        factory: bool = False, estimator: str | None = None) -> dict[str, Any]:
     """The SPEC's eval JSON: per scenario and pooled; plus ``mean_return`` over all episodes.
+
+    ``noise``: a sensor profile overriding the config's; ``estimator``: ``EnvConfig.estimator``
+    (``"ekf"`` or ``"none"``) overriding the config's (None: keep it).
 
     Episode ``k`` of scenario ``j`` sees the same initial conditions for every controller
     evaluated with the same seed (the env draws them before the first action).
@@ -96,7 +105,8 @@ def evaluate_controller(controller: Controller | ControllerFactory, config: EnvC
     step_us = None
     results, pooled, all_returns = [], [], []
     for j, name in enumerate(names):
-        cfg = replace(config, scenarios=(name,), sensor=noise or config.sensor)
+        cfg = replace(config, scenarios=(name,), sensor=noise or config.sensor,
+                      estimator=estimator or config.estimator)
         metrics, returns, extra = run_scenario(controller, cfg, episodes, seed + 7919 * j, episode_steps,
                                                factory=factory)
         if time_policy and step_us is None:

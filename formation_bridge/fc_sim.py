@@ -27,9 +27,14 @@ draws them (:class:`~formation_bridge.env.FormationVecEnv` with the same seed).
 Order of the messages of one step (the bridge relies on it): leader link, sensor link, then
 the follower link with ATTITUDE last before the TIMESYNC request.
 
+Signing (``--signing-key FILE``): every endpoint signs what it sends and, like ArduPilot with a
+key set, drops every frame not signed with that key (RADIO_STATUS / RADIO excepted), with the
+verify-first check of :mod:`formation_bridge.signing`; the counts are in the ``done`` line.
+
 Run: ``python -m formation_bridge.fc_sim --scenario circle_paper --follower-port 0 ...``;
 it prints JSON lines on stdout: ``{"event": "ready", "ports": {...}}``, periodic
-``status`` lines and a final ``done`` line with its statistics.
+``status`` lines and a final ``done`` line with its statistics (also after SIGINT/SIGTERM,
+which end the run at the current step).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ import csv
 import json
 import math
 import select
+import signal
 import socket
 import sys
 import time
@@ -48,8 +54,10 @@ from typing import NamedTuple, TextIO
 import numpy as np
 
 from formation_bridge import mavlink_codec as mc
+from formation_bridge import signing
 from formation_bridge.airframe import Envelope
 from formation_bridge.relative import relative_state, wrap_pi
+from formation_bridge.signing import SigningKey
 
 STREAMABLE = (mc.MSG_ID_HEARTBEAT, mc.MSG_ID_SYS_STATUS, mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD,
               mc.MSG_ID_NAV_CONTROLLER_OUTPUT)
@@ -304,7 +312,8 @@ def _slew(value: float, target: float, rate: float, dt_s: float) -> float:
 class Endpoint:
     """One bound UDP socket that answers every peer it has heard from."""
 
-    def __init__(self, host: str, port: int, sysid: int, compid: int) -> None:
+    def __init__(self, host: str, port: int, sysid: int, compid: int, key: SigningKey | None = None,
+                 link_id: int = 0) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
@@ -312,6 +321,9 @@ class Endpoint:
         self.peers: list[tuple[str, int]] = []
         self.tx = mc.new_mav(sysid, compid)
         self.rx = mc.new_mav(sysid, compid)
+        if key is not None:  # sign what we send, drop what is not signed with the key (signing.py)
+            signing.enable(self.tx, key, link_id)
+            signing.enable(self.rx, key, link_id)
         self.sent = 0
 
     def send(self, msg, tx=None) -> None:
@@ -353,6 +365,8 @@ class FcSimConfig:
     start_timeout_s: float = 30.0
     initial_mode: int = mc.MODE_GUIDED
     truth_log: str | None = None
+    signing_key: SigningKey | None = None
+    """MAVLink 2 signing on all three endpoints: sign everything, accept only frames signed with this key."""
     status_interval_s: float = 0.5
     leader_interval_s: float = 0.05
     """Leader broadcast of ATTITUDE and VFR_HUD (and HEARTBEAT at 1 Hz)."""
@@ -394,15 +408,19 @@ class FcSim:
         self.fc = FlightController(FcParams(env.airframe.envelope, airspeed_cruise_mps=own.airspeed_mps,
                                             home_altitude_amsl_m=self.origin_alt_m),
                                    0.0, own, mode=cfg.initial_mode)
-        self.follower_ep = Endpoint(cfg.host, cfg.follower_port, mc.FOLLOWER_SYSID, mc.AUTOPILOT_COMPONENT)
+        key = cfg.signing_key
+        self.follower_ep = Endpoint(cfg.host, cfg.follower_port, mc.FOLLOWER_SYSID, mc.AUTOPILOT_COMPONENT, key, 0)
         if cfg.single_port:
             self.leader_ep = self.sensor_ep = self.follower_ep
         else:
-            self.leader_ep = Endpoint(cfg.host, cfg.leader_port, mc.LEADER_SYSID, mc.AUTOPILOT_COMPONENT)
-            self.sensor_ep = Endpoint(cfg.host, cfg.sensor_port, mc.FOLLOWER_SYSID, mc.SENSOR_COMPONENT)
+            self.leader_ep = Endpoint(cfg.host, cfg.leader_port, mc.LEADER_SYSID, mc.AUTOPILOT_COMPONENT, key, 1)
+            self.sensor_ep = Endpoint(cfg.host, cfg.sensor_port, mc.FOLLOWER_SYSID, mc.SENSOR_COMPONENT, key, 2)
         # distinct identities even when the endpoints share a socket
         self.leader_tx = mc.new_mav(mc.LEADER_SYSID, mc.AUTOPILOT_COMPONENT)
         self.sensor_tx = mc.new_mav(mc.FOLLOWER_SYSID, mc.SENSOR_COMPONENT)
+        if key is not None:
+            signing.enable(self.leader_tx, key, 1)
+            signing.enable(self.sensor_tx, key, 2)
         self.leader_next_us = 0
         self.leader_hb_next_us = 0
         self.k = 0
@@ -412,6 +430,8 @@ class FcSim:
         self._timesync_pending: int | None = None
         self.failed = False
         self.end_reason = ""
+        self.stop_signal = 0
+        """Set by SIGINT/SIGTERM (main): finish the current step, report, exit."""
         self.sp = self.fc.setpoints(0.0, own, 0.0)
         self._truth_file = open(cfg.truth_log, "w", newline="") if cfg.truth_log else None  # noqa: SIM115
         self._truth = csv.writer(self._truth_file) if self._truth_file else None
@@ -582,8 +602,8 @@ class FcSim:
                                   "sensor": self.sensor_ep.port}, dt_s=self.dt_s, steps=self.n_steps,
                   scenario=self.scenario.name)
         deadline = time.perf_counter() + cfg.start_timeout_s
-        while not self.follower_ep.peers and time.perf_counter() < deadline:  # wait for a first peer
-            self._wait(min(deadline, time.perf_counter() + 0.05), barrier=False)
+        while not self.follower_ep.peers and time.perf_counter() < deadline and not self.stop_signal:
+            self._wait(min(deadline, time.perf_counter() + 0.05), barrier=False)  # wait for a first peer
         self._wait(time.perf_counter() + 0.05, barrier=False)  # let it reach the other endpoints too
         lockstep = not cfg.realtime
         wall0 = time.perf_counter()
@@ -591,7 +611,9 @@ class FcSim:
         self._record_truth()
         while True:
             self._poll()
-            last = self.k >= self.n_steps or self.failed or self.world.failed[0]
+            if self.stop_signal and not self.end_reason:
+                self.end_reason = f"stopped by {signal.Signals(self.stop_signal).name}"
+            last = self.k >= self.n_steps or self.failed or self.world.failed[0] or bool(self.stop_signal)
             self._emit(lockstep and not last)
             if last:
                 break
@@ -621,7 +643,12 @@ class FcSim:
                   "lockstep_timeouts": self.lockstep_timeouts, "failed": self.failed, "end_reason": self.end_reason,
                   "setpoint_latency_us": ({"median": float(np.median(lat)), "p90": float(np.percentile(lat, 90)),
                                            "max": float(lat.max()), "n": len(lat)} if len(lat) else None),
-                  "fc": dict(self.fc.stats), "sent": self.follower_ep.sent}
+                  "fc": dict(self.fc.stats), "sent": self.follower_ep.sent,
+                  "signing": ({name: signing.stats(ep.rx) for name, ep in (("follower", self.follower_ep),
+                                                                           ("leader", self.leader_ep),
+                                                                           ("sensor", self.sensor_ep))
+                               if name == "follower" or ep is not self.follower_ep}  # --single-port: once
+                              if cfg.signing_key is not None else None)}
         self.close()
         self._say("done", **result)
         return result
@@ -656,21 +683,31 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--start-timeout", type=float, default=30.0)
     p.add_argument("--initial-mode", type=_mode, default=mc.MODE_GUIDED)
     p.add_argument("--truth-log", help="CSV of simulator truth per step")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key file (32 raw bytes or 64 hex characters, mode 0600)")
     a = p.parse_args(argv)
-    cfg = FcSimConfig(scenario=a.scenario, seed=a.seed, duration_s=a.duration, host=a.host,
-                      follower_port=a.follower_port, leader_port=a.leader_port, sensor_port=a.sensor_port,
-                      single_port=a.single_port, realtime=a.realtime, lockstep_timeout_s=a.lockstep_timeout,
-                      start_timeout_s=a.start_timeout, initial_mode=a.initial_mode, truth_log=a.truth_log)
     try:
+        key = signing.load_key(a.signing_key) if a.signing_key else None
+        cfg = FcSimConfig(scenario=a.scenario, seed=a.seed, duration_s=a.duration, host=a.host,
+                          follower_port=a.follower_port, leader_port=a.leader_port, sensor_port=a.sensor_port,
+                          single_port=a.single_port, realtime=a.realtime, lockstep_timeout_s=a.lockstep_timeout,
+                          start_timeout_s=a.start_timeout, initial_mode=a.initial_mode, truth_log=a.truth_log,
+                          signing_key=key)
         sim = FcSim(cfg)
-    except Exception as err:  # bad scenario etc.: one line for the parent
+    except Exception as err:  # bad scenario, key file etc.: one line for the parent
         sys.stdout.write(json.dumps({"event": "error", "message": f"{err.__class__.__name__}: {err}"}) + "\n")
         return 2
+
+    def on_signal(signum, frame):  # finish the step, say "done" with the statistics, exit
+        sim.stop_signal = signum
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
     try:
         sim.run()
-    except KeyboardInterrupt:
+    except BrokenPipeError:  # the parent went away
         sim.close()
-        return 130
+        return 1
     return 0
 
 

@@ -54,6 +54,9 @@ class TrainConfig:
     """Hidden layer widths of the actor MLP (ReLU between)."""
     actor_output: Literal["sigmoid", "tanh"] = "tanh"
     """Output squashing; sigmoid is mapped to [-1, 1] by 2s - 1 (the paper's sigmoid + scaling)."""
+    actor_zero_output: bool = False
+    """Start the actor's last layer at zero, so a tanh actor outputs exactly 0 at first: a residual
+    policy (env.action.base) then starts as its base law (Silver et al. 2018, residual policy learning)."""
     critic: Literal["paper", "mlp"] = "mlp"
     """paper: obs FC256-ReLU-FC400 + action FC400, added, ReLU, Q. mlp: concat(obs, action) MLP."""
     critic_hidden: tuple[int, ...] = (256, 256)
@@ -83,6 +86,9 @@ class TrainConfig:
     """Mean attraction of the Ornstein-Uhlenbeck noise, per step."""
     policy_delay: int = 2
     """TD3: critic updates per actor update (DDPG: 1)."""
+    critic_warmup_updates: int = 0
+    """Critic-only updates before the actor's first: a residual policy must not move off its base
+    law on the gradient of an untrained critic (residual policy learning's burn-in)."""
     target_noise: float = 0.2
     target_noise_clip: float = 0.5
     eval_every_steps: int = 50_000
@@ -99,6 +105,7 @@ class TrainConfig:
                      "eval_episodes", "checkpoint_every_steps", "torch_threads"):
             require(getattr(self, name) >= 1, name, f"must be >= 1 (got {getattr(self, name)})")
         require(self.random_steps >= 0 and self.learning_starts >= 0, "learning_starts", "must be >= 0")
+        require(self.critic_warmup_updates >= 0, "critic_warmup_updates", "must be >= 0")
         require(all(h >= 1 for h in self.actor_hidden) and len(self.actor_hidden) >= 1, "actor_hidden",
                 "needs positive widths")
         require(len(self.exploration_sigma) >= 1 and all(s >= 0 for s in self.exploration_sigma),
@@ -419,6 +426,10 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
 
     # Algorithm 1 (DDPG, Lillicrap et al.) / TD3 (Fujimoto et al.): networks, targets, optimisers
     actor = Actor(obs_size, act_size, cfg.actor_hidden, cfg.actor_output)
+    if cfg.actor_zero_output:
+        with torch.no_grad():
+            actor.layers[-1].weight.zero_()
+            actor.layers[-1].bias.zero_()
     qf1 = make_critic(cfg, obs_size, act_size)
     qf2 = make_critic(cfg, obs_size, act_size) if cfg.algorithm == "td3" else None
     target_actor = copy.deepcopy(actor)
@@ -593,7 +604,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
                     qf_loss.backward()
                     q_optimizer.step()
                     n_updates += 1
-                    if n_updates % policy_delay == 0:
+                    if n_updates % policy_delay == 0 and n_updates > cfg.critic_warmup_updates:
                         actor_loss = -qf1(data.observations, actor(data.observations)).mean()
                         actor_optimizer.zero_grad()
                         actor_loss.backward()

@@ -45,6 +45,7 @@ class Feature(NamedTuple):
 
 
 RANGE_SCALE_M = 50.0
+FINE_SCALE_M = 5.0
 AIRSPEED_CENTRE_MPS = 22.0
 AIRSPEED_SCALE_MPS = 6.0
 ROLL_SCALE_RAD = np.pi / 4
@@ -70,6 +71,10 @@ FEATURES: dict[str, Feature] = {
                          lambda o: np.clip(_offset(o)[0] / RANGE_SCALE_M, -4.0, 4.0)),
     "e_cross_m": Feature(f"{RANGE_SCALE_M} m", "set-point error across the leader's course (+ right), /50 m",
                          lambda o: np.clip(_offset(o)[1] / RANGE_SCALE_M, -4.0, 4.0)),
+    "e_along_5m": Feature(f"{FINE_SCALE_M} m", "set-point error along the leader's course, /5 m, clipped to +-4",
+                          lambda o: np.clip(_offset(o)[0] / FINE_SCALE_M, -4.0, 4.0)),
+    "e_cross_5m": Feature(f"{FINE_SCALE_M} m", "set-point error across the leader's course, /5 m, clipped to +-4",
+                          lambda o: np.clip(_offset(o)[1] / FINE_SCALE_M, -4.0, 4.0)),
     "sin_dchi": Feature("1", "sin of the follower's course relative to the leader's, eta_l - eta_f + pi",
                         lambda o: np.sin(o.eta_l - o.eta_f + np.pi)),
     "cos_dchi": Feature("1", "cos of the follower's course relative to the leader's",

@@ -16,6 +16,11 @@ never sees a half-written policy under its final name.
 Forward pass: ``x = (obs - offset) / scale``; each layer ``x = act(x W^T + b)``; the output
 is squashed to [-1, 1] (``tanh``, or ``sigmoid`` mapped by 2s - 1: the paper's sigmoid +
 scaling layer), then scaled per action: ``low + (a + 1) / 2 (high - low)``.
+
+A residual policy (manifest ``env.action.base: baseline``) learned a correction to the
+guidance law of :mod:`formation_bridge.guidance`: :meth:`Policy.applied_action` adds
+``env.action.residual_scale`` times the network's output to the law's action (gains from
+``env.action.base_gains``), exactly as the env did in training.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import yaml
 
 from formation_bridge.errors import InputError
 from formation_bridge.files import write_directory_atomically
+from formation_bridge.guidance import GuidanceGains, compose_residual, guidance_action
 from formation_bridge.observations import FEATURES, observation_size
 
 FORMAT = "formation_bridge.policy/1"
@@ -81,6 +87,10 @@ class Policy:
         self.action_low = np.asarray(act["low"], dtype=np.float64)
         self.action_high = np.asarray(act["high"], dtype=np.float64)
         self.control_hz = float(manifest["control_hz"])
+        base = (manifest.get("env") or {}).get("action") or {}
+        self.base = base.get("base", "none")
+        self.residual_scale = np.asarray(base.get("residual_scale", []), dtype=np.float64)
+        self.base_gains = GuidanceGains(**base["base_gains"]) if self.base != "none" else None
         # float64 copies: the forward pass runs in double precision (torch trains in float32;
         # the difference is ~1e-7 on the outputs).
         self._params = [(weights[f"{layer.name}.weight"].astype(np.float64),
@@ -103,6 +113,18 @@ class Policy:
         for w, b, activation in self._params:
             x = _activation(activation, x @ w.T + b)
         return squash(self.output, x)
+
+    def applied_action(self, obs: np.ndarray, inputs) -> np.ndarray:
+        """The action the flight controller gets, in [-1, 1] (N, A): the network's, or for a
+        residual policy the guidance law's on ``inputs`` (:class:`ObsInputs`) plus the correction."""
+        a = self.act(obs)
+        if self.base == "none":
+            return a
+        names = self.action_names
+        i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
+        base = guidance_action(inputs, (self.action_low[i_v], self.action_high[i_v]), self.action_high[i_phi],
+                               self.base_gains)
+        return compose_residual(base, a, self.residual_scale)
 
     def scale(self, action: np.ndarray) -> np.ndarray:
         """Actions in [-1, 1] -> physical commands in [low, high] (units in ``action_names``)."""
@@ -188,6 +210,22 @@ def _check_manifest(m: Any, source: str) -> None:
         bad("action.names", f"must include {missing[0]!r} (a flight controller takes airspeed and roll)")
     if not isinstance(m["control_hz"], (int, float)) or not m["control_hz"] > 0:
         bad("control_hz", "must be a positive number")
+    env_action = (m.get("env") or {}).get("action") if isinstance(m.get("env"), dict) else None
+    base = env_action.get("base", "none") if isinstance(env_action, dict) else "none"
+    if base not in ("none", "baseline"):
+        bad("env.action.base", f"must be none or baseline (got {base!r})")
+    if base == "baseline":
+        scale = env_action.get("residual_scale")
+        if not (isinstance(scale, list) and len(scale) == n_out and numbers(scale) and all(v > 0 for v in scale)):
+            bad("env.action.residual_scale", f"must be {n_out} positive numbers for a residual policy")
+        if act["names"][:2] != ["airspeed_mps", "roll_rad"] or act["low"][1] != -act["high"][1]:
+            bad("action", "a residual policy acts on [airspeed_mps, roll_rad] with a symmetric roll range")
+        from formation_bridge.config import FieldError, from_dict
+
+        try:
+            from_dict(GuidanceGains, env_action.get("base_gains"), _path="env.action.base_gains")
+        except FieldError as err:
+            bad(err.key, err.message)
 
 
 def load_policy(directory: str | Path) -> Policy:

@@ -33,6 +33,8 @@ class RewardInputs(NamedTuple):
     eta_l_d: np.ndarray
     xi_f_d: np.ndarray
     action_change: np.ndarray
+    residual: np.ndarray | None = None
+    """(N, A) a residual policy's own action in [-1, 1] (None: not a residual policy)."""
 
 
 def term_rho_sq(x: RewardInputs) -> np.ndarray:
@@ -103,6 +105,14 @@ def term_action_rate_sq(x: RewardInputs) -> np.ndarray:
     return np.sum(x.action_change**2, axis=-1)
 
 
+def term_residual_sq(x: RewardInputs) -> np.ndarray:
+    """Sum of the squared residual actions (normalised units): a residual policy pays for leaving
+    its base law, so it corrects only where correcting pays (zero without a base law)."""
+    if x.residual is None:
+        return np.zeros_like(x.r)
+    return np.sum(x.residual**2, axis=-1)
+
+
 TERMS = {
     "rho_sq": term_rho_sq,
     "eta_sq_unwrapped": term_eta_sq_unwrapped,
@@ -116,6 +126,7 @@ TERMS = {
     "xi_fine": term_xi_fine,
     "xi_sq": term_xi_sq,
     "action_rate_sq": term_action_rate_sq,
+    "residual_sq": term_residual_sq,
 }
 
 
@@ -135,6 +146,7 @@ class RewardConfig:
     xi_fine: float = 0.0
     xi_sq: float = 0.0
     action_rate_sq: float = 0.0
+    residual_sq: float = 0.0
     terminal_penalty: float = 0.0
     """Subtracted once when an episode terminates (collision or lost leader)."""
 

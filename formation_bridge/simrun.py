@@ -79,12 +79,19 @@ def resolve_controller(policy: str | None) -> tuple[str | None, str]:
 
 def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_s: float | None = None,
             seed: int = 0, realtime: bool = False, out: str | None = None, plots: bool = True,
-            quiet: bool = False) -> dict[str, Any]:
+            quiet: bool = False, signing_key: str | None = None) -> dict[str, Any]:
+    """Run both processes; ``signing_key`` (a key file path, checked here first) turns on MAVLink 2
+    signing in both: each process reads the file itself, the key never appears on a command line."""
     from formation_bridge.airframe import load_airframe
     from formation_bridge.scenarios import load_scenario, scenario_path
 
     airframe = load_airframe(None)
     scn = load_scenario(scenario, airframe)  # unknown name, bad file, unflyable: InputError (exit 2)
+    if signing_key is not None:
+        from formation_bridge.signing import load_key
+
+        load_key(signing_key)  # a bad or too-open key file: exit 2 before anything starts
+        signing_key = str(Path(signing_key).resolve())
     policy_dir, who = resolve_controller(policy)
     duration = float(duration_s or scn.duration_s)
     run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name)
@@ -94,6 +101,8 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
               "--duration", repr(duration), "--truth-log", str(run_dir / TRUTH_FILE)]
     if realtime:
         fc_cmd.append("--realtime")
+    if signing_key:
+        fc_cmd += ["--signing-key", signing_key]
     fc = subprocess.Popen(fc_cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "fc_sim.log", "w"),  # noqa: SIM115
                           text=True, env=env)
     bridge = None
@@ -109,6 +118,8 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
                   "--log", str(run_dir)]
         if policy_dir:
             br_cmd += ["--policy", policy_dir]
+        if signing_key:
+            br_cmd += ["--signing-key", signing_key]
         bridge = subprocess.Popen(br_cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "bridge.log", "w"),  # noqa: SIM115
                                   text=True, env=env)
         done = None
@@ -155,6 +166,9 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
     summary["run_dir"] = str(run_dir)
     summary["sim_speedup"] = done.get("sim_speedup")
     summary["clock"] = "realtime" if realtime else "lockstep"
+    summary["signing"] = ({"fc": done.get("signing"),
+                           "bridge": {k: v.get("signing") for k, v in (bridge_summary.get("links") or {}).items()}}
+                          if signing_key else None)
     join_truth(run_dir / "telemetry.csv", truth)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
     if plots:

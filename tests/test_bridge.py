@@ -116,7 +116,7 @@ def test_other_systems_are_filtered():
 
 def test_nan_is_never_sent():
     core = make_core()
-    core.controller.act = lambda obs: np.array([np.nan, 0.0])
+    core.controller.act = lambda obs, inputs: np.array([np.nan, 0.0])
     out = run(core, 0, 40)
     assert "SET_ATTITUDE_TARGET" not in kinds(out) and "COMMAND_INT" not in kinds(out)
     assert core.stats["nonfinite_skipped"] > 0

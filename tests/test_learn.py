@@ -137,7 +137,7 @@ def test_replay_buffer_wraps():
 def test_short_training_runs_are_deterministic_and_loadable(tmp_path, preset_name):
     overrides = {"train": dict(TINY["train"]), "env": dict(TINY["env"])}
     if preset_name == "default":
-        overrides["train"].update(n_envs=4, random_steps=100)
+        overrides["train"].update(n_envs=4, random_steps=100, critic_warmup_updates=20)
     preset = load_preset(preset_name, overrides=overrides)
     a = train(preset, tmp_path / "a", seed=3, progress=False)
     b = train(preset, tmp_path / "b", seed=3, progress=False)

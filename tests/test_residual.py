@@ -1,0 +1,96 @@
+"""Residual policies: the base law is the baseline's, and env, artefact and bridge compose alike."""
+
+import numpy as np
+import pytest
+import torch
+
+from formation_bridge.baseline import FEATURES, Baseline
+from formation_bridge.bridge import BaselineController, PolicyController
+from formation_bridge.env import FormationVecEnv
+from formation_bridge.learn import Actor, load_preset, policy_manifest
+from formation_bridge.observations import observe
+from formation_bridge.policy import Policy, load_policy, save_policy
+
+
+def _env(seed=0, n=6, **env):
+    preset = load_preset("default", overrides={"env": {"scenarios": ["figure8", "racetrack", "random"], **env}})
+    return preset, FormationVecEnv(preset.env, n, seed=seed)
+
+
+def test_zero_residual_applies_the_baseline_law():
+    _, env = _env(obs_source="truth")
+    env.reset(seed=1)
+    inputs = env._last_inputs
+    law = Baseline(env.airspeed_range, env.roll_max_rad, 0.0, 0.0, 0.0)
+    for i in range(env.n):  # the baseline reads its set-point per scenario; here per world
+        law.r_d, law.eta_l_d, law.xi_f_d = env.r_d[i], env.eta_l_d[i], env.xi_f_d[i]
+        expected = law(observe(FEATURES, inputs)[i:i + 1].astype(np.float64))
+        np.testing.assert_allclose(env.base_action()[i], expected[0], atol=1e-5)  # float32 features
+    base = env.base_action()
+    _, _, _, _, info = env.step(np.zeros((env.n, 2)))
+    airspeed, roll, _ = env.scale_action(base)
+    np.testing.assert_allclose(info["command_airspeed_mps"], airspeed, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(info["command_roll_rad"], roll, rtol=0, atol=1e-12)
+
+
+def test_full_residual_is_bounded_by_its_scale():
+    preset, env = _env()
+    env.reset(seed=2)
+    base = env.base_action()
+    applied = env.compose(np.full((env.n, 2), 7.0))  # out-of-range residuals are clipped to 1 first
+    scale = np.array(preset.env.action.residual_scale)
+    np.testing.assert_allclose(applied, np.clip(base + scale, -1, 1), atol=1e-15)
+
+
+def test_artefact_composes_exactly_as_the_env(tmp_path):
+    preset, env = _env(seed=3)
+    env.reset(seed=3)
+    torch.manual_seed(0)
+    actor = Actor(env.observation_size, env.action_size, preset.train.actor_hidden, "tanh")
+    save_policy(tmp_path / "p", policy_manifest(preset, env, 0, 0, None), actor.numpy_weights())
+    policy = load_policy(tmp_path / "p")
+    assert policy.base == "baseline"
+    for _ in range(40):
+        obs = env._observe()
+        residual = policy.act(obs)
+        np.testing.assert_array_equal(policy.applied_action(obs, env._last_inputs), env.compose(residual))
+        env.step(residual)
+
+
+def test_bridge_controller_flies_the_composed_action(tmp_path):
+    preset, env = _env(seed=4, n=1)
+    env.reset(seed=4)
+    torch.manual_seed(0)
+    actor = Actor(env.observation_size, env.action_size, preset.train.actor_hidden, "tanh")
+    with torch.no_grad():  # a zero actor: the policy must fly exactly the baseline
+        actor.layers[-1].weight.zero_()
+        actor.layers[-1].bias.zero_()
+    policy = Policy(policy_manifest(preset, env, 0, 0, None), actor.numpy_weights())
+    inputs = env._last_inputs
+    obs = observe(policy.features, inputs)
+    baseline = BaselineController.__new__(BaselineController)
+    baseline.law = Baseline(env.airspeed_range, env.roll_max_rad, env.r_d[0], env.eta_l_d[0], env.xi_f_d[0])
+    np.testing.assert_allclose(PolicyController(policy).act(obs, inputs),
+                               baseline.act(observe(FEATURES, inputs).astype(np.float64), inputs), atol=1e-5)
+
+
+@pytest.mark.parametrize("edit, phrase", [
+    (lambda m: m["env"]["action"].update(base="pid"), "env.action.base"),
+    (lambda m: m["env"]["action"].update(residual_scale=[0.25]), "residual_scale"),
+    (lambda m: m["env"]["action"]["base_gains"].update(k_course_per_s=-1.0), "k_course_per_s"),
+    (lambda m: m["env"]["action"]["base_gains"].update(extra=1.0), "extra"),
+])
+def test_bad_residual_manifest_is_refused(tmp_path, edit, phrase):
+    import yaml
+
+    from formation_bridge.errors import InputError
+
+    preset, env = _env()
+    actor = Actor(env.observation_size, env.action_size, preset.train.actor_hidden, "tanh")
+    save_policy(tmp_path / "p", policy_manifest(preset, env, 0, 0, None), actor.numpy_weights())
+    path = tmp_path / "p" / "policy.yaml"
+    m = yaml.safe_load(path.read_text())
+    edit(m)
+    path.write_text(yaml.safe_dump(m, sort_keys=False))
+    with pytest.raises(InputError, match=phrase):
+        load_policy(tmp_path / "p")
