@@ -17,13 +17,18 @@ attitude of their time; a control tick runs on the own ATTITUDE that reaches the
 time. Commands go out only in GUIDED, armed, with a fresh autopilot heartbeat, a leader
 broadcast and a fix younger than the timeouts, and an estimate whose 1-sigma is inside the
 limits; a heartbeat reporting another mode stops commanding at once. Commands are clamped to
-the airframe envelope; NaN is never sent (the tick is skipped and counted).
+the airframe envelope; NaN, inf and values beyond float32 are never sent (the tick is skipped
+and counted). The autopilot clock only goes forward: a reordered or duplicated ATTITUDE is
+dropped, and a jump of more than :data:`CLOCK_JUMP_S` is followed only once the next ATTITUDE
+confirms it (a reboot restarts the estimate; a stray packet changes nothing). A requested
+stream that does not flow is asked for again. Fixes come only from the follower's own system.
 
 :func:`run_bridge` is the I/O shell: pymavlink connections (checked connection strings, one
 connection per distinct string, a message's input told by :func:`link_role` when a link
 carries several) with explicit target system and optional MAVLink 2 signing
 (:mod:`formation_bridge.signing`); every packet received (message hooks) and sent (send
-callback) into ``mavlink.tlog`` (8-byte big-endian µs wall time + raw packet, unbuffered), a
+callback) into ``mavlink.tlog`` (8-byte big-endian µs wall time + raw packet, unbuffered; UDP
+parsed one datagram at a time, so a cut-off frame costs only its own datagram), a
 row per tick into ``telemetry.csv`` (flushed per tick), so both survive a SIGKILL. In the
 simulator's lockstep it answers the FC's TIMESYNC requests after the tick's setpoints
 (docs/mavlink.md). :func:`make_bridge` builds the core that ``sim`` and ``fly`` both run.
@@ -37,6 +42,7 @@ import os
 import signal
 import struct
 import time
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -47,10 +53,19 @@ from formation_bridge import mavlink_codec as mc
 from formation_bridge.airframe import Envelope
 from formation_bridge.errors import InputError
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
+from formation_bridge.guidance import guidance_action_scalar
 from formation_bridge.observations import ObsInputs, formation_altitude_setpoint, observe
 from formation_bridge.sensors import SensorProfile
 
 AUTOPILOT, SENSOR, LEADER = "autopilot", "sensor", "leader"
+
+STREAM_CHECK_HEARTBEATS = 3
+"""Autopilot heartbeats between two checks that the requested streams flow (:meth:`BridgeCore._check_streams`)."""
+WATCHED_STREAMS = (mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD)
+"""The streams the core reads (ATTITUDE is its clock): re-requested when they do not flow."""
+CLOCK_JUMP_S = 1.0
+"""An autopilot ATTITUDE further than this from the last one jumps the bridge's clock only if the
+next ATTITUDE confirms the new time (a reboot or an outage, not a stray packet)."""
 
 DEFAULT_STREAMS_S = {mc.MSG_ID_ATTITUDE: 0.05, mc.MSG_ID_VFR_HUD: 0.05, mc.MSG_ID_NAV_CONTROLLER_OUTPUT: 0.1,
                      mc.MSG_ID_SYS_STATUS: 1.0}
@@ -115,9 +130,9 @@ class BaselineController(Controller):
     """The classical virtual-point law of :mod:`formation_bridge.baseline` on the estimate."""
 
     def __init__(self, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float, roll_deg: float = 45.0) -> None:
-        from formation_bridge.baseline import FEATURES, Baseline
+        from formation_bridge.baseline import Baseline
 
-        self.features = FEATURES
+        self.features = ()  # the law reads the ObsInputs directly (act)
         self.action_size = 2
         self.airspeed_range = (envelope.airspeed_min_mps, envelope.airspeed_max_mps)
         self.roll_max_rad = math.radians(roll_deg)
@@ -125,7 +140,13 @@ class BaselineController(Controller):
         self.name = "baseline"
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
-        return self.law(obs)[0]
+        # the law in scalar math on the inputs (obs is empty: features == ()), ~10x the array version's speed
+        law = self.law
+        a = guidance_action_scalar(float(inputs.r[0]), float(inputs.eta_l[0]), float(inputs.eta_f[0]),
+                                   float(inputs.xi_f[0]), float(inputs.airspeed_l[0]), float(inputs.airspeed_f[0]),
+                                   float(inputs.phi_l[0]), law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
+                                   self.airspeed_range, self.roll_max_rad)
+        return np.array(a)
 
     def command(self, action: np.ndarray) -> Command:
         a = np.clip(action, -1.0, 1.0)
@@ -157,7 +178,8 @@ class BridgeConfig:
     """No leader broadcast, or no fused fix, for this long -> leader lost: stop commanding."""
     sigma_r_max_m: float = 25.0
     sigma_eta_max_rad: float = math.radians(25.0)
-    airspeed_deadband_mps: float = 0.05
+    airspeed_deadband_mps: float = 0.2
+    """A new airspeed is sent only when it differs by this (each is a COMMAND_INT + ACK on the link)."""
     altitude_deadband_m: float = 0.5
     command_retry_s: float = 1.0
     """Re-send a speed/altitude change not acknowledged (ACCEPTED) within this."""
@@ -185,6 +207,8 @@ class BridgeCore:
         self.cfg = cfg
         self.controller = controller
         self.estimator = RelativeEstimator(EstimatorParams.from_profile(cfg.sensor))
+        self._estimator_past = [0, 0, 0, 0]
+        """Estimator counts of the estimators replaced after an autopilot clock jump back."""
         self.period_s = 1.0 / cfg.control_hz
         self.t_s: float | None = None
         """Autopilot time (s) of the last own ATTITUDE: the bridge's clock."""
@@ -216,7 +240,13 @@ class BridgeCore:
         """Telemetry rows not yet taken by the shell."""
         self.step_us: list[float] = []
         self.stats = {"ticks": 0, "commands": 0, "nonfinite_skipped": 0, "denied": 0, "fixes": 0, "fixes_fused": 0,
-                      "timesync_answered": 0, "ignored": 0}
+                      "timesync_answered": 0, "ignored": 0, "stale_attitude": 0, "clock_jumps_held": 0,
+                      "controller_errors": 0}
+        self._clock_jump_s: float | None = None
+        """Time of an ATTITUDE that jumped the clock, held until the next one confirms or refutes it."""
+        self._streams_seen: Counter = Counter()
+        """Autopilot messages per id since the last stream check (:meth:`_check_streams`)."""
+        self._heartbeats_seen = -1
         self.done = False
 
     # -- messages -------------------------------------------------------------------------------
@@ -231,11 +261,15 @@ class BridgeCore:
                 self._held.append(("leader", msg))
             return []
         if kind == "LANDING_TARGET" and link == SENSOR:
+            if src != self.cfg.target_sysid:  # the sensor is a component of the follower, not another vehicle
+                self.stats["ignored"] += 1
+                return []
             self._held.append(("fix", msg))
             return []
         if src != self.cfg.target_sysid or link != AUTOPILOT or msg.get_srcComponent() != mc.AUTOPILOT_COMPONENT:
             self.stats["ignored"] += 1
             return []
+        self._streams_seen[msg.get_msgId()] += 1
         if kind == "HEARTBEAT":
             return self._on_heartbeat(msg)
         if kind == "ATTITUDE":
@@ -278,6 +312,7 @@ class BridgeCore:
             self._stop("disarmed")
         out = []
         now = self.last_heartbeat_s
+        self._check_streams()
         for msg_id, interval in self.cfg.streams_s.items():
             sent = self.streams_requested.get(msg_id, -math.inf)
             if sent is not None and now - sent >= self.cfg.command_retry_s:
@@ -285,6 +320,29 @@ class BridgeCore:
                 out.append((AUTOPILOT, mc.set_message_interval(self.cfg.target_sysid, msg_id, interval)))
         out.append((AUTOPILOT, mc.heartbeat_companion()))
         return out
+
+    def _check_streams(self) -> None:
+        """Every few autopilot heartbeats (1 Hz, ArduPilot's fixed rate: the clock here, since a
+        stream that stopped would also stop the ATTITUDE clock), ask again for an acknowledged
+        stream the core reads (ATTITUDE, VFR_HUD) arriving at less than half its rate. The ACK of
+        SET_MESSAGE_INTERVAL does not say which request it answers, so on a lossy link one request
+        lost beside an acknowledged one left ATTITUDE at the autopilot's default few Hz (and the
+        bridge ticking at that rate)."""
+        self._heartbeats_seen += 1
+        if self._heartbeats_seen == 0:  # the first heartbeat opens the first window
+            self._streams_seen.clear()
+        if self._heartbeats_seen < STREAM_CHECK_HEARTBEATS:
+            return
+        for msg_id in WATCHED_STREAMS:
+            interval = self.cfg.streams_s.get(msg_id)
+            seen = self._streams_seen[msg_id]
+            if interval and seen < 0.5 * self._heartbeats_seen / interval and self.streams_requested.get(msg_id, 0) \
+                    is None:
+                self.streams_requested[msg_id] = -math.inf
+                self._event(f"stream {msg_id}: {seen} in {self._heartbeats_seen} s, {1 / interval:g} Hz asked: "
+                            "asking again")
+        self._heartbeats_seen = 0
+        self._streams_seen.clear()
 
     def _on_ack(self, msg) -> None:
         ok = msg.result == mc.RESULT_ACCEPTED
@@ -302,10 +360,22 @@ class BridgeCore:
 
     def _on_attitude(self, msg) -> list:
         att = mc.decode_attitude(msg)
-        if self.t_s is not None and att.t_s < self.t_s - 1.0:
-            self._event("autopilot clock went back: reboot? re-requesting streams")
-            self.streams_requested.clear()
-            self.next_tick_s = 0.0
+        if self.t_s is not None:
+            if abs(att.t_s - self.t_s) > CLOCK_JUMP_S:
+                # The autopilot clock jumped: a reboot (back) or a link outage (forward) if the next
+                # ATTITUDE carries on from the new time; a stray (replayed, corrupt or spoofed
+                # packet) if it does not. Until then this one is held back, not used.
+                held = self._clock_jump_s
+                self._clock_jump_s = att.t_s
+                if held is None or not held < att.t_s <= held + CLOCK_JUMP_S:
+                    self.stats["clock_jumps_held"] += 1
+                    return []
+                if att.t_s < self.t_s:
+                    self._rebooted()
+            elif att.t_s <= self.t_s:
+                self.stats["stale_attitude"] += 1  # reordered or duplicated on the link: time only goes forward
+                return []
+        self._clock_jump_s = None
         self.t_s = att.t_s
         self.own.update(roll=att.roll_rad, pitch=att.pitch_rad, yaw=att.yaw_rad)
         self.estimator.on_attitude(att.t_s, att.roll_rad, att.pitch_rad, att.yaw_rad)
@@ -319,6 +389,21 @@ class BridgeCore:
         if self.cfg.until_s is not None and self.t_s >= self.cfg.until_s - 1e-9:
             self.done = True
         return out
+
+    def _rebooted(self) -> None:
+        self._event("autopilot clock went back: reboot? re-requesting streams, restarting the estimate")
+        self.streams_requested.clear()
+        self.next_tick_s = 0.0
+        # Everything stamped on the old clock goes: kept, the estimate and its attitude log would be
+        # in the "future" of every later message (the filter would never predict again) and a
+        # heartbeat stamped there would pass the heartbeat timeout until the new clock got there.
+        self._estimator_past = [a + b for a, b in zip(self._estimator_past, self.estimator.stats, strict=True)]
+        self.estimator = RelativeEstimator(self.estimator.params)
+        self._held.clear()
+        self.last_heartbeat_s = self.last_leader_s = self.last_fix_s = None
+        self.sent_airspeed = self.sent_altitude = None
+        self._streams_seen.clear()
+        self._heartbeats_seen = -1
 
     def _use_held(self) -> None:
         """Leader broadcasts and fixes received since the last own ATTITUDE, in order, on the autopilot clock."""
@@ -403,11 +488,18 @@ class BridgeCore:
                            phi_l=one * ld.get("roll", 0.0), phi_f=one * o["roll"], climb_l=one * ld.get("climb", 0.0),
                            climb_f=one * o.get("climb", 0.0), r_d=one * c.r_d_m, eta_l_d=one * c.eta_l_d_rad,
                            xi_f_d=one * c.xi_f_d_rad, prev_action=self.prev_action[None, :])
-        obs = observe(self.controller.features, inputs)
-        if not np.all(np.isfinite(obs)):
+        obs = observe(self.controller.features, inputs) if self.controller.features else np.zeros((1, 0))
+        # the inputs too: a controller may read them directly (the baseline does, with no features)
+        if not (np.all(np.isfinite(obs)) and all(np.all(np.isfinite(v)) for v in inputs)):
             self.stats["nonfinite_skipped"] += 1
             return None
-        action = np.asarray(self.controller.act(obs, inputs), dtype=float)
+        try:
+            action = np.asarray(self.controller.act(obs, inputs), dtype=float)
+        except (ArithmeticError, ValueError) as err:  # scalar math on a finite but absurd input (airspeed 0)
+            self.stats["controller_errors"] += 1
+            if self.stats["controller_errors"] == 1:
+                self._event(f"controller failed on its inputs ({err.__class__.__name__}: {err}): tick skipped")
+            return None
         if not np.all(np.isfinite(action)):
             self.stats["nonfinite_skipped"] += 1
             return None
@@ -424,7 +516,7 @@ class BridgeCore:
                 altitude = float(formation_altitude_setpoint(o["altitude"], est.r, est.xi_f, c.r_d_m, c.xi_f_d_rad,
                                                              ld.get("climb", 0.0), c.altitude_gain_per_s))
         values = (airspeed, roll) if altitude is None else (airspeed, roll, altitude)
-        if not all(math.isfinite(v) for v in values):
+        if not all(mc.wire_finite(v) for v in values):  # finite but beyond float32 (a leader climb of 3e38 / 0.405)
             self.stats["nonfinite_skipped"] += 1
             return None
         return Setpoint(airspeed, roll, altitude)
@@ -467,7 +559,9 @@ class BridgeCore:
 
     def summary(self) -> dict:
         steps = np.array(self.step_us) if self.step_us else np.zeros(0)
-        return {**self.stats, "estimator": self.estimator.stats._asdict(),
+        est = type(self.estimator.stats)(*(a + b for a, b in zip(self._estimator_past, self.estimator.stats,
+                                                                  strict=True)))
+        return {**self.stats, "estimator": est._asdict(),
                 "step_us_median": float(np.median(steps)) if len(steps) else None,
                 "step_us_p90": float(np.percentile(steps, 90)) if len(steps) else None,
                 "events": [{"t_s": t, "event": e} for t, e in self.events], "t_s": self.t_s,
@@ -649,6 +743,9 @@ class Link:
         self.received = 0
         self.bad = 0
         """BAD_DATA: corrupt frames and, with signing, frames that failed the signature check."""
+        self.datagrams = self.addr.kind in ("udpin", "udpout")
+        """UDP: parsed a datagram at a time (:meth:`recv`); serial and TCP are byte streams."""
+        self._parsed: deque = deque()
         if tlog is not None:
             self.attach(tlog)
 
@@ -675,12 +772,29 @@ class Link:
         return self.conn.fd
 
     def recv(self):
-        msg = self.conn.recv_msg()
+        msg = self._recv_datagram() if self.datagrams else self.conn.recv_msg()
         if msg is not None:
             if msg.get_type() == "BAD_DATA":
                 self.bad += 1
             else:
                 self.received += 1
+        return msg
+
+    def _recv_datagram(self):
+        """mavutil's UDP ``recv_msg`` feeds each datagram into one byte-stream parser, so a frame cut
+        off at a datagram's end (a truncated or corrupted packet) swallowed the next datagram's
+        frames. Here a datagram is parsed whole, what is left of it dropped
+        (:func:`~formation_bridge.mavlink_codec.parse_datagram`), and its messages handed out one
+        per call through mavutil's ``post_message`` (its state, the tlog hooks) as before."""
+        while not self._parsed:
+            data = self.conn.recv()
+            if not data:
+                return None
+            if self.conn.first_byte:
+                self.conn.auto_mavlink_version(data)
+            self._parsed.extend(mc.parse_datagram(self.conn.mav, data))
+        msg = self._parsed.popleft()
+        self.conn.post_message(msg)
         return msg
 
     def send(self, msg) -> None:

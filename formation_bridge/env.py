@@ -57,7 +57,7 @@ import gymnasium as gym
 import numpy as np
 
 from formation_bridge.airframe import Airframe, load_airframe
-from formation_bridge.config import FieldError, require
+from formation_bridge.config import FieldError, Interval, require
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
 from formation_bridge.guidance import GuidanceGains, compose_residual, guidance_action
 from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, KinematicWorld
@@ -139,6 +139,9 @@ class EnvConfig:
     """Control rate; None: the first scenario's control_hz."""
     collision_range_m: float = 3.0
     lost_range_m: float = 1500.0
+    start_range_m: Interval | None = None
+    """Initial range of the follower, overriding the scenarios' ``follower_start.range_m``
+    (training curricula; evaluation keeps the scenarios')."""
     random_duration_s: float = 120.0
     """Length of the programme of a "random" scenario (it repeats after)."""
     sim: Literal["kinematic", "jsbsim"] = "kinematic"
@@ -260,7 +263,7 @@ class FormationVecEnv:
             start, fs = scn.leader.start, scn.follower_start
             chi_l = math.radians(float(start.course_deg.sample(self.rng)))
             p_l = np.array([0.0, 0.0, -start.altitude_m])
-            rng_m = float(fs.range_m.sample(self.rng))
+            rng_m = float((self.config.start_range_m or fs.range_m).sample(self.rng))
             eta = math.radians(float(fs.eta_l_deg.sample(self.rng)))
             xi = math.radians(float(fs.xi_f_deg.sample(self.rng)))
             p_f = formation_offset_ned(p_l, chi_l, rng_m, eta, xi)

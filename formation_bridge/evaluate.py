@@ -105,8 +105,9 @@ def evaluate_controller(controller: Controller | ControllerFactory, config: EnvC
     step_us = None
     results, pooled, all_returns = [], [], []
     for j, name in enumerate(names):
+        # the scenario's own initial conditions: a training curriculum's start_range_m is not evaluated
         cfg = replace(config, scenarios=(name,), sensor=noise or config.sensor,
-                      estimator=estimator or config.estimator)
+                      estimator=estimator or config.estimator, start_range_m=None)
         metrics, returns, extra = run_scenario(controller, cfg, episodes, seed + 7919 * j, episode_steps,
                                                factory=factory)
         if time_policy and step_us is None:

@@ -208,7 +208,7 @@ class FlightController:
         cmd = msg.command
         m = mc.mavlink
         if cmd == m.MAV_CMD_SET_MESSAGE_INTERVAL:
-            msg_id, interval = int(msg.param1), msg.param2
+            msg_id, interval = _as_int(msg.param1), msg.param2
             if msg_id not in STREAMABLE or not math.isfinite(interval):
                 return mc.RESULT_UNSUPPORTED if msg_id not in STREAMABLE else mc.RESULT_DENIED
             if interval == 0:
@@ -222,14 +222,17 @@ class FlightController:
             self.next_due_us[msg_id] = 0
             return mc.RESULT_ACCEPTED
         if cmd == m.MAV_CMD_DO_SET_MODE:
-            if not int(msg.param1) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            flags, mode = _as_int(msg.param1), _as_int(msg.param2)
+            if flags is None or mode is None:
+                return mc.RESULT_DENIED
+            if not flags & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mc.RESULT_UNSUPPORTED
-            return self._set_mode(int(msg.param2), t_s, own)
+            return self._set_mode(mode, t_s, own)
         if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 == 1:
                 self.armed = True
                 return mc.RESULT_ACCEPTED
-            if int(msg.param2) == FORCE_DISARM_MAGIC:
+            if _as_int(msg.param2) == FORCE_DISARM_MAGIC:
                 self.armed = False
                 return mc.RESULT_ACCEPTED
             return mc.RESULT_DENIED  # in flight: refuses to disarm without force
@@ -242,7 +245,7 @@ class FlightController:
         if msg.command == m.MAV_CMD_GUIDED_CHANGE_SPEED:
             if self.mode != mc.MODE_GUIDED:
                 return mc.RESULT_FAILED
-            if int(msg.param1) != mc.SPEED_TYPE_AIRSPEED:
+            if _as_int(msg.param1) != mc.SPEED_TYPE_AIRSPEED:
                 return mc.RESULT_DENIED
             v = msg.param2
             if not math.isfinite(v) or v > env.airspeed_max_mps or v < env.airspeed_min_mps:
@@ -299,6 +302,12 @@ class FlightController:
         return out
 
 
+def _as_int(param: float) -> int | None:
+    """A float command parameter read as an integer (ArduPilot casts it); None for NaN/inf, which
+    have no integer value (in C the cast is undefined; here it would raise): the command is refused."""
+    return int(param) if math.isfinite(param) else None
+
+
 def _slew(value: float, target: float, rate: float, dt_s: float) -> float:
     if rate <= 0:
         return target
@@ -325,6 +334,7 @@ class Endpoint:
             signing.enable(self.tx, key, link_id)
             signing.enable(self.rx, key, link_id)
         self.sent = 0
+        self.datagrams = 0
 
     def send(self, msg, tx=None) -> None:
         buf = mc.pack(msg, tx or self.tx)
@@ -335,6 +345,11 @@ class Endpoint:
                 pass
         self.sent += 1
 
+    def rx_stats(self) -> dict[str, int]:
+        """Datagrams received, and the frames in them the parser took (parsed) and refused (bad)."""
+        bad = self.rx.total_receive_errors
+        return {"datagrams": self.datagrams, "parsed": self.rx.total_packets_received - bad, "bad": bad}
+
     def receive(self) -> list:
         out = []
         while True:
@@ -344,9 +359,10 @@ class Endpoint:
                 return out
             except OSError:  # ICMP port unreachable from a peer that left
                 continue
+            self.datagrams += 1
             if addr not in self.peers:
                 self.peers.append(addr)
-            out.extend(mc.parse(self.rx, data))
+            out.extend(m for m in mc.parse_datagram(self.rx, data) if m.get_type() != "BAD_DATA")
 
 
 @dataclass
@@ -642,8 +658,13 @@ class FcSim:
                   "sim_speedup": self.t_s / wall if wall > 0 else None,
                   "lockstep_timeouts": self.lockstep_timeouts, "failed": self.failed, "end_reason": self.end_reason,
                   "setpoint_latency_us": ({"median": float(np.median(lat)), "p90": float(np.percentile(lat, 90)),
+                                           "p99": float(np.percentile(lat, 99)),
                                            "max": float(lat.max()), "n": len(lat)} if len(lat) else None),
                   "fc": dict(self.fc.stats), "sent": self.follower_ep.sent,
+                  "received": {name: ep.rx_stats() for name, ep in (("follower", self.follower_ep),
+                                                                     ("leader", self.leader_ep),
+                                                                     ("sensor", self.sensor_ep))
+                               if name == "follower" or ep is not self.follower_ep},
                   "signing": ({name: signing.stats(ep.rx) for name, ep in (("follower", self.follower_ep),
                                                                            ("leader", self.leader_ep),
                                                                            ("sensor", self.sensor_ep))

@@ -9,7 +9,7 @@ the last two by default on ``--connect``. The formation set-point and the sensor
 estimator assumes come from ``--scenario`` (default ``circle_paper``: 30 m, eta_l 225 deg,
 xi_f 0); its leader programme is not used.
 
-Run directory: ``--log DIR``, else ``runs/<UTC timestamp>-fly/``: ``mavlink.tlog`` (every packet,
+Run directory: ``--log DIR``, else ``runs/<UTC timestamp>-<scenario>/`` (SPEC): ``mavlink.tlog`` (every packet,
 unbuffered), ``telemetry.csv`` (a row per tick, flushed per tick), ``bridge.json`` (the core's
 record, which ``replay`` reads) and ``summary.json`` (the ``--json`` object). No plots: without
 GPS there is no trajectory to draw, and the run has no truth; the summary's ``estimate`` block is
@@ -78,12 +78,12 @@ def _check(opts: FlyOptions) -> None:
                          f"ATTITUDE, which ArduPlane streams at most at {MAX_RATE_HZ:g} Hz", source="--rate")
 
 
-def _run_dir(log: str | None) -> Path:
+def _run_dir(log: str | None, scenario: str) -> Path:
     from formation_bridge import paths
     from formation_bridge.simrun import make_run_dir
 
     if log is None:
-        return make_run_dir(paths.project_root() / "runs", "fly")
+        return make_run_dir(paths.project_root() / "runs", scenario)
     d = Path(log)
     if d.exists() and not d.is_dir():
         raise InputError("exists and is not a directory", source=f"--log {log}")
@@ -196,13 +196,13 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
         from formation_bridge.signing import load_key
 
         key = load_key(opts.signing_key)
-    load_scenario(opts.scenario, load_airframe("aerosonde"))  # a bad scenario: exit 2 before anything is created
+    scn_name = load_scenario(opts.scenario, load_airframe("aerosonde")).name  # bad: exit 2 before anything exists
     if opts.policy is not None:
         from formation_bridge.policy import load_policy
 
         load_policy(opts.policy)  # a bad policy directory: exit 2, nothing created
     created = opts.log is None or not Path(opts.log).exists()
-    run_dir = _run_dir(opts.log)
+    run_dir = _run_dir(opts.log, scn_name)
     links = None
     try:  # every input error before the first line of output, and no empty run directory left behind
         links = open_links(opts.connect, opts.sensor, opts.leader, sysid=opts.sysid, target_sysid=opts.target_sysid,

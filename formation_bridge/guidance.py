@@ -23,6 +23,7 @@ formation's vertical offset), as for the 2D policies.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,28 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
     omega_c = omega_l + gains.k_course_per_s * wrap_pi(chi_c - chi_f)
     roll_cmd = np.arctan(airspeed_f * omega_c / G_MPS2)
     return airspeed_cmd, roll_cmd
+
+
+def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, airspeed_l: float, airspeed_f: float,
+                           phi_l: float, r_d: float, eta_l_d: float, xi_f_d: float, gains: GuidanceGains,
+                           airspeed_range: tuple[float, float], roll_max_rad: float) -> tuple[float, float]:
+    """:func:`guidance_commands` + :func:`normalise_action` for one world, in ``math`` (no numpy).
+
+    The companion computer's fast path (~10x faster than the array version on one world); equal
+    to it to rounding (tests/test_residual.py)."""
+    h, h_d = r * math.cos(xi_f), r_d * math.cos(xi_f_d)
+    s_x, s_y = h_d * math.cos(eta_l_d), h_d * math.sin(eta_l_d)
+    omega_l = G_MPS2 * math.tan(phi_l) / airspeed_l
+    c_x = gains.k_position_per_s * (h * math.cos(eta_l) - s_x)
+    c_y = gains.k_position_per_s * (h * math.sin(eta_l) - s_y)
+    sat = min(1.0, gains.v_correction_max_mps / max(math.hypot(c_x, c_y), 1e-9))
+    v_x, v_y = airspeed_l - omega_l * s_y - sat * c_x, omega_l * s_x - sat * c_y
+    chi_err = math.atan2(v_y, v_x) - (eta_l - eta_f + math.pi)
+    chi_err = math.pi - (math.pi - chi_err) % (2 * math.pi)  # wrap to (-pi, pi], as relative.wrap_pi
+    roll_cmd = math.atan(airspeed_f * (omega_l + gains.k_course_per_s * chi_err) / G_MPS2)
+    lo, hi = airspeed_range
+    a_v = 2.0 * (math.hypot(v_x, v_y) - lo) / (hi - lo) - 1.0
+    return min(max(a_v, -1.0), 1.0), min(max(roll_cmd / roll_max_rad, -1.0), 1.0)
 
 
 def normalise_action(airspeed_cmd, roll_cmd, airspeed_range: tuple[float, float], roll_max_rad: float) -> np.ndarray:

@@ -73,14 +73,24 @@ RESULT_NAMES = {mavlink.MAV_RESULT_ACCEPTED: "ACCEPTED",
 _U32 = 2**32 - 1
 
 
+FLOAT32_MAX = 3.4028234663852886e38
+"""The largest finite float32: MAVLink's float fields cannot carry more (pymavlink raises OverflowError)."""
+
+
 class NonFiniteFieldError(ValueError):
-    """A builder was given NaN or inf for a field; nothing was encoded."""
+    """A builder was given NaN, inf or a value beyond float32 for a field; nothing was encoded."""
+
+
+def wire_finite(value: float) -> bool:
+    """Finite and representable in a MAVLink float (float32) field."""
+    return math.isfinite(value) and abs(value) <= FLOAT32_MAX
 
 
 def _finite(message: str, **fields: float) -> None:
     for name, value in fields.items():
-        if not math.isfinite(value):
-            raise NonFiniteFieldError(f"{message}.{name} is {value!r}: NaN/inf is never encoded")
+        if not wire_finite(value):
+            raise NonFiniteFieldError(f"{message}.{name} is {value!r}: NaN/inf (or a value beyond float32, which "
+                                      "would be inf on the wire) is never encoded")
 
 
 def _ms(t_s: float) -> int:
@@ -414,6 +424,25 @@ def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bytes:
 def parse(mav: mavlink.MAVLink, data: bytes) -> list:
     """Every complete, CRC-valid message in ``data`` (BAD_DATA dropped)."""
     return [m for m in (mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+
+
+def drop_partial(mav: mavlink.MAVLink) -> int:
+    """Forget the incomplete frame the parser holds at the end of what it was given; the number of bytes dropped."""
+    n = mav.buf_len()
+    if n:
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2  # what the parser starts from
+    return n
+
+
+def parse_datagram(mav: mavlink.MAVLink, data: bytes) -> list:
+    """Every message of one UDP datagram, BAD_DATA included. A datagram carries whole frames, so
+    a frame cut off at its end (or one whose corrupt length byte runs past it) is dropped with it:
+    a byte-stream parser would complete it with the next datagram's bytes and lose that one too."""
+    out = mav.parse_buffer(data) or []
+    drop_partial(mav)
+    return out
 
 
 __all__ = [name for name in dir() if not name.startswith("_") and name not in ("annotations", "math", "os")]

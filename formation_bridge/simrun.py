@@ -35,14 +35,22 @@ def utc_stamp() -> str:
     return datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
 
 
-def make_run_dir(parent: Path, scenario: str) -> Path:
-    """A new ``<parent>/<UTC timestamp>-<scenario>[-k]`` (a suffix if one already exists this second).
+PARTIAL = ".partial"
+"""Suffix of a run directory being written; it is renamed to its final name once complete."""
 
-    A parent that cannot hold it (a file, no permission) is bad input.
+
+def make_run_dir(parent: Path, scenario: str, suffix: str = "") -> Path:
+    """A new ``<parent>/<UTC timestamp>-<scenario>[-k]<suffix>`` (``-k`` if the name is taken this second).
+
+    With ``suffix`` (:data:`PARTIAL`) the final name (without it) is free too, so the caller can
+    rename the finished directory to it. A parent that cannot hold it is bad input.
     """
     stamp = f"{utc_stamp()}-{scenario}"
     for k in range(1000):
-        run_dir = parent / (stamp if k == 0 else f"{stamp}-{k}")
+        name = stamp if k == 0 else f"{stamp}-{k}"
+        run_dir = parent / (name + suffix)
+        if suffix and (parent / name).exists():
+            continue
         try:
             run_dir.mkdir(parents=True, exist_ok=False)
             return run_dir
@@ -94,7 +102,10 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
         signing_key = str(Path(signing_key).resolve())
     policy_dir, who = resolve_controller(policy)
     duration = float(duration_s or scn.duration_s)
-    run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name)
+    # written under <name>.partial (a SIGKILL leaves it there, its logs readable to the last
+    # packet) and renamed to <name> once complete: a run directory is never half-written under its name
+    run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name, PARTIAL)
+    final_dir = run_dir.with_name(run_dir.name[:-len(PARTIAL)])
     scenario_arg = str(scenario_path(scenario).resolve())
     env = {**os.environ, "MAVLINK20": "1"}
     fc_cmd = [sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", scenario_arg, "--seed", str(seed),
@@ -163,7 +174,7 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
                     proc.kill()
     truth = read_truth(run_dir / TRUTH_FILE)
     summary = summarize(scn, truth, done, bridge_summary, who, duration)
-    summary["run_dir"] = str(run_dir)
+    summary["run_dir"] = str(final_dir)
     summary["sim_speedup"] = done.get("sim_speedup")
     summary["clock"] = "realtime" if realtime else "lockstep"
     summary["signing"] = ({"fc": done.get("signing"),
@@ -173,6 +184,7 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
     if plots:
         make_plots(run_dir, truth)
+    run_dir.rename(final_dir)
     return summary
 
 

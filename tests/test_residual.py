@@ -70,8 +70,28 @@ def test_bridge_controller_flies_the_composed_action(tmp_path):
     obs = observe(policy.features, inputs)
     baseline = BaselineController.__new__(BaselineController)
     baseline.law = Baseline(env.airspeed_range, env.roll_max_rad, env.r_d[0], env.eta_l_d[0], env.xi_f_d[0])
-    np.testing.assert_allclose(PolicyController(policy).act(obs, inputs),
-                               baseline.act(observe(FEATURES, inputs).astype(np.float64), inputs), atol=1e-5)
+    baseline.airspeed_range, baseline.roll_max_rad = env.airspeed_range, env.roll_max_rad
+    np.testing.assert_allclose(PolicyController(policy).act(obs, inputs), baseline.act(np.zeros((1, 0)), inputs),
+                               atol=1e-12)
+
+
+def test_scalar_law_equals_the_array_law():
+    from formation_bridge.guidance import GuidanceGains, guidance_action, guidance_action_scalar
+    from formation_bridge.observations import ObsInputs
+
+    rng = np.random.default_rng(5)
+    n = 2000
+    o = ObsInputs(r=rng.uniform(3, 1500, n), eta_l=rng.uniform(0, 2 * np.pi, n), eta_f=rng.uniform(0, 2 * np.pi, n),
+                  xi_f=rng.uniform(-0.5, 0.5, n), airspeed_l=rng.uniform(15, 34, n), airspeed_f=rng.uniform(15, 34, n),
+                  phi_l=rng.uniform(-0.7, 0.7, n), phi_f=np.zeros(n), climb_l=np.zeros(n), climb_f=np.zeros(n),
+                  r_d=rng.uniform(10, 60, n), eta_l_d=rng.uniform(0, 2 * np.pi, n), xi_f_d=rng.uniform(-0.3, 0.3, n),
+                  prev_action=np.zeros((n, 2)))
+    gains = GuidanceGains()
+    array = guidance_action(o, (17.5, 34.0), np.radians(45.0), gains)
+    scalar = np.array([guidance_action_scalar(*(float(getattr(o, k)[i]) for k in (
+        "r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")),
+        gains, (17.5, 34.0), np.radians(45.0)) for i in range(n)])
+    np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("edit, phrase", [

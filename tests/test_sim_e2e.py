@@ -19,6 +19,8 @@ def test_sim_60s_settles_and_logs_the_expected_traffic(tmp_path):
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     run_dir = Path(summary["run_dir"])
+    # written as <name>.partial, renamed when complete: only the final name is left
+    assert [p.name for p in tmp_path.iterdir()] == [run_dir.name] and not run_dir.name.endswith(".partial")
     for name in ("mavlink.tlog", "telemetry.csv", "summary.json", "trajectory.png", "commands.png", "errors.png"):
         assert (run_dir / name).is_file(), name
     assert summary["sim_speedup"] > 3
@@ -71,3 +73,13 @@ def test_sim_bad_input_exits_2(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--duration", "1",
                            "--out", str(blocker / "runs")], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "a_file" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_run_dir_names_skip_a_taken_final_name(tmp_path):
+    from formation_bridge.simrun import PARTIAL, make_run_dir
+
+    first = make_run_dir(tmp_path, "x", PARTIAL)
+    first.rename(first.with_name(first.name[:-len(PARTIAL)]))  # a finished run holds the name
+    second = make_run_dir(tmp_path, "x", PARTIAL)
+    assert second.name.endswith(PARTIAL)
+    assert not second.with_name(second.name[:-len(PARTIAL)]).exists()

@@ -15,9 +15,10 @@ env:
   # bounded costs: fine position and azimuth terms dominate near the set-point; the log pull keeps
   # a gradient far away; ending an episode early (-500) never pays
   reward: {position_log: 1.0, position_fine: 1.0, eta_fine: 0.3, xi_fine: 0.1, action_rate_sq: 0.1,
-           residual_sq: 0.2, terminal_penalty: 500.0}
+           residual_sq: 2.0, terminal_penalty: 500.0}
   altitude_mode: formation               # the vertical offset through the FC's altitude channel
-  episode_steps: 1200                    # 60 s at 20 Hz
+  episode_steps: 2400                    # 120 s at 20 Hz: most of an episode is spent in formation
+  start_range_m: [40, 100]               # closer starts than the scenarios' 60-150 m: the base law closes in; the residual is for tracking
   control_hz: 20
   collision_range_m: 3.0
   lost_range_m: 1500.0
@@ -28,13 +29,13 @@ train:
   actor_zero_output: true                # start as the base law
   critic: mlp
   critic_hidden: [128, 128]
-  actor_lr: 1.0e-4
+  actor_lr: 3.0e-5
   critic_lr: 3.0e-4
-  gamma: 0.98
+  gamma: 0.95
   tau: 0.005
   batch_size: 256
   buffer_size: 1000000
-  total_steps: 240000
+  total_steps: 160000                    # ~8.5 min on this 2-core VM while another run trains (docs/learning.md)
   n_envs: 16
   random_steps: 0                        # the base law already flies: explore around it
   learning_starts: 10000
@@ -42,10 +43,10 @@ train:
   exploration: gaussian
   exploration_sigma: [0.3]
   policy_delay: 2
-  critic_warmup_updates: 10000           # the critic learns the base law's value before the actor moves
+  critic_warmup_updates: 20000           # the critic learns the base law's value before the actor moves
   target_noise: 0.2
   target_noise_clip: 0.5
-  eval_every_steps: 60000
+  eval_every_steps: 80000
   eval_episodes: 16
-  checkpoint_every_steps: 60000
+  checkpoint_every_steps: 80000
   torch_threads: 1
