@@ -24,7 +24,7 @@ BaselineGains = GuidanceGains
 
 def baseline_config(config: EnvConfig) -> EnvConfig:
     """The env configuration the baseline acts in: the caller's, with the baseline's observation."""
-    return replace(config, observation=FEATURES, action=replace(config.action, altitude=False))
+    return replace(config, observation=FEATURES, action=replace(config.action, altitude=False, base="none"))
 
 
 class Baseline:

@@ -346,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="autopilot interface (px4: not supported yet)")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing on every link: 32 raw bytes or 64 hex characters, mode 0600")
-    p.add_argument("--log", metavar="DIR", help="the run directory (default: runs/<UTC timestamp>-fly)")
+    p.add_argument("--log", metavar="DIR", help="the run directory (default: runs/<UTC timestamp>-<scenario>)")
     p.add_argument("--idle-timeout", type=_seconds_or_zero, default=30.0, metavar="S",
                    help="stop after S seconds without a valid message (default 30; 0: never)")
     p.add_argument("--json", action="store_true")

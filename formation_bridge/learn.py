@@ -604,12 +604,15 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
                     qf_loss.backward()
                     q_optimizer.step()
                     n_updates += 1
-                    if n_updates % policy_delay == 0 and n_updates > cfg.critic_warmup_updates:
-                        actor_loss = -qf1(data.observations, actor(data.observations)).mean()
-                        actor_optimizer.zero_grad()
-                        actor_loss.backward()
-                        actor_optimizer.step()
-                        polyak_update(list(actor.parameters()), list(target_actor.parameters()), cfg.tau)
+                    if n_updates % policy_delay == 0:
+                        if n_updates > cfg.critic_warmup_updates:  # the actor waits for a warmed-up critic
+                            actor_loss = -qf1(data.observations, actor(data.observations)).mean()
+                            actor_optimizer.zero_grad()
+                            actor_loss.backward()
+                            actor_optimizer.step()
+                            polyak_update(list(actor.parameters()), list(target_actor.parameters()), cfg.tau)
+                        # the critic's targets track it during the warm-up too (else it regresses on a
+                        # frozen, random target network)
                         polyak_update(critic_params, critic_target_params, cfg.tau)
 
             if global_step >= next_eval:

@@ -87,10 +87,15 @@ class Policy:
         self.action_low = np.asarray(act["low"], dtype=np.float64)
         self.action_high = np.asarray(act["high"], dtype=np.float64)
         self.control_hz = float(manifest["control_hz"])
-        base = (manifest.get("env") or {}).get("action") or {}
+        env = manifest.get("env") if isinstance(manifest.get("env"), dict) else {}
+        base = env.get("action") if isinstance(env.get("action"), dict) else {}
         self.base = base.get("base", "none")
         self.residual_scale = np.asarray(base.get("residual_scale", []), dtype=np.float64)
-        self.base_gains = GuidanceGains(**base["base_gains"]) if self.base != "none" else None
+        self.base_gains = None
+        if self.base != "none":  # checked by _check_manifest; missing gains are the law's defaults
+            from formation_bridge.config import from_dict
+
+            self.base_gains = from_dict(GuidanceGains, base.get("base_gains"), source=source)
         # float64 copies: the forward pass runs in double precision (torch trains in float32;
         # the difference is ~1e-7 on the outputs).
         self._params = [(weights[f"{layer.name}.weight"].astype(np.float64),
@@ -210,14 +215,16 @@ def _check_manifest(m: Any, source: str) -> None:
         bad("action.names", f"must include {missing[0]!r} (a flight controller takes airspeed and roll)")
     if not isinstance(m["control_hz"], (int, float)) or not m["control_hz"] > 0:
         bad("control_hz", "must be a positive number")
-    env_action = (m.get("env") or {}).get("action") if isinstance(m.get("env"), dict) else None
+    if "env" in m and not isinstance(m["env"], dict):
+        bad("env", "must be a mapping (the env configuration the policy was trained in)")
+    env_action = m["env"].get("action") if isinstance(m.get("env"), dict) else None
     base = env_action.get("base", "none") if isinstance(env_action, dict) else "none"
     if base not in ("none", "baseline"):
         bad("env.action.base", f"must be none or baseline (got {base!r})")
     if base == "baseline":
         scale = env_action.get("residual_scale")
-        if not (isinstance(scale, list) and len(scale) == n_out and numbers(scale) and all(v > 0 for v in scale)):
-            bad("env.action.residual_scale", f"must be {n_out} positive numbers for a residual policy")
+        if not (isinstance(scale, list) and len(scale) == n_out and numbers(scale) and all(0 < v <= 2 for v in scale)):
+            bad("env.action.residual_scale", f"must be {n_out} numbers in (0, 2] for a residual policy")
         if act["names"][:2] != ["airspeed_mps", "roll_rad"] or act["low"][1] != -act["high"][1]:
             bad("action", "a residual policy acts on [airspeed_mps, roll_rad] with a symmetric roll range")
         from formation_bridge.config import FieldError, from_dict

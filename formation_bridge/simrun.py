@@ -49,8 +49,8 @@ def make_run_dir(parent: Path, scenario: str, suffix: str = "") -> Path:
     for k in range(1000):
         name = stamp if k == 0 else f"{stamp}-{k}"
         run_dir = parent / (name + suffix)
-        if suffix and (parent / name).exists():
-            continue
+        if (parent / name).exists() or (parent / (name + PARTIAL)).exists():
+            continue  # taken, finished or being written (by sim, or by fly in the same second)
         try:
             run_dir.mkdir(parents=True, exist_ok=False)
             return run_dir

@@ -197,3 +197,20 @@ def test_sigterm_leaves_a_usable_checkpoint(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert load_policy(out).manifest["global_step"] > step
+
+
+@pytest.mark.slow
+def test_critic_warmup_moves_the_critic_targets_but_not_the_actor(tmp_path):
+    from safetensors.numpy import load_file
+
+    base = {**TINY["train"], "n_envs": 2, "random_steps": 0, "critic_warmup_updates": 10**9}
+    no_updates = load_preset("default", overrides={"train": {**base, "learning_starts": 400}, "env": TINY["env"]})
+    warmup = load_preset("default", overrides={"train": {**base, "learning_starts": 100}, "env": TINY["env"]})
+    train(no_updates, tmp_path / "a", seed=2, progress=False)
+    train(warmup, tmp_path / "b", seed=2, progress=False)
+    a = load_file(str(tmp_path / "a" / "train" / "checkpoint" / "state.safetensors"))
+    b = load_file(str(tmp_path / "b" / "train" / "checkpoint" / "state.safetensors"))
+    actor = [k for k in a if k.startswith("actor.")]
+    assert actor and all(np.array_equal(a[k], b[k]) for k in actor)  # the actor waited
+    target = [k for k in a if k.startswith("qf1_target.")]
+    assert any(not np.array_equal(a[k], b[k]) for k in target)  # the critic's targets tracked the critic
