@@ -44,6 +44,37 @@ import numpy as np
 
 from formation_bridge import mavlink_codec as mc
 
+# -- shared set-up of the fault and fuzz flights (scripts/bench_link_faults.py, scripts/fuzz_mavlink.py,
+#    tests/test_fly.py) ------------------------------------------------------------------------------------
+
+NEAR_SCENARIO = """\
+name: near_circle
+duration_s: {duration}
+control_hz: 20
+leader:
+  start: {{altitude_m: 300, airspeed_mps: 24, course_deg: 0}}
+  program:
+    - {{duration_s: {duration}, airspeed_mps: 24, turn_radius_m: 200, direction: right, climb_mps: 0}}
+formation: {{range_m: 30, eta_l_deg: 225, xi_f_deg: 0}}
+follower_start: {{range_m: 36, eta_l_deg: 215, xi_f_deg: 0, airspeed_mps: 24, course_offset_deg: 0}}
+sensor: paper
+wind: {{north_mps: 0, east_mps: 0, down_mps: 0}}
+settle_by_s: {duration}
+steady_window_s: 10
+"""
+"""circle_paper's leader and set-point with the follower starting 6 m off it (settles in ~10 s)."""
+TEST_KEY_HEX = "5c" * 16 + "a3" * 16
+"""A fixed signing key for test flights (never a real one)."""
+
+
+def write_near_scenario(path, duration_s: float):
+    """Write :data:`NEAR_SCENARIO` lasting ``duration_s`` (rounded up to whole seconds) to ``path``."""
+    from pathlib import Path
+
+    path = Path(path)
+    path.write_text(NEAR_SCENARIO.format(duration=int(math.ceil(duration_s))))
+    return path
+
 UP, DOWN = "up", "down"
 """Directions: client (bridge) -> server (FC), and back."""
 

@@ -42,21 +42,6 @@ from formation_bridge import mavlink_codec as mc  # noqa: E402
 from formation_bridge import netfault as nf  # noqa: E402
 from formation_bridge.netfault import BLACKOUT, LinkFaults  # noqa: E402
 
-NEAR_SCENARIO = """\
-name: near_circle
-duration_s: {duration}
-control_hz: 20
-leader:
-  start: {{altitude_m: 300, airspeed_mps: 24, course_deg: 0}}
-  program:
-    - {{duration_s: {duration}, airspeed_mps: 24, turn_radius_m: 200, direction: right, climb_mps: 0}}
-formation: {{range_m: 30, eta_l_deg: 225, xi_f_deg: 0}}
-follower_start: {{range_m: 36, eta_l_deg: 215, xi_f_deg: 0, airspeed_mps: 24, course_offset_deg: 0}}
-sensor: paper
-wind: {{north_mps: 0, east_mps: 0, down_mps: 0}}
-settle_by_s: {duration}
-steady_window_s: 10
-"""
 CLEAN = LinkFaults()
 
 
@@ -143,7 +128,7 @@ def fly(workdir: Path, duration_s: float, phases: list[Phase] | None = None, see
     bridge at that FC time; ``restart_bridge_s``: start a new one then (nobody tells it anything)."""
     workdir.mkdir(parents=True, exist_ok=True)
     scenario = workdir / "near_circle.yaml"
-    scenario.write_text(NEAR_SCENARIO.format(duration=int(np.ceil(duration_s))))
+    nf.write_near_scenario(scenario, duration_s)
     env = {**os.environ, "MAVLINK20": "1", "PYTHONWARNINGS": "ignore"}
     tap = _Tap(phases or [])
     wall0 = time.perf_counter()

@@ -368,23 +368,6 @@ def fuzz_flight_controller(frames: int = 100_000, seed: int = 0, keep_identity: 
 
 # -- level (b): over UDP, real processes -----------------------------------------------------------------------
 
-NEAR_SCENARIO = """\
-name: near_circle
-duration_s: {duration}
-control_hz: 20
-leader:
-  start: {{altitude_m: 300, airspeed_mps: 24, course_deg: 0}}
-  program:
-    - {{duration_s: {duration}, airspeed_mps: 24, turn_radius_m: 200, direction: right, climb_mps: 0}}
-formation: {{range_m: 30, eta_l_deg: 225, xi_f_deg: 0}}
-follower_start: {{range_m: 36, eta_l_deg: 215, xi_f_deg: 0, airspeed_mps: 24, course_offset_deg: 0}}
-sensor: paper
-wind: {{north_mps: 0, east_mps: 0, down_mps: 0}}
-settle_by_s: {duration}
-steady_window_s: 10
-"""
-"""circle_paper's leader and set-point with the follower starting 6 m off it (settles in ~10 s)."""
-KEY_HEX = "5c" * 16 + "a3" * 16
 
 
 class SimClock:
@@ -443,11 +426,11 @@ def fuzz_udp(workdir: Path, frames: int, seed: int = 0, identity: str = "foreign
     ``signed``: both processes sign and check with one key (the fuzzer has none)."""
     workdir.mkdir(parents=True, exist_ok=True)
     scenario = workdir / "near_circle.yaml"
-    scenario.write_text(NEAR_SCENARIO.format(duration=int(duration_s)))
+    nf.write_near_scenario(scenario, duration_s)
     extra: list[str] = []
     if signed:
         key = workdir / "fuzz.key"
-        key.write_text(KEY_HEX + "\n")
+        key.write_text(nf.TEST_KEY_HEX + "\n")
         key.chmod(0o600)
         extra = ["--signing-key", str(key)]
     to_bridge, to_fc = corpus or codec_corpus(seed=seed)

@@ -25,31 +25,15 @@ from formation_bridge import mavlink_codec as mc
 from formation_bridge.bridge import AUTOPILOT, LEADER, SENSOR, link_role, parse_link_url
 from formation_bridge.cli import main
 from formation_bridge.errors import InputError
+from formation_bridge.netfault import TEST_KEY_HEX, write_near_scenario
 
 os.environ.setdefault("MAVLINK20", "1")
 
-NEAR_CIRCLE = """\
-name: near_circle
-duration_s: {duration}
-control_hz: 20
-leader:
-  start: {{altitude_m: 300, airspeed_mps: 24, course_deg: 0}}
-  program:
-    - {{duration_s: {duration}, airspeed_mps: 24, turn_radius_m: 200, direction: right, climb_mps: 0}}
-formation: {{range_m: 30, eta_l_deg: 225, xi_f_deg: 0}}
-follower_start: {{range_m: 36, eta_l_deg: 215, xi_f_deg: 0, airspeed_mps: 24, course_offset_deg: 0}}
-sensor: paper
-wind: {{north_mps: 0, east_mps: 0, down_mps: 0}}
-settle_by_s: {duration}
-steady_window_s: 10
-"""
-KEY_HEX = "5c" * 16 + "a3" * 16
+KEY_HEX = TEST_KEY_HEX
 
 
 def near_scenario(tmp_path: Path, duration: int = 30) -> Path:
-    path = tmp_path / "near_circle.yaml"
-    path.write_text(NEAR_CIRCLE.format(duration=duration))
-    return path
+    return write_near_scenario(tmp_path / "near_circle.yaml", duration)
 
 
 def write_key(path: Path, text: str = KEY_HEX, mode: int = 0o600) -> Path:
