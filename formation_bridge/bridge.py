@@ -22,6 +22,10 @@ and counted). The autopilot clock only goes forward: a reordered or duplicated A
 dropped, and a jump of more than :data:`CLOCK_JUMP_S` is followed only once the next ATTITUDE
 confirms it (a reboot restarts the estimate; a stray packet changes nothing). A requested
 stream that does not flow is asked for again. Fixes come only from the follower's own system.
+A learned controller flies only outside the separation guard: when the estimated range falls
+below 1.5 x the guidance law's keep-out radius, the law (with its collision cone,
+:mod:`formation_bridge.guidance`) flies instead until the range is back above 1.75 x (a
+simplex-style safety supervisor; events and ``guard_ticks`` say when).
 
 :func:`run_bridge` is the I/O shell: pymavlink connections (checked connection strings, one
 connection per distinct string, a message's input told by :func:`link_role` when a link
@@ -66,6 +70,9 @@ WATCHED_STREAMS = (mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD)
 CLOCK_JUMP_S = 1.0
 """An autopilot ATTITUDE further than this from the last one jumps the bridge's clock only if the
 next ATTITUDE confirms the new time (a reboot or an outage, not a stray packet)."""
+
+GUARD_ENGAGE, GUARD_RELEASE = 1.5, 1.75
+"""The separation guard's thresholds, in units of the guidance law's keep-out radius (hysteresis)."""
 
 DEFAULT_STREAMS_S = {mc.MSG_ID_ATTITUDE: 0.05, mc.MSG_ID_VFR_HUD: 0.05, mc.MSG_ID_NAV_CONTROLLER_OUTPUT: 0.1,
                      mc.MSG_ID_SYS_STATUS: 1.0}
@@ -188,6 +195,8 @@ class BridgeConfig:
     answer_timesync: bool = True
     until_s: float | None = None
     """Stop after this autopilot time (sim runs)."""
+    separation_guard: bool = True
+    """A learned controller hands over to the guidance law close to the leader (module doc)."""
 
 
 # -- the decision logic -----------------------------------------------------------------------------------
@@ -248,6 +257,15 @@ class BridgeCore:
         """Autopilot messages per id since the last stream check (:meth:`_check_streams`)."""
         self._heartbeats_seen = -1
         self.done = False
+        self._guard: BaselineController | None = None
+        """The law that flies inside the separation guard (None: the controller is the law, or no guard)."""
+        self.guarding = False
+        if cfg.separation_guard and not isinstance(controller, BaselineController):
+            self._guard = BaselineController(cfg.envelope, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad)
+            g = self._guard.law.gains
+            radius = min(g.separation_m, g.separation_fraction * cfg.r_d_m)
+            self._guard_in_m, self._guard_out_m = GUARD_ENGAGE * radius, GUARD_RELEASE * radius
+        self.stats["guard_ticks"] = 0
 
     # -- messages -------------------------------------------------------------------------------
 
@@ -417,7 +435,7 @@ class BridgeCore:
                 self.last_leader_s = t
                 if kind == "ATTITUDE":
                     self.leader.update(roll=float(msg.roll), heading=float(msg.yaw))
-                    self.estimator.on_leader_attitude(t, float(msg.roll), float(msg.yaw))
+                    self.estimator.on_leader_attitude(t, float(msg.roll), float(msg.yaw), float(msg.pitch))
                 elif kind == "VFR_HUD":
                     hud = mc.decode_vfr_hud(msg)
                     self.leader.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps)
@@ -493,8 +511,9 @@ class BridgeCore:
         if not (np.all(np.isfinite(obs)) and all(np.all(np.isfinite(v)) for v in inputs)):
             self.stats["nonfinite_skipped"] += 1
             return None
+        controller = self._guarded(est.r)
         try:
-            action = np.asarray(self.controller.act(obs, inputs), dtype=float)
+            action = np.asarray(controller.act(obs, inputs), dtype=float)
         except (ArithmeticError, ValueError) as err:  # scalar math on a finite but absurd input (airspeed 0)
             self.stats["controller_errors"] += 1
             if self.stats["controller_errors"] == 1:
@@ -503,8 +522,13 @@ class BridgeCore:
         if not np.all(np.isfinite(action)):
             self.stats["nonfinite_skipped"] += 1
             return None
-        self.prev_action = np.clip(action, -1.0, 1.0)
-        cmd = self.controller.command(self.prev_action)
+        action = np.clip(action, -1.0, 1.0)
+        cmd = controller.command(action)
+        if controller is self.controller:
+            self.prev_action = action
+        else:  # the guard's law: the policy's next observation sees the airspeed and roll actually asked for
+            self.prev_action = np.zeros_like(self.prev_action)
+            self.prev_action[:2] = action
         env = c.envelope
         airspeed = min(max(cmd.airspeed_mps, env.airspeed_min_mps), env.airspeed_max_mps)
         roll = min(max(cmd.roll_rad, -env.roll_limit_rad), env.roll_limit_rad)
@@ -520,6 +544,22 @@ class BridgeCore:
             self.stats["nonfinite_skipped"] += 1
             return None
         return Setpoint(airspeed, roll, altitude)
+
+    def _guarded(self, r_m: float) -> Controller:
+        """The controller for this tick: the policy, or the guidance law inside the separation guard."""
+        if self._guard is None:
+            return self.controller
+        if not self.guarding and r_m < self._guard_in_m:
+            self.guarding = True
+            self._event(f"separation guard: estimated range {r_m:.1f} m < {self._guard_in_m:g} m, "
+                        "the guidance law flies")
+        elif self.guarding and r_m > self._guard_out_m:
+            self.guarding = False
+            self._event(f"separation guard released at {r_m:.1f} m: {self.controller.name or 'the policy'} flies")
+        if self.guarding:
+            self.stats["guard_ticks"] += 1
+            return self._guard
+        return self.controller
 
     def _commands(self, cmd: Setpoint) -> list:
         c, t = self.cfg, self.t_s

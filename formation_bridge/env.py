@@ -70,7 +70,7 @@ from formation_bridge.observations import (
     observe,
 )
 from formation_bridge.observations import observation_size as _observation_size
-from formation_bridge.relative import formation_offset_ned, relative_state
+from formation_bridge.relative import course_offset, formation_offset_ned, relative_state
 from formation_bridge.rewards import PAPER_REWARD, RewardConfig, RewardInputs, reward
 from formation_bridge.scenarios import ProgramTable, Scenario, load_scenario, random_scenario, sample_program, validate
 from formation_bridge.sensors import (
@@ -229,6 +229,8 @@ class FormationVecEnv:
         """(4, N) r, eta_l, eta_f, xi_f of the latest observation (held raw, or the EKF's estimate)."""
         self._arrived = np.zeros(n_worlds, dtype=bool)
         self._source = np.full(n_worlds, -1, dtype=np.int64)
+        self._last_inputs: ObsInputs | None = None
+        """What the latest observation was computed from (a residual policy's base law reads it)."""
         self.estimators: list[RelativeEstimator] | None = None
         """With ``estimator: ekf``: each world's filter (a fresh one per episode)."""
         if config.estimator == "ekf":
@@ -299,8 +301,15 @@ class FormationVecEnv:
             self._last_fix_t[mask] = -np.inf
             for i in rows:
                 self.estimators[i] = self._new_estimator()
-        self._arrived, self._source = self.timing.step(self.rng)
-        return self._observe(feed=mask), {}
+        # only the new episodes' sensors move on; the other worlds keep this step's deliveries
+        arrived, source = self.timing.step(self.rng, mask)
+        self._arrived, self._source = np.where(mask, arrived, self._arrived), np.where(mask, source, self._source)
+        kept = self._last_inputs
+        obs = self._observe(feed=mask)
+        if kept is not None and not mask.all():  # the other worlds' inputs stay those of their observation
+            self._last_inputs = ObsInputs(*(np.where(mask if new.ndim == 1 else mask[:, None], new, old)
+                                            for new, old in zip(self._last_inputs, kept, strict=True)))
+        return obs, {}
 
     def _read_world(self) -> None:
         """Read both aircraft views once per world change (sensing, reward and observation share them)."""
@@ -317,17 +326,23 @@ class FormationVecEnv:
             return np.stack([rel.r, rel.eta_l, rel.eta_f, rel.xi_f])
         if self._jsbsim:  # the real attitude of the 6-DOF aircraft
             theta_f, psi_f = self.world.theta_rad[FOLLOWER].copy(), self.world.psi_rad[FOLLOWER].copy()
-            heading_l = self.world.psi_rad[LEADER].copy()
-        else:  # the kinematic world has no angle of attack and no sideslip
+            theta_l, heading_l = self.world.theta_rad[LEADER].copy(), self.world.psi_rad[LEADER].copy()
+        else:  # the kinematic world has no angle of attack and no sideslip: pitch = flight path, heading = course
             theta_f, psi_f, heading_l = follower.gamma_rad, follower.chi_rad, leader.chi_rad
+            theta_l = leader.gamma_rad
         m = add_noise(measure_body(leader.position_ned, follower.position_ned, follower.phi_rad, theta_f, psi_f),
                       self.sensor, self.rng)
         heading_l = heading_l + self.sensor.sigma_eta_rad * self.rng.standard_normal(self.n)
-        # What the bridge would receive this step besides the fix: own ATTITUDE, the leader's broadcast heading.
+        # What the bridge would receive this step besides the fix: own ATTITUDE, the leader's broadcast
+        # heading and pitch.
         self._body = np.stack(m)
         self._attitude_f = np.stack([follower.phi_rad, theta_f, psi_f])
-        self._heading_l = heading_l
-        rel = measurement_to_relative(BodyMeasurement(*m), follower.phi_rad, theta_f, psi_f, heading_l)
+        self._heading_l, self._theta_l = heading_l, theta_l
+        # headings -> air-relative courses, as the bridge's estimator does (relative.course_offset)
+        rel = measurement_to_relative(
+            BodyMeasurement(*m), follower.phi_rad, theta_f, psi_f,
+            heading_l + course_offset(leader.phi_rad, theta_l, leader.climb_mps, leader.airspeed_mps),
+            course_f=psi_f + course_offset(follower.phi_rad, theta_f, follower.climb_mps, follower.airspeed_mps))
         return np.stack([rel.r, rel.eta_l, rel.eta_f, rel.xi_f])
 
     def _sense(self) -> None:
@@ -365,15 +380,15 @@ class FormationVecEnv:
         t = (self.steps * self.dt_s).tolist()
         attitude = self._attitude_f.T.tolist()
         own = np.stack([airspeed_f, follower.climb_mps]).T.tolist()
-        broadcast = np.stack([airspeed_l, leader.climb_mps, leader.phi_rad, self._heading_l]).T.tolist()
+        broadcast = np.stack([airspeed_l, leader.climb_mps, leader.phi_rad, self._heading_l, self._theta_l]).T.tolist()
         history = self.timing.history
         for i in np.nonzero(feed)[0].tolist():
             e, t_i = self.estimators[i], t[i]
-            v_l, climb_l, phi_l, heading_l = broadcast[i]
+            v_l, climb_l, phi_l, heading_l, theta_l = broadcast[i]
             e.on_attitude(t_i, *attitude[i])
             e.on_vfr_hud(t_i, *own[i])
             e.on_leader_vfr_hud(t_i, v_l, climb_l)
-            e.on_leader_attitude(t_i, phi_l, heading_l)
+            e.on_leader_attitude(t_i, phi_l, heading_l, theta_l)
             if self._arrived[i]:
                 slot = int(self._source[i]) % history
                 t_sample = float(self._ring_t[slot, i])

@@ -6,8 +6,16 @@ What it fuses (everything a companion computer has, no GPS; docs/estimator.md)
   frame (FRD), each stamped with its *sample* time (``formation_bridge.sensors``);
 - the follower's own attitude ``phi_f, theta_f, psi_f`` (ATTITUDE), airspeed ``V_f`` and climb
   rate ``h_dot_f`` (VFR_HUD);
-- the leader's broadcast airspeed ``V_l``, roll ``phi_l``, climb ``h_dot_l`` and heading
-  ``psi_l`` (its own ATTITUDE / VFR_HUD).
+- the leader's broadcast airspeed ``V_l``, roll ``phi_l``, climb ``h_dot_l``, heading
+  ``psi_l`` and pitch ``theta_l`` (its own ATTITUDE / VFR_HUD).
+
+Headings are not courses: banked, the angle of attack turns the airspeed vector off the nose
+to the inside of the turn (-1.7 deg in the circle scenario's 16 deg bank). Where this module
+needs a course -- the leader's, measured by its broadcast heading, and the follower's, along
+which it moves and against which ``eta_f`` is taken -- it uses the heading plus
+:func:`formation_bridge.relative.course_offset_scalar` of that aircraft's attitude and climb
+(zero sideslip assumed; the residual is the sideslip, ~0.2 deg). Body-frame rotations use the
+true heading.
 
 State (NED, m and rad; symbols of :mod:`formation_bridge.relative`)
 -------------------------------------------------------------------
@@ -91,6 +99,7 @@ from typing import NamedTuple
 import numpy as np
 
 from formation_bridge.airframe import G_MPS2
+from formation_bridge.relative import course_offset_scalar
 from formation_bridge.sensors import SensorProfile
 
 DN, DE, DD, CHI, BA, BC = range(6)
@@ -203,7 +212,8 @@ class Inputs(NamedTuple):
     phi_f: float
     """Follower roll (own ATTITUDE), rad, + right."""
     psi_f: float
-    """Follower heading (own ATTITUDE yaw), rad, clockwise from North."""
+    """Follower air-relative course, rad, clockwise from North: its heading (own ATTITUDE yaw)
+    plus the course offset of its attitude (module doc; equal to the heading wings level)."""
     airspeed_l: float
     """Leader airspeed (broadcast VFR_HUD), m/s."""
     phi_l: float
@@ -731,8 +741,9 @@ class RelativeEstimator:
         """The held inputs (heading as last received), or None until own attitude and both airspeeds arrived."""
         if self._attitude is None or self._airspeed_f is None or self._airspeed_l is None:
             return None
-        return Inputs(self._airspeed_f, self._climb_f, self._attitude[0], self._attitude[2],
-                      self._airspeed_l, self._phi_l, self._climb_l)
+        phi, theta, psi = self._attitude
+        course = psi + course_offset_scalar(phi, theta, self._climb_f, self._airspeed_f)
+        return Inputs(self._airspeed_f, self._climb_f, phi, course, self._airspeed_l, self._phi_l, self._climb_l)
 
     def inputs_at(self, t_s: float) -> Inputs | None:
         """The held inputs with the follower's heading carried to ``t_s`` along its turn rate.
@@ -783,10 +794,16 @@ class RelativeEstimator:
             return
         self._airspeed_l, self._climb_l = airspeed_l, climb_l
 
-    def on_leader_attitude(self, t_s: float, phi_l: float, heading_l: float) -> bool:
-        """The leader's ATTITUDE broadcast: roll and yaw (rad). Returns whether the heading was fused."""
-        if not self._ok(t_s, phi_l, heading_l):
+    def on_leader_attitude(self, t_s: float, phi_l: float, heading_l: float, theta_l: float | None = None) -> bool:
+        """The leader's ATTITUDE broadcast: roll, yaw and pitch (rad). Returns whether the heading was fused.
+
+        With the pitch (and a leader VFR_HUD already received) the yaw becomes a course
+        measurement through :func:`~formation_bridge.relative.course_offset_scalar`; without
+        it the yaw is taken as the course."""
+        if not self._ok(t_s, phi_l, heading_l) or (theta_l is not None and not self._ok(theta_l)):
             return False
+        if theta_l is not None and self._airspeed_l is not None:
+            heading_l = heading_l + course_offset_scalar(phi_l, theta_l, self._climb_l, self._airspeed_l)
         self.advance(t_s)
         self._phi_l = phi_l
         self._heading_l = heading_l

@@ -70,7 +70,7 @@ def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, 
         m = int(length[i])
         metrics.append(episode_metrics(t[:m, i], e_r[:m, i], e_eta[:m, i], e_xi[:m, i], roll[:m, i], airspeed[:m, i],
                                        settle_by_s=scenario.settle_by_s, steady_window_s=scenario.steady_window_s,
-                                       failed=bool(failed[i])))
+                                       failed=bool(failed[i]), range_m=e_r[:m, i] + scenario.formation.range_m))
     extra = {"airspeed_clamp_fraction": clamps / max(1, int(length.sum())), "name": scenario.name}
     return metrics, returns.tolist(), extra
 
@@ -128,7 +128,7 @@ def evaluate_controller(controller: Controller | ControllerFactory, config: EnvC
 def format_table(result: dict[str, Any]) -> str:
     """Human table of an evaluation (stderr)."""
     head = (f"{'scenario':<16}{'eps':>4}{'success':>9}{'range rms':>11}{'az rms':>9}{'el rms':>9}"
-            f"{'settle s':>10}{'overshoot':>11}{'return':>10}")
+            f"{'settle s':>10}{'overshoot':>11}{'closest':>10}{'return':>10}")
     lines = [head, "-" * len(head)]
 
     def f(v: Any, fmt: str) -> str:
@@ -138,7 +138,8 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(f"{e['scenario']:<16}{e['episodes']:>4}{e['success_rate']:>9.0%}"
                      f"{f(e['range_rms_m'], '.2f'):>9} m{f(e['azimuth_rms_deg'], '.2f'):>7} °"
                      f"{f(e['elevation_rms_deg'], '.2f'):>7} °{f(e['settling_time_s'], '.1f'):>10}"
-                     f"{f(e['overshoot_pct'], '.1f'):>10}%{f(e.get('mean_return'), '.1f'):>10}")
+                     f"{f(e['overshoot_pct'], '.1f'):>10}%{f(e.get('closest_approach_m'), '.1f'):>8} m"
+                     f"{f(e.get('mean_return'), '.1f'):>10}")
     if result["overall"].get("policy_step_us") is not None:
         lines.append(f"policy step: {result['overall']['policy_step_us']:.1f} µs median (numpy, one observation)")
     return "\n".join(lines)

@@ -57,6 +57,7 @@ from formation_bridge import mavlink_codec as mc
 from formation_bridge import signing
 from formation_bridge.airframe import Envelope
 from formation_bridge.relative import relative_state, wrap_pi
+from formation_bridge.sensors import add_noise, measure_body
 from formation_bridge.signing import SigningKey
 
 STREAMABLE = (mc.MSG_ID_HEARTBEAT, mc.MSG_ID_SYS_STATUS, mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD,
@@ -337,7 +338,10 @@ class Endpoint:
         self.datagrams = 0
 
     def send(self, msg, tx=None) -> None:
-        buf = mc.pack(msg, tx or self.tx)
+        self.transmit(mc.pack(msg, tx or self.tx))
+
+    def transmit(self, buf: bytes) -> None:
+        """One packed frame (:func:`~formation_bridge.mavlink_codec.pack`) to every peer, one datagram each."""
         for peer in self.peers:
             try:
                 self.sock.sendto(buf, peer)
@@ -389,6 +393,11 @@ class FcSimConfig:
     extra: dict = field(default_factory=dict)
 
 
+_TRUTH_FORMATS = ("%.3f",) * 11 + ("%.4f",) * 7 + ("%s", "%d", "%.4f", "%.4f", "%.3f")
+"""printf formats of the truth columns ("%.3f" % x is f"{x:.3f}")."""
+_TRUTH_ROW = ",".join(_TRUTH_FORMATS) + "\r\n"
+_CSV_PLAIN = frozenset(',"\r\n')
+"""Characters that would make csv.writer quote a field (only the mode name is text)."""
 TRUTH_COLUMNS = ("t_s", "leader_n_m", "leader_e_m", "leader_d_m", "follower_n_m", "follower_e_m", "follower_d_m",
                  "leader_airspeed_mps", "follower_airspeed_mps", "leader_roll_deg", "follower_roll_deg",
                  "r_m", "eta_l_deg", "eta_f_deg", "xi_f_deg", "e_r_m", "e_eta_deg", "e_xi_deg",
@@ -420,6 +429,9 @@ class FcSim:
         self._ring: list = [None] * self.timing.history
         self._LEADER, self._FOLLOWER = LEADER, FOLLOWER
         self.origin_alt_m = self.world.origin.alt_m
+        self._views_cache: tuple | None = None
+        """(leader view, follower view) of the world as it is now; dropped by :meth:`_step_world`."""
+        self._own_cache: OwnState | None = None
         own = self.own_state()
         self.fc = FlightController(FcParams(env.airframe.envelope, airspeed_cruise_mps=own.airspeed_mps,
                                             home_altitude_amsl_m=self.origin_alt_m),
@@ -465,13 +477,30 @@ class FcSim:
         twin = self.world.twins[0]
         return (twin.leader if who == self._LEADER else twin.follower).state()
 
+    def _views(self) -> tuple:
+        """(world.leader, world.follower): built once per world step (each property builds copies)."""
+        views = self._views_cache
+        if views is None:
+            views = self._views_cache = (self.world.leader, self.world.follower)
+        return views
+
     def own_state(self) -> OwnState:
-        x = self.world.x[:, self._FOLLOWER, 0]
-        v = self.world.follower.velocity_air_ned[0]
-        return OwnState(float(x[0]), float(x[1]), float(-x[2]), math.atan2(v[1], v[0]), float(x[3]))
+        own = self._own_cache
+        if own is None:
+            x = self.world.x[:, self._FOLLOWER, 0]
+            v = self._views()[1].velocity_air_ned[0]
+            own = self._own_cache = OwnState(float(x[0]), float(x[1]), float(-x[2]), math.atan2(v[1], v[0]),
+                                             float(x[3]))
+        return own
+
+    def _step_world(self) -> None:
+        """One control period of the world with the current setpoints; the per-step caches go stale."""
+        self._views_cache = self._own_cache = None
+        self.world.step(np.array([self.sp.roll_rad]), np.array([self.sp.airspeed_mps]),
+                        np.array([self.sp.altitude_up_m]))
 
     def _record_truth(self) -> None:
-        leader, follower = self.world.leader, self.world.follower
+        leader, follower = self._views()
         rel = relative_state(leader.position_ned[0], leader.velocity_air_ned[0], follower.position_ned[0],
                              follower.velocity_air_ned[0])
         f = self.scenario.formation
@@ -486,15 +515,18 @@ class FcSim:
             self.failed, self.end_reason = True, f"leader lost (r = {float(rel.r):.0f} m)"
         if self._truth:
             pl, pf = leader.position_ned[0], follower.position_ned[0]
-            self._truth.writerow([f"{self.t_s:.3f}", *(f"{v:.3f}" for v in pl), *(f"{v:.3f}" for v in pf),
-                                  f"{leader.airspeed_mps[0]:.3f}", f"{follower.airspeed_mps[0]:.3f}",
-                                  f"{math.degrees(leader.phi_rad[0]):.3f}", f"{math.degrees(follower.phi_rad[0]):.3f}",
-                                  f"{float(rel.r):.4f}", f"{math.degrees(float(rel.eta_l)):.4f}",
-                                  f"{math.degrees(float(rel.eta_f)):.4f}", f"{math.degrees(float(rel.xi_f)):.4f}",
-                                  f"{e_r:.4f}", f"{math.degrees(e_eta):.4f}", f"{math.degrees(e_xi):.4f}",
-                                  mc.MODE_NAMES.get(self.fc.mode, str(self.fc.mode)), int(self.sp.roll_forced),
-                                  f"{math.degrees(self.sp.roll_rad):.4f}", f"{self.sp.airspeed_mps:.4f}",
-                                  f"{self.sp.altitude_up_m:.3f}"])
+            mode = mc.MODE_NAMES.get(self.fc.mode, str(self.fc.mode))
+            row = (self.t_s, pl[0], pl[1], pl[2], pf[0], pf[1], pf[2], leader.airspeed_mps[0],
+                   follower.airspeed_mps[0], math.degrees(leader.phi_rad[0]), math.degrees(follower.phi_rad[0]),
+                   float(rel.r), math.degrees(float(rel.eta_l)), math.degrees(float(rel.eta_f)),
+                   math.degrees(float(rel.xi_f)), e_r, math.degrees(e_eta), math.degrees(e_xi),
+                   mode, int(self.sp.roll_forced), math.degrees(self.sp.roll_rad), self.sp.airspeed_mps,
+                   self.sp.altitude_up_m)
+            if _CSV_PLAIN.isdisjoint(mode):
+                # what csv.writer writes for this row (excel dialect: nothing to quote, "\r\n"), in one format
+                self._truth_file.write(_TRUTH_ROW % row)
+            else:
+                self._truth.writerow([f % v for f, v in zip(_TRUTH_FORMATS, row, strict=True)])
 
     # -- outputs of one step -------------------------------------------------------------------------
 
@@ -547,9 +579,7 @@ class FcSim:
             self.follower_ep.send(mc.timesync(0, ts1))
 
     def _sense(self) -> None:
-        from formation_bridge.sensors import add_noise, measure_body
-
-        leader, follower = self.world.leader, self.world.follower
+        leader, follower = self._views()
         theta_f, psi_f = self.world.theta_rad[self._FOLLOWER], self.world.psi_rad[self._FOLLOWER]
         m = add_noise(measure_body(leader.position_ned, follower.position_ned, follower.phi_rad, theta_f, psi_f),
                       self.sensor, self.rng)
@@ -570,11 +600,12 @@ class FcSim:
                 eps.append(ep)
         return eps
 
-    def _poll(self) -> bool:
-        """Handle everything waiting on every endpoint; True if the lockstep barrier was answered."""
+    def _poll(self, endpoints: list[Endpoint] | None = None) -> bool:
+        """Handle everything waiting on every endpoint (or on ``endpoints``, in the order of
+        :meth:`_endpoints`); True if the lockstep barrier was answered."""
         answered = False
         own = None
-        for ep in self._endpoints():
+        for ep in self._endpoints() if endpoints is None else endpoints:
             for msg in ep.receive():
                 if ep is not self.follower_ep:
                     continue  # the leader's and the sensor's links only learn peers here
@@ -597,14 +628,18 @@ class FcSim:
 
     def _wait(self, until_wall: float, barrier: bool) -> bool:
         """Poll until the barrier is answered (if ``barrier``) or the wall time passes; True if answered."""
-        socks = [ep.sock for ep in self._endpoints()]
+        eps = self._endpoints()
+        socks = [ep.sock for ep in eps]
+        ready = eps
         while True:
-            if self._poll() and barrier:
+            if self._poll(ready) and barrier:
                 return True
             left = until_wall - time.perf_counter()
             if left <= 0:
                 return False
-            select.select(socks, [], [], left)
+            readable = select.select(socks, [], [], left)[0]
+            # only the sockets with something to read (a timeout: all of them once more, as before)
+            ready = [ep for ep in eps if ep.sock in readable] if readable else eps
 
     # -- main loop ------------------------------------------------------------------------------------
 
@@ -641,8 +676,7 @@ class FcSim:
                 self._wait(wall0 + (self.k + 1) * self.dt_s, barrier=False)
             own = self.own_state()
             self.sp = self.fc.setpoints(self.t_s, own, self.dt_s)
-            self.world.step(np.array([self.sp.roll_rad]), np.array([self.sp.airspeed_mps]),
-                            np.array([self.sp.altitude_up_m]))
+            self._step_world()
             self.k += 1
             self._record_truth()
             now = time.perf_counter()

@@ -17,6 +17,28 @@ Working in axes aligned with the leader's course (x along it, y to its right):
 - turn-rate command ``omega_c = omega_l + k_chi wrap(chi_c - chi_f)``, roll command
   ``atan(V_f omega_c / g)``.
 
+Collision avoidance (a collision cone about the leader). The virtual point is reached along
+whatever line the correction draws, and that line can pass through the leader: a follower that
+finds itself ahead of the leader (after the flight controller's failsafe loiter, say) with its
+slot behind it flies straight back through the leader. So the law keeps a sphere of radius
+``R = min(separation_m, separation_fraction * r_d)`` about the leader clear:
+
+- relative velocity in the leader's (rotating) frame ``u = v_c - (V_l, 0) - omega_l z x d``;
+- at the follower's vertical offset ``z = r sin xi_f`` the sphere's section has radius
+  ``R_h = sqrt(R^2 - z^2)`` (none when ``|z| >= R``: stacked formations are already clear);
+- the straight relative path ``d + t u`` is looked along for ``t`` up to the time it takes to
+  cover the distance to the set-point (at most ``lookahead_s``), and so is the *actual* one
+  ``d + t a`` (``a`` from the follower's airspeed and course; at most ``imminent_s``: the
+  airspeed lags its command by seconds, so a follower still closing fast collides before a
+  slower command takes effect);
+- if either comes within ``R_h`` of the leader, ``u`` is replaced by its projection on the
+  tangent of the ``R_h`` circle on the side the path was passing (the actual path's, if that
+  one conflicts) -- the smallest change that makes it graze the circle, but at least half its
+  speed along the tangent; inside the circle: straight outwards at its speed -- and
+  ``v_c = u + (V_l, 0) + omega_l z x d`` is flown instead.
+
+Away from a conflict the law is unchanged, bit for bit (tests/test_guidance.py).
+
 Altitude is left to the altitude mode (the flight controller holds or follows the
 formation's vertical offset), as for the 2D policies.
 """
@@ -33,6 +55,11 @@ from formation_bridge.config import require
 from formation_bridge.relative import wrap_pi
 
 
+MIN_TANGENT_FRACTION = 0.5
+"""In a conflict the commanded relative velocity keeps at least this fraction of its speed along
+the tangent (its projection alone can vanish when the command points the other way)."""
+
+
 @dataclass(frozen=True)
 class GuidanceGains:
     k_position_per_s: float = 0.25
@@ -41,10 +68,95 @@ class GuidanceGains:
     """Saturation of the correction (limits the closing speed far from the set-point)."""
     k_course_per_s: float = 0.8
     """Course error -> turn rate, 1/s."""
+    separation_m: float = 10.0
+    """Radius of the sphere about the leader the law keeps clear (0: no collision avoidance)."""
+    separation_fraction: float = 0.5
+    """...but at most this fraction of the formation range, so that the set-point stays outside it."""
+    lookahead_s: float = 10.0
+    """How far ahead (s) the commanded straight relative path is checked for a conflict."""
+    imminent_s: float = 1.5
+    """How far ahead (s) the *actual* relative path is checked (the airspeed lags its command by
+    ~2 s: a follower still closing fast collides before its command takes effect). 3 s kept
+    JSBSim figure-8 followers as clear but swung them much wider in the kinematic world
+    (docs/guidance.md)."""
 
     def __post_init__(self) -> None:
-        for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s"):
+        for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s"):
             require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
+        require(self.separation_m >= 0, "separation_m", f"must be >= 0 (got {self.separation_m})")
+        require(0 < self.separation_fraction < 1, "separation_fraction",
+                f"must be in (0, 1) (got {self.separation_fraction})")
+
+
+def _enters(d_x, d_y, u_x, u_y, goal_dist, r_h2, lookahead_s):
+    """Whether the straight relative path ``d + t u``, ``0 <= t <= min(lookahead, goal / |u|)``,
+    comes within ``sqrt(r_h2)`` of the leader (arrays)."""
+    speed2 = u_x * u_x + u_y * u_y
+    horizon = np.minimum(lookahead_s, goal_dist / np.maximum(np.sqrt(speed2), 1e-9))
+    t_ca = np.clip(-(d_x * u_x + d_y * u_y) / np.maximum(speed2, 1e-18), 0.0, horizon)
+    q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
+    return q_x * q_x + q_y * q_y < r_h2
+
+
+def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: GuidanceGains):
+    """The commanded relative velocity ``(u_x, u_y)`` (leader frame, m/s) turned away from the
+    leader where the straight path from ``(d_x, d_y)`` -- commanded, or actual ``(a_x, a_y)``
+    (the follower's airspeed lags its command by seconds) -- would enter the keep-out sphere (see
+    the module doc), and where it was (a mask); arrays. ``z``: the follower's height above the
+    leader; ``goal_dist``: its distance to the set-point."""
+    big_r = np.minimum(gains.separation_m, gains.separation_fraction * r_d)
+    r_h2 = big_r * big_r - z * z
+    by_actual = _enters(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)
+    conflict = (r_h2 > 0) & (by_actual | _enters(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s))
+    if not np.any(conflict):
+        return u_x, u_y, conflict
+    speed = np.hypot(u_x, u_y)
+    dist = np.maximum(np.hypot(d_x, d_y), 1e-9)
+    p_x, p_y = d_x / dist, d_y / dist
+    w_x, w_y = np.where(by_actual, a_x, u_x), np.where(by_actual, a_y, u_y)  # whose side the path passes
+    side = np.where(p_x * w_y - p_y * w_x >= 0.0, 1.0, -1.0)
+    sin_b = np.sqrt(np.clip(r_h2, 0.0, None)) / dist
+    inside = sin_b >= 1.0
+    sin_b = np.minimum(sin_b, 1.0)
+    cos_b = np.sqrt(1.0 - sin_b * sin_b)
+    t_x = np.where(inside, p_x, -p_x * cos_b - side * p_y * sin_b)
+    t_y = np.where(inside, p_y, -p_y * cos_b + side * p_x * sin_b)
+    # the projection on the tangent (the smallest change), but at least half the commanded speed along it
+    along = np.where(inside, speed, np.maximum(u_x * t_x + u_y * t_y, MIN_TANGENT_FRACTION * speed))
+    return np.where(conflict, along * t_x, u_x), np.where(conflict, along * t_y, u_y), conflict
+
+
+def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: float, r_h2: float,
+                   lookahead_s: float) -> bool:
+    speed2 = u_x * u_x + u_y * u_y
+    horizon = min(lookahead_s, goal_dist / max(math.sqrt(speed2), 1e-9))
+    t_ca = min(max(-(d_x * u_x + d_y * u_y) / max(speed2, 1e-18), 0.0), horizon)
+    q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
+    return q_x * q_x + q_y * q_y < r_h2
+
+
+def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x: float, a_y: float,
+                  goal_dist: float, r_d: float, gains: GuidanceGains) -> tuple[float, float] | None:
+    """:func:`avoid_leader` for one world in ``math`` (the bridge's fast path); None: no conflict."""
+    big_r = min(gains.separation_m, gains.separation_fraction * r_d)
+    r_h2 = big_r * big_r - z * z
+    if r_h2 <= 0.0:
+        return None
+    by_actual = _enters_scalar(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)
+    if not (by_actual or _enters_scalar(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)):
+        return None
+    speed = math.hypot(u_x, u_y)
+    dist = max(math.hypot(d_x, d_y), 1e-9)
+    p_x, p_y = d_x / dist, d_y / dist
+    sin_b = math.sqrt(r_h2) / dist
+    if sin_b >= 1.0:
+        return speed * p_x, speed * p_y
+    w_x, w_y = (a_x, a_y) if by_actual else (u_x, u_y)
+    side = 1.0 if p_x * w_y - p_y * w_x >= 0.0 else -1.0
+    cos_b = math.sqrt(1.0 - sin_b * sin_b)
+    t_x, t_y = -p_x * cos_b - side * p_y * sin_b, -p_y * cos_b + side * p_x * sin_b
+    along = max(u_x * t_x + u_y * t_y, MIN_TANGENT_FRACTION * speed)
+    return along * t_x, along * t_y
 
 
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
@@ -60,6 +172,15 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
     norm = np.maximum(np.hypot(c_x, c_y), 1e-9)
     sat = np.minimum(1.0, gains.v_correction_max_mps / norm)
     v_x, v_y = v_x - sat * c_x, v_y - sat * c_y
+    if gains.separation_m > 0:
+        # the commanded velocity relative to the leader's rotating frame, kept out of the keep-out sphere
+        f_x, f_y = airspeed_l - omega_l * d_y, omega_l * d_x
+        goal = np.hypot(d_x - s_x, d_y - s_y)
+        chi_f = eta_l - eta_f + np.pi  # the follower's actual course in these axes (climb neglected)
+        u_x, u_y, conflict = avoid_leader(d_x, d_y, r * np.sin(xi_f), v_x - f_x, v_y - f_y,
+                                          airspeed_f * np.cos(chi_f) - f_x, airspeed_f * np.sin(chi_f) - f_y,
+                                          goal, r_d, gains)
+        v_x, v_y = np.where(conflict, u_x + f_x, v_x), np.where(conflict, u_y + f_y, v_y)
     airspeed_cmd = np.hypot(v_x, v_y)
     chi_c = np.arctan2(v_y, v_x)
     chi_f = eta_l - eta_f + np.pi
@@ -77,11 +198,20 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
     to it to rounding (tests/test_residual.py)."""
     h, h_d = r * math.cos(xi_f), r_d * math.cos(xi_f_d)
     s_x, s_y = h_d * math.cos(eta_l_d), h_d * math.sin(eta_l_d)
+    d_x, d_y = h * math.cos(eta_l), h * math.sin(eta_l)
     omega_l = G_MPS2 * math.tan(phi_l) / airspeed_l
-    c_x = gains.k_position_per_s * (h * math.cos(eta_l) - s_x)
-    c_y = gains.k_position_per_s * (h * math.sin(eta_l) - s_y)
+    c_x = gains.k_position_per_s * (d_x - s_x)
+    c_y = gains.k_position_per_s * (d_y - s_y)
     sat = min(1.0, gains.v_correction_max_mps / max(math.hypot(c_x, c_y), 1e-9))
     v_x, v_y = airspeed_l - omega_l * s_y - sat * c_x, omega_l * s_x - sat * c_y
+    if gains.separation_m > 0:
+        f_x, f_y = airspeed_l - omega_l * d_y, omega_l * d_x
+        chi_f = eta_l - eta_f + math.pi
+        turned = _avoid_scalar(d_x, d_y, r * math.sin(xi_f), v_x - f_x, v_y - f_y,
+                               airspeed_f * math.cos(chi_f) - f_x, airspeed_f * math.sin(chi_f) - f_y,
+                               math.hypot(d_x - s_x, d_y - s_y), r_d, gains)
+        if turned is not None:
+            v_x, v_y = turned[0] + f_x, turned[1] + f_y
     chi_err = math.atan2(v_y, v_x) - (eta_l - eta_f + math.pi)
     chi_err = math.pi - (math.pi - chi_err) % (2 * math.pi)  # wrap to (-pi, pi], as relative.wrap_pi
     roll_cmd = math.atan(airspeed_f * (omega_l + gains.k_course_per_s * chi_err) / G_MPS2)

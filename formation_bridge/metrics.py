@@ -11,6 +11,8 @@ All functions are pure. Inputs are one episode's arrays sampled every control st
 - ``overshoot_pct``: largest excursion of e_r past zero after its first zero crossing, in %
   of |e_r(0)| (0 if it never crosses).
 - ``control_effort``: RMS of the per-step change of each command (roll in deg, airspeed m/s).
+- ``closest_approach_m``: the smallest range to the leader over the whole episode (given the
+  range series; a safety figure: the env ends an episode as a collision below 3 m).
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ class EpisodeMetrics(NamedTuple):
     control_effort_airspeed_mps: float
     failed: bool
     """Crash, NaN, stall, lost leader or envelope violation."""
+    closest_approach_m: float = float("nan")
+    """Smallest range to the leader over the episode (NaN when no range series was given)."""
 
 
 def in_band(e_r: np.ndarray, e_eta: np.ndarray, e_xi: np.ndarray) -> np.ndarray:
@@ -82,6 +86,7 @@ def episode_metrics(
     settle_by_s: float,
     steady_window_s: float,
     failed: bool = False,
+    range_m: np.ndarray | None = None,
 ) -> EpisodeMetrics:
     t_s = np.asarray(t_s, dtype=float)
     band = in_band(e_r, e_eta, e_xi)
@@ -101,12 +106,18 @@ def episode_metrics(
         control_effort_roll_deg=math.degrees(_rms(np.diff(roll_cmd_rad))) if len(roll_cmd_rad) > 1 else 0.0,
         control_effort_airspeed_mps=_rms(np.diff(airspeed_cmd_mps)) if len(airspeed_cmd_mps) > 1 else 0.0,
         failed=bool(failed),
+        closest_approach_m=float(np.min(range_m)) if range_m is not None and len(range_m) else float("nan"),
     )
 
 
 def _median(values: list[float | None]) -> float | None:
     finite = [v for v in values if v is not None and math.isfinite(v)]
     return float(np.median(finite)) if finite else None
+
+
+def _least(values: list[float]) -> float | None:
+    finite = [v for v in values if math.isfinite(v)]
+    return float(min(finite)) if finite else None
 
 
 def _pooled_rms(values: list[float]) -> float | None:
@@ -142,4 +153,5 @@ def aggregate(scenario: str, episodes: list[EpisodeMetrics], policy_step_us: flo
         },
         "policy_step_us": policy_step_us,
         "failures": int(sum(m.failed for m in episodes)),
+        "closest_approach_m": _least([m.closest_approach_m for m in episodes]),
     }

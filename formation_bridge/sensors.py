@@ -171,21 +171,25 @@ class SensorTiming:
         self.taken[:, mask] = False
         self.delivered_step[mask] = -1
 
-    def step(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Advance one control step; returns (arrived mask, delivered control-step index).
+    def step(self, rng: np.random.Generator, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one control step (only the worlds in ``mask``, default all); returns (arrived
+        mask, delivered control-step index). A world left out does not move: it arrives at nothing.
 
-        Draws one uniform per world per call, whatever the profile, so the random stream does
-        not depend on the timing parameters.
+        Draws one uniform per world per call, whatever the profile and the mask, so the random
+        stream does not depend on them.
         """
         k = self.step_index
         samples_per_step = self.dt_s * self.profile.rate_hz
         due = (k == 0) | (np.floor(k * samples_per_step + 1e-9) > np.floor((k - 1) * samples_per_step + 1e-9))
         keep = rng.random(self.n) >= self.profile.dropout_prob
-        self.taken[k % self.history, self._cols] = due & keep
+        cols = self._cols if mask is None else self._cols[mask]
+        self.taken[k[cols] % self.history, cols] = (due & keep)[cols]
         source = k - self.delay_steps
         arrived = (source >= 0) & self.taken[np.maximum(source, 0) % self.history, self._cols]
+        if mask is not None:
+            arrived &= mask
         self.delivered_step = np.where(arrived, source, self.delivered_step)
-        self.step_index = k + 1
+        self.step_index = k + (1 if mask is None else mask.astype(np.int64))
         return arrived, self.delivered_step
 
 
@@ -198,12 +202,14 @@ class MeasuredRelative(NamedTuple):
     xi_f: np.ndarray
 
 
-def measurement_to_relative(m: BodyMeasurement, phi_f, theta_f, psi_f, heading_l) -> MeasuredRelative:
+def measurement_to_relative(m: BodyMeasurement, phi_f, theta_f, psi_f, heading_l, course_f=None) -> MeasuredRelative:
     """Invert a body measurement into (r, eta_l, eta_f, xi_f) with the follower's attitude and the
     leader's broadcast heading (rad). GPS-free: only the follower's own attitude is used.
 
-    Azimuths are taken against headings, which equal the air-relative courses without
-    sideslip (the SPEC's eta uses the airspeed direction).
+    The SPEC's azimuths are taken against the airspeed directions: ``heading_l`` should be the
+    leader's course and ``course_f`` the follower's (default: its heading ``psi_f``, which also
+    rotates the body frame); a heading differs from the course by the bank-tilted angle of
+    attack (:func:`formation_bridge.relative.course_offset`) and the sideslip.
     """
     los = body_measurement_to_los_ned(m, phi_f, theta_f, psi_f)  # follower -> leader
     bearing_to_leader = np.arctan2(los[..., 1], los[..., 0])
@@ -212,6 +218,6 @@ def measurement_to_relative(m: BodyMeasurement, phi_f, theta_f, psi_f, heading_l
     return MeasuredRelative(
         r=np.asarray(m.range_m, dtype=float),
         eta_l=np.mod(bearing_to_leader + np.pi - heading_l, two_pi),
-        eta_f=np.mod(bearing_to_leader - psi_f, two_pi),
+        eta_f=np.mod(bearing_to_leader - (psi_f if course_f is None else course_f), two_pi),
         xi_f=np.arctan2(-los[..., 2], horizontal),
     )

@@ -172,6 +172,7 @@ def fly(workdir: Path, duration_s: float, phases: list[Phase] | None = None, see
                 lines = (out or "").strip().splitlines()
                 outputs.append({"exit": b.returncode, **(json.loads(lines[-1]) if lines else {})})
             proxy = link.stats.as_dict()
+            fc.wait(30)  # it has said "done" and is exiting: let it rather than kill it
     finally:
         for proc in (fc, *bridges):
             if proc.poll() is None:
@@ -198,6 +199,11 @@ def steady(truth: dict, t0_s: float, t1_s: float | None = None) -> dict:
     out["in_band"] = bool(out["e_r_m_max"] <= 2.0 and out["e_eta_deg_max"] <= 3.0 and out["e_xi_deg_max"] <= 3.0)
     out["forced_share"] = float(np.mean(truth["roll_forced"][sel]))
     return out
+
+
+def closest(truth: dict, t0_s: float) -> float:
+    """The closest the follower came to the leader (truth, m) at or after FC time t0."""
+    return float(np.min(truth["r_m"][truth["t_s"] >= t0_s]))
 
 
 def first_time(truth: dict, t0_s: float, condition) -> float | None:
@@ -315,6 +321,7 @@ def run_outage(name: str, spec: dict, root: Path, duration_s: float, seed: int) 
             "commanding_again_after_end_s": None if back is None else back - end,
             "in_band_again_after_end_s": None if in_band is None else in_band - end,
             "fc_end": _fc_end(f), "end": steady(f.truth, float(f.truth["t_s"][-1]) - 5.0), "wall_s": f.wall_s,
+            "closest_after_m": closest(f.truth, start),
             "bridge_events": [e["event"] for e in f.bridges[0].get("events", [])]}
 
 
@@ -330,6 +337,7 @@ def run_restart(name: str, gap_s: float, root: Path, duration_s: float, seed: in
             "commanding_again_after_restart_s": None if back is None else back - f.restart_at_s,
             "in_band_again_after_restart_s": None if in_band is None else in_band - f.restart_at_s,
             "fc_end": _fc_end(f), "end": steady(f.truth, float(f.truth["t_s"][-1]) - 5.0),
+            "closest_after_m": closest(f.truth, f.kill_at_s),
             "old_bridge_exit": f.bridges[0]["exit"], "new_bridge_exit": f.bridges[-1]["exit"],
             "new_bridge_end": f.bridges[-1].get("end_reason"), "wall_s": f.wall_s}
 
@@ -384,17 +392,18 @@ def main(argv: list[str] | None = None) -> int:
                   f"{100 * r['forced_share']:.0f} % | {r['fc_setpoints']} / {r['bridge_commands']} |")
     print(f"\noutages from t = {OUTAGE_START_S:g} s, then {a.after:g} s more\n")
     print("| outage | setpoints sent during | failsafe after (s) | commanding again after end (s) | "
-          "in band again after end (s) | end in band |")
-    print("|---|---|---|---|---|---|")
+          "in band again after end (s) | closest to the leader after (m) | end in band |")
+    print("|---|---|---|---|---|---|---|")
     for r in results:
         if "outage_from_s" in r:
             print(f"| {r['case']} | {r['setpoints_sent_during']} | {_fmt(r['failsafe_after_s'])} | "
                   f"{_fmt(r['commanding_again_after_end_s'])} | {_fmt(r['in_band_again_after_end_s'])} | "
-                  f"{_verdict(r)} |")
+                  f"{_fmt(r['closest_after_m'], '.1f')} | {_verdict(r)} |")
         elif "killed_at_s" in r:
             print(f"| {r['case']} | (bridge dead) | {_fmt(r['failsafe_after_kill_s'])} after the kill | "
                   f"{_fmt(r['commanding_again_after_restart_s'])} after the restart | "
-                  f"{_fmt(r['in_band_again_after_restart_s'])} after the restart | {_verdict(r)} |")
+                  f"{_fmt(r['in_band_again_after_restart_s'])} after the restart | "
+                  f"{_fmt(r['closest_after_m'], '.1f')} | {_verdict(r)} |")
     return 0
 
 

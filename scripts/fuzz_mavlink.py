@@ -485,6 +485,7 @@ def fuzz_udp(workdir: Path, frames: int, seed: int = 0, identity: str = "foreign
                     done = line
             fly_s = time.perf_counter() - fly0
             out, _ = bridge.communicate(timeout=30)
+            fc.wait(30)  # it has said "done" and is exiting: let it (a loaded CI machine may take seconds)
             link_stats = link.stats.as_dict()
     finally:
         for proc in (fc, bridge):

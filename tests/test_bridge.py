@@ -127,3 +127,63 @@ def test_timesync_request_is_answered_with_autopilot_time():
     run(core, 0, 10)
     out = core.on_message(AUTOPILOT, wire(mc.timesync(0, 123), 1, 1))
     assert len(out) == 1 and out[0][1].ts1 == 123 and out[0][1].tc1 == int(round(0.45 * 1e9)) + 1
+
+
+class _Constant:
+    """A stand-in learned controller: always full right roll at the top airspeed (what a bad
+    policy could ask for next to the leader)."""
+
+    features = ("rho",)
+    action_size = 2
+    altitude_mode = "formation"
+    name = "constant"
+
+    def act(self, obs, inputs):
+        return np.array([1.0, 1.0])
+
+    def command(self, action):
+        from formation_bridge.bridge import Command
+
+        return Command(ENV.airspeed_max_mps, float(action[1]) * ENV.roll_limit_rad, None)
+
+
+def _fly_range_profile(core, ranges_m):
+    """Steps of :func:`step` but with the fix at the given ranges (one per 50 ms step); the roll
+    setpoint (deg) of each step's SET_ATTITUDE_TARGET (None if none was sent) and the guard flag."""
+    rolls, guarding = [], []
+    for k, r in enumerate(ranges_m):
+        t = 0.05 * k
+        out = core.on_message(LEADER, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 2, 1))
+        out += core.on_message(LEADER, wire(mc.attitude(t, 0.0, 0.0, 0.0), 2, 1))
+        out += core.on_message(SENSOR, wire(mc.landing_target_body_frd(t, float(r), math.radians(45.0), 0.0), 1, 100))
+        if k % 20 == 0:
+            out += core.on_message(AUTOPILOT, wire(mc.heartbeat_autopilot(mc.MODE_GUIDED, True), 1, 1))
+        out += core.on_message(AUTOPILOT, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 1, 1))
+        out += core.on_message(AUTOPILOT, wire(mc.attitude(t, 0.0, 0.0, 0.0), 1, 1))
+        sat = [m for _, m in out if m.get_type() == "SET_ATTITUDE_TARGET"]
+        rolls.append(math.degrees(mc.decode_set_attitude_target(sat[-1]).roll_rad) if sat else None)
+        guarding.append(core.guarding)
+    return rolls, guarding
+
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_separation_guard_hands_a_learned_controller_over_to_the_law_near_the_leader(guard):
+    """Range 30 m -> 12 m -> 16 m -> 25 m (the law's keep-out radius is 10 m: the guard engages
+    below 15 m, releases above 17.5 m). Inside it the law flies, not the constant full-right roll."""
+    cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), separation_guard=guard)
+    core = BridgeCore(cfg, _Constant())
+    profile = np.concatenate([np.full(60, 30.0), np.linspace(30, 12, 100), np.full(60, 12.0),
+                              np.linspace(12, 16, 20), np.full(60, 16.0), np.linspace(16, 25, 40), np.full(60, 25.0)])
+    rolls, guarding = _fly_range_profile(core, profile)
+    full = math.degrees(ENV.roll_limit_rad)
+    at = np.cumsum([60, 100, 60, 20, 60, 40, 60]) - 1  # last step of each segment
+    assert rolls[at[0]] == pytest.approx(full)  # 30 m: the policy flies
+    if not guard:
+        assert not any(guarding) and core.stats["guard_ticks"] == 0
+        assert all(r == pytest.approx(full) for r in rolls[60:] if r is not None)
+        return
+    assert guarding[at[2]] and guarding[at[4]] and not guarding[at[6]]  # 12 m in; 16 m still in; 25 m out
+    assert rolls[at[2]] < full - 5 and rolls[at[6]] == pytest.approx(full)
+    assert core.stats["guard_ticks"] > 100
+    events = [e for _, e in core.events if "separation guard" in e]
+    assert len(events) == 2 and "released" in events[1]

@@ -143,3 +143,23 @@ def test_bounded_reward_terms():
     assert log[4] < log[5] < 1.0 and log[6] == 1.0  # a gradient out to the lost range, capped beyond
     eta = term_eta_fine(x._replace(eta_l=np.radians(225.0 + np.array([0, 1, 3, 10, 90, 180, -180]))))
     assert eta[0] == 0 and np.all(eta <= 1) and eta[3] > 0.9
+
+
+def test_autoreset_leaves_the_other_worlds_sensor_and_inputs_alone():
+    """World 0 is reset on its own (as autoreset does): world 1's sensor timing still counts its own
+    steps (a second advance would make its latency ring deliver a stale sample), and the inputs
+    behind its observation (what a residual policy's base law reads) are those of the
+    observation it got, not a re-draw of the airspeed noise."""
+    from formation_bridge.observations import observe
+
+    cfg = EnvConfig(obs_source="sensor", sensor="paper", observation=("rho", "eta_l", "V_l", "V_f"))
+    env = FormationVecEnv(cfg, 2, seed=3, autoreset=False)
+    env.reset()
+    for _ in range(5):
+        obs, *_ = env.step(np.zeros((2, env.action_size)))
+    before = env.timing.step_index.copy()
+    new_obs, _ = env.reset(mask=np.array([True, False]))
+    assert env.timing.step_index[0] == 1 and env.timing.step_index[1] == before[1]
+    again = observe(cfg.observation, env._last_inputs)
+    np.testing.assert_array_equal(again[1], obs[1])  # world 1: the inputs of the observation it had
+    np.testing.assert_array_equal(again[0], new_obs[0])

@@ -328,3 +328,48 @@ def test_estimator_imports_no_torch_jsbsim_or_pymavlink():
             "print(','.join(m for m in ('torch', 'jsbsim', 'pymavlink') if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == ""
+
+
+@pytest.mark.parametrize("with_pitch", [True, False])
+def test_headings_become_courses_in_banked_turns_with_angle_of_attack(with_pitch):
+    """Both aircraft in level coordinated turns flying at 6.6 deg of angle of attack: each nose
+    points off its airspeed vector by ``course_offset`` (-1.7 deg at 16 deg of bank). Fed its
+    yaw *and pitch*, the filter turns the broadcast heading into the course and eta_l, eta_f
+    come out right (noise-free: < 0.05 deg); fed the yaw alone (the older interface), the
+    leader's heading is taken as its course and eta_l carries the offset."""
+    from formation_bridge.relative import course_offset_scalar
+
+    g, alpha, dt = 9.80665, math.radians(6.6), 0.05
+    legs = {"l": (np.array([0.0, 0.0, -300.0]), 0.3, 24.0, math.radians(16.3)),
+            "f": (np.array([-21.0, -21.0, -300.0]), 0.3, 24.0, math.radians(16.3))}
+
+    def state(who, t):
+        p0, chi0, v, phi = legs[who]
+        w = g * math.tan(phi) / v
+        chi = chi0 + w * t
+        p = p0 + v / w * np.array([math.sin(chi) - math.sin(chi0), math.cos(chi0) - math.cos(chi), 0.0])
+        theta = alpha * math.cos(phi)  # level flight: the pitch the angle of attack needs, banked
+        return p, chi, chi - course_offset_scalar(phi, theta, 0.0, v), phi, theta, v
+
+    est = RelativeEstimator(EstimatorParams.from_profile(sensor_profile("none")))
+    out = None
+    for k in range(400):
+        t = dt * k
+        p_l, chi_l, psi_l, phi_l, theta_l, v_l = state("l", t)
+        p_f, chi_f, psi_f, phi_f, theta_f, v_f = state("f", t)
+        est.on_attitude(t, phi_f, theta_f, psi_f)
+        est.on_vfr_hud(t, v_f, 0.0)
+        est.on_leader_vfr_hud(t, v_l, 0.0)
+        est.on_leader_attitude(t, phi_l, psi_l, theta_l if with_pitch else None)
+        m = measure_body(p_l, p_f, phi_f, theta_f, psi_f)
+        est.on_measurement(t, t, float(m.range_m), float(m.azimuth_rad), float(m.elevation_rad))
+        out = est.estimate(t)
+    truth = relative_state(p_l, velocity_ned(v_l, chi_l, 0.0), p_f, velocity_ned(v_f, chi_f, 0.0))
+    offset = abs(math.degrees(course_offset_scalar(phi_l, theta_l, 0.0, v_l)))
+    assert 1.5 < offset < 2.0
+    err_l = abs(math.degrees(wrap_pi(out.eta_l - truth.eta_l)))
+    err_f = abs(math.degrees(wrap_pi(out.eta_f - truth.eta_f)))
+    if with_pitch:
+        assert err_l < 0.05 and err_f < 0.05, (err_l, err_f)
+    else:
+        assert err_l == pytest.approx(offset, abs=0.1) and err_f < 0.05, (err_l, err_f)

@@ -328,22 +328,23 @@ def test_a_stray_attitude_far_off_the_clock_is_held_not_followed():
 
 @pytest.mark.slow
 def test_udp_fuzz_foreign_formation_holds(tmp_path, corpus):
-    r = fuzz.fuzz_udp(tmp_path / "foreign", 10_000, seed=0, identity="foreign", duration_s=20.0, corpus=corpus)
+    # 30 s: the approach from 6 m off takes up to ~20 s under the paper sensor, then 10 s in the band
+    r = fuzz.fuzz_udp(tmp_path / "foreign", 10_000, seed=0, identity="foreign", duration_s=30.0, corpus=corpus)
     assert r["fc_exit"] == 0 and r["bridge_exit"] == 0 and r["bridge"]["end_reason"] == "done"
     assert r["injected"] == {"to_fc": 10_000, "to_bridge": 10_000}
     # a lockstep timeout (the bridge late on a loaded 2-core machine) costs one setpoint: allow 5 %
-    assert r["fc"]["steps"] == 400 and r["fc"]["lockstep_timeouts"] <= 20 and not r["fc"]["failed"]
-    assert r["fc"]["stats"]["set_attitude_target"] >= 380  # the bridge's setpoints, none of another system
-    assert r["bridge"]["commands"] >= 400 and r["fc"]["received"]["follower"]["bad"] > 2000
+    assert r["fc"]["steps"] == 600 and r["fc"]["lockstep_timeouts"] <= 30 and not r["fc"]["failed"]
+    assert r["fc"]["stats"]["set_attitude_target"] >= 570  # the bridge's setpoints, none of another system
+    assert r["bridge"]["commands"] >= 600 and r["fc"]["received"]["follower"]["bad"] > 2000
     assert r["steady_state"]["in_band"]
 
 
 @pytest.mark.slow
 def test_udp_fuzz_spoofed_but_signed_formation_holds(tmp_path, corpus):
-    r = fuzz.fuzz_udp(tmp_path / "signed", 10_000, seed=1, identity="spoof", duration_s=20.0, corpus=corpus,
+    r = fuzz.fuzz_udp(tmp_path / "signed", 10_000, seed=1, identity="spoof", duration_s=30.0, corpus=corpus,
                       signed=True)
     assert r["fc_exit"] == 0 and r["bridge_exit"] == 0
-    assert r["fc"]["stats"]["set_attitude_target"] >= 380 and r["fc"]["stats"]["denied"] == 0
+    assert r["fc"]["stats"]["set_attitude_target"] >= 570 and r["fc"]["stats"]["denied"] == 0
     assert r["fc"]["signing"]["follower"]["rejected"] > 2000
     assert r["steady_state"]["in_band"]
 

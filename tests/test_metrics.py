@@ -56,3 +56,14 @@ def test_aggregate_pools_rms_and_takes_medians():
     assert a["success_rate"] == 0.5
     assert a["settling_time_s"] == 0.0
     assert a["policy_step_us"] == 12.0
+    assert a["closest_approach_m"] is None  # no range series given
+
+
+def test_closest_approach_is_the_least_range_over_episodes():
+    t = np.linspace(0.0, 2 * np.pi, 201)  # holds pi and 3 pi / 2
+    ranges = [30.0 + 20.0 * np.cos(t), 30.0 + 5.0 * np.sin(t)]  # least 10 m (t = pi) and 25 m (t = 3 pi / 2)
+    ms = [episode_metrics(t, r - 30.0, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t), np.zeros_like(t),
+                          settle_by_s=5, steady_window_s=5, range_m=r) for r in ranges]
+    assert ms[0].closest_approach_m == pytest.approx(10.0, abs=1e-12)
+    assert ms[1].closest_approach_m == pytest.approx(25.0, abs=1e-12)
+    assert aggregate("x", ms, None)["closest_approach_m"] == ms[0].closest_approach_m

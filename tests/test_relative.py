@@ -181,3 +181,32 @@ def test_typeset_1b_is_wrong_where_2b_is_right(rng):
 def test_coordinated_turn_rate():
     assert turn_rate(20.0, math.radians(45)) == pytest.approx(9.80665 / 20.0)
     assert turn_rate(20.0, -0.3) < 0
+
+
+def _rot_body_to_ned(phi, theta, psi):
+    cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    return np.array([[ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
+                     [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
+                     [-st, sf * ct, cf * ct]])
+
+
+def test_course_offset_recovers_the_airspeed_direction_of_a_zero_sideslip_attitude(rng):
+    """Build the airspeed vector from an attitude and an angle of attack (no sideslip) with the
+    3-2-1 rotation, and read back chi - psi from the attitude and the climb alone."""
+    from formation_bridge.relative import course_offset, course_offset_scalar
+
+    for _ in range(300):
+        phi, alpha = rng.uniform(-0.8, 0.8), rng.uniform(-0.1, 0.25)
+        theta, psi, v = rng.uniform(-0.3, 0.4), rng.uniform(-np.pi, np.pi), rng.uniform(15, 35)
+        vel = v * _rot_body_to_ned(phi, theta, psi) @ np.array([np.cos(alpha), 0.0, np.sin(alpha)])
+        truth = wrap_pi(np.arctan2(vel[1], vel[0]) - psi)
+        climb = -vel[2]
+        assert course_offset_scalar(phi, theta, climb, v) == pytest.approx(truth, abs=1e-9)
+        assert float(course_offset(phi, theta, climb, v)) == pytest.approx(truth, abs=1e-9)
+    # wings level, or no angle of attack (pitch = flight path: the kinematic world): none
+    assert course_offset_scalar(0.0, 0.1, 1.0, 24.0) == pytest.approx(0.0, abs=1e-12)
+    gamma = 0.05
+    assert course_offset_scalar(0.4, gamma, 24.0 * np.sin(gamma), 24.0) == pytest.approx(0.0, abs=1e-12)
+    # banked right with the nose up: the airspeed vector is left of the nose, ~ -alpha sin(phi)
+    off = course_offset_scalar(np.radians(16.3), np.radians(6.6), 0.0, 24.0)
+    assert np.degrees(off) == pytest.approx(-6.6 * np.sin(np.radians(16.3)), rel=0.05)

@@ -1,0 +1,153 @@
+"""The guidance law's collision cone: geometry checked analytically, and the rollout it exists for."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation_bridge.guidance import GuidanceGains, avoid_leader, guidance_action_scalar, guidance_commands
+
+R_D = 30.0
+
+
+def _random_relative(n: int, seed: int, r_max: float = 60.0):
+    rng = np.random.default_rng(seed)
+    return dict(r=rng.uniform(1.0, r_max, n), eta_l=rng.uniform(-np.pi, np.pi, n), eta_f=rng.uniform(-np.pi, np.pi, n),
+                xi_f=rng.uniform(-0.3, 0.3, n), airspeed_l=rng.uniform(18, 30, n), airspeed_f=rng.uniform(18, 30, n),
+                phi_l=rng.uniform(-0.6, 0.6, n), r_d=np.full(n, R_D), eta_l_d=np.full(n, np.radians(225.0)),
+                xi_f_d=np.zeros(n))
+
+
+def _commands(x: dict, gains: GuidanceGains):
+    return guidance_commands(x["r"], x["eta_l"], x["eta_f"], x["xi_f"], x["airspeed_l"], x["airspeed_f"], x["phi_l"],
+                             x["r_d"], x["eta_l_d"], x["xi_f_d"], gains)
+
+
+def test_away_from_a_conflict_the_law_is_unchanged_bit_for_bit():
+    x = _random_relative(4000, 0)
+    on, off = _commands(x, GuidanceGains()), _commands(x, GuidanceGains(separation_m=0.0))
+    changed = (on[0] != off[0]) | (on[1] != off[1])
+    assert 0.05 < changed.mean() < 0.95  # the sample holds both kinds
+    # near the set-point (well outside the 10 m sphere) nothing is ever turned
+    h = x["r"] * np.cos(x["xi_f"])
+    d = np.stack([h * np.cos(x["eta_l"]), h * np.sin(x["eta_l"])])
+    s = R_D * np.array([np.cos(np.radians(225.0)), np.sin(np.radians(225.0))])[:, None]
+    near = np.hypot(*(d - s)) < 8.0
+    assert near.sum() > 50 and not changed[near].any()
+
+
+def test_a_turned_relative_velocity_is_tangent_to_the_keep_out_circle():
+    rng = np.random.default_rng(1)
+    n = 5000
+    d_x, d_y, z = rng.uniform(-40, 40, n), rng.uniform(-40, 40, n), rng.uniform(-12, 12, n)
+    u_x, u_y = rng.uniform(-10, 10, n), rng.uniform(-10, 10, n)
+    goal = rng.uniform(0, 80, n)
+    gains = GuidanceGains()
+    t_x, t_y, conflict = avoid_leader(d_x, d_y, z, u_x, u_y, u_x, u_y, goal, R_D, gains)  # actual = commanded
+    r_h = np.sqrt(np.clip(10.0**2 - z * z, 0, None))
+    dist = np.hypot(d_x, d_y)
+    assert conflict.sum() > 200
+    assert not conflict[np.abs(z) >= 10.0].any()  # the sphere's section is empty there
+    assert np.array_equal(t_x[~conflict], u_x[~conflict]) and np.array_equal(t_y[~conflict], u_y[~conflict])
+    c = conflict
+    out = c & (dist > r_h)
+    # the smallest change: the orthogonal projection on the tangent, but at least half the speed along it
+    speed = np.hypot(u_x, u_y)
+    assert np.all(np.hypot(t_x, t_y)[c] <= speed[c] * (1 + 1e-12))
+    projected = out & (np.hypot(t_x, t_y) > 0.5 * speed * (1 + 1e-9))
+    assert projected.sum() > 100
+    np.testing.assert_allclose(((u_x - t_x) * t_x + (u_y - t_y) * t_y)[projected], 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.hypot(t_x, t_y)[out & ~projected], 0.5 * speed[out & ~projected], rtol=1e-9)
+    cross_new = d_x * t_y - d_y * t_x
+    cross_old = d_x * u_y - d_y * u_x
+    # the new straight path grazes the circle of radius R_h: miss distance |d x u| / |u| == R_h
+    np.testing.assert_allclose((np.abs(cross_new) / np.hypot(t_x, t_y))[out], r_h[out], rtol=1e-9)
+    assert np.all((d_x * t_x + d_y * t_y)[out] <= 1e-9)  # still closing: it goes round, not away
+    assert np.all(np.sign(cross_new[out & (cross_old != 0)]) == np.sign(cross_old[out & (cross_old != 0)]))
+    inside = c & (dist < r_h)
+    assert inside.any()
+    np.testing.assert_allclose((t_x * d_x + t_y * d_y)[inside], (speed * dist)[inside], rtol=1e-9)
+
+
+def test_a_follower_still_closing_fast_is_turned_although_its_command_is_clear():
+    """The command already says "fall back" (its path is clear), but the follower is still
+    flying at the leader (its airspeed lags): the actual path, checked 3 s ahead, conflicts, and
+    the command is turned onto the tangent on the side the follower is actually passing."""
+    d_x, d_y = np.array([-20.0]), np.array([2.0])  # 20 m behind, 2 m right
+    u_x, u_y = np.array([-6.0]), np.array([0.0])  # commanded: straight back, away from the leader
+    a_x, a_y = np.array([8.0]), np.array([0.0])  # actual: 8 m/s at it, 2.5 s to the leader
+    gains = GuidanceGains()
+    t_x, t_y, conflict = avoid_leader(d_x, d_y, 0.0, u_x, u_y, a_x, a_y, 50.0, R_D, gains)
+    assert conflict[0]
+    assert t_y[0] > 0  # passes on its right, the side it is already on (d_y > 0)
+    assert np.hypot(t_x, t_y)[0] == pytest.approx(0.5 * 6.0)  # its own projection is negative: the floor
+    # at 2 m/s it is still 17 m away after the 1.5 s looked at: no conflict
+    _, _, later = avoid_leader(d_x, d_y, 0.0, u_x, u_y, a_x / 4, a_y, 50.0, R_D, gains)
+    assert not later[0]
+
+
+@pytest.mark.parametrize("r_max", [20.0, 1500.0])
+def test_the_scalar_law_equals_the_array_law_through_conflicts(r_max):
+    x = _random_relative(3000, 2, r_max)
+    gains = GuidanceGains()
+    v, phi = _commands(x, gains)
+    lo, hi, roll_max = 17.5, 34.0, np.radians(45.0)
+    array = np.clip(np.stack([2 * (v - lo) / (hi - lo) - 1, phi / roll_max], -1), -1, 1)
+    keys = ("r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")
+    scalar = np.array([guidance_action_scalar(*(float(x[k][i]) for k in keys), gains, (lo, hi), roll_max)
+                       for i in range(len(x["r"]))])
+    np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
+
+
+def test_bad_separation_gains_are_refused():
+    from formation_bridge.config import FieldError
+
+    for kwargs in ({"separation_m": -1.0}, {"separation_fraction": 1.0}, {"lookahead_s": 0.0}):
+        with pytest.raises(FieldError, match=next(iter(kwargs))):
+            GuidanceGains(**kwargs)
+
+
+SCENARIO = """name: close_start
+duration_s: 60
+control_hz: 20
+leader:
+  start: {altitude_m: 300, airspeed_mps: 24, course_deg: 0}
+  program:
+    - {duration_s: 60, airspeed_mps: 24, turn_radius_m: 200, direction: right, climb_mps: 0}
+formation: {range_m: 30, eta_l_deg: 225, xi_f_deg: 0}
+follower_start: {range_m: [10, 30], eta_l_deg: [0, 360], xi_f_deg: [0, 0], airspeed_mps: [22, 26],
+                 course_offset_deg: [-10, 10]}
+sensor: none
+wind: {north_mps: 0, east_mps: 0, down_mps: 0}
+settle_by_s: 50
+steady_window_s: 10
+"""
+
+
+def _closest_approach(tmp_path, gains: GuidanceGains) -> tuple[int, float]:
+    from formation_bridge.baseline import Baseline, baseline_config
+    from formation_bridge.env import EnvConfig, FormationVecEnv
+
+    path = tmp_path / "close_start.yaml"
+    path.write_text(SCENARIO)
+    env = FormationVecEnv(baseline_config(EnvConfig(scenarios=(str(path),), obs_source="truth")), 64, seed=0,
+                          autoreset=False)
+    law = Baseline.for_env(env, gains)
+    obs, _ = env.reset()
+    alive, collided, r_min = np.ones(64, bool), np.zeros(64, bool), np.inf
+    for _ in range(int(env.episode_steps.max())):
+        obs, _, terminated, truncated, info = env.step(law(obs))
+        r_min = min(r_min, float(np.min((info["e_r"] + R_D)[alive])))
+        collided |= alive & terminated
+        alive &= ~(terminated | truncated)
+    return int(collided.sum()), r_min
+
+
+def test_followers_started_close_in_all_directions_never_collide(tmp_path):
+    """Started 10-30 m from the leader at any azimuth with the slot behind-left: without the
+    collision cone some fly through the leader (the env's 3 m collision); with it none come
+    within 6 m (the sphere is 10 m; the follower's lag lets it cut inside a little)."""
+    collided_off, _ = _closest_approach(tmp_path, GuidanceGains(separation_m=0.0))
+    collided_on, r_min = _closest_approach(tmp_path, GuidanceGains())
+    assert collided_off >= 1
+    assert collided_on == 0 and r_min >= 6.0, (collided_on, r_min)
