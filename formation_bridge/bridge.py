@@ -114,6 +114,10 @@ class Controller:
     def command(self, action: np.ndarray) -> Command:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def normalise(self, cmd: Command) -> np.ndarray:
+        """``command`` inverted: a physical command -> this controller's action in [-1, 1]."""
+        raise NotImplementedError  # pragma: no cover - interface
+
 
 class PolicyController(Controller):
     def __init__(self, policy) -> None:
@@ -131,6 +135,13 @@ class PolicyController(Controller):
         names = self.policy.action_names
         return Command(float(phys[names.index("airspeed_mps")]), float(phys[names.index("roll_rad")]),
                        float(phys[names.index("altitude_offset_m")]) if "altitude_offset_m" in names else None)
+
+    def normalise(self, cmd: Command) -> np.ndarray:
+        p = self.policy
+        values = {"airspeed_mps": cmd.airspeed_mps, "roll_rad": cmd.roll_rad,
+                  "altitude_offset_m": cmd.altitude_offset_m or 0.0}
+        phys = np.array([values[name] for name in p.action_names], dtype=float)
+        return np.clip(2.0 * (phys - p.action_low) / (p.action_high - p.action_low) - 1.0, -1.0, 1.0)
 
 
 class BaselineController(Controller):
@@ -526,9 +537,10 @@ class BridgeCore:
         cmd = controller.command(action)
         if controller is self.controller:
             self.prev_action = action
-        else:  # the guard's law: the policy's next observation sees the airspeed and roll actually asked for
-            self.prev_action = np.zeros_like(self.prev_action)
-            self.prev_action[:2] = action
+        else:  # the guard's law flew: the policy's next observation sees that command, in its own scaling
+            normalise = getattr(self.controller, "normalise", None)
+            self.prev_action = (normalise(cmd) if normalise is not None
+                                else np.zeros_like(self.prev_action))
         env = c.envelope
         airspeed = min(max(cmd.airspeed_mps, env.airspeed_min_mps), env.airspeed_max_mps)
         roll = min(max(cmd.roll_rad, -env.roll_limit_rad), env.roll_limit_rad)
@@ -536,7 +548,7 @@ class BridgeCore:
         if "altitude" in o:
             if cmd.altitude_offset_m is not None:
                 altitude = o["altitude"] + cmd.altitude_offset_m
-            elif self.controller.altitude_mode == "formation":
+            elif controller.altitude_mode == "formation":  # the one flying this tick (the guard's law: formation)
                 altitude = float(formation_altitude_setpoint(o["altitude"], est.r, est.xi_f, c.r_d_m, c.xi_f_d_rad,
                                                              ld.get("climb", 0.0), c.altitude_gain_per_s))
         values = (airspeed, roll) if altitude is None else (airspeed, roll, altitude)

@@ -306,9 +306,10 @@ class FormationVecEnv:
         self._arrived, self._source = np.where(mask, arrived, self._arrived), np.where(mask, source, self._source)
         kept = self._last_inputs
         obs = self._observe(feed=mask)
-        if kept is not None and not mask.all():  # the other worlds' inputs stay those of their observation
+        if kept is not None and not mask.all():  # the other worlds keep their inputs, hence their observation
             self._last_inputs = ObsInputs(*(np.where(mask if new.ndim == 1 else mask[:, None], new, old)
                                             for new, old in zip(self._last_inputs, kept, strict=True)))
+            obs = observe(self.config.observation, self._last_inputs)
         return obs, {}
 
     def _read_world(self) -> None:

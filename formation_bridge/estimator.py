@@ -10,7 +10,8 @@ What it fuses (everything a companion computer has, no GPS; docs/estimator.md)
   ``psi_l`` and pitch ``theta_l`` (its own ATTITUDE / VFR_HUD).
 
 Headings are not courses: banked, the angle of attack turns the airspeed vector off the nose
-to the inside of the turn (-1.7 deg in the circle scenario's 16 deg bank). Where this module
+to the outside of the turn -- the nose points into it (-1.7 deg in the circle scenario's 16 deg
+bank). Where this module
 needs a course -- the leader's, measured by its broadcast heading, and the follower's, along
 which it moves and against which ``eta_f`` is taken -- it uses the heading plus
 :func:`formation_bridge.relative.course_offset_scalar` of that aircraft's attitude and climb
@@ -78,7 +79,7 @@ measurement. The three channels are applied as sequential scalar updates with on
 linearisation (exactly the batch EKF update, and its NIS, for diagonal ``R``).
 
 Outputs: :func:`relative` gives ``r, rho, eta_l, eta_f, xi_f`` against the estimated leader
-course and the follower's heading (as :func:`formation_bridge.sensors.measurement_to_relative`
+course and the follower's course (as :func:`formation_bridge.sensors.measurement_to_relative`
 does with the raw ones), their 1-sigma from ``P`` through the Jacobian, and their rates.
 
 Implementation: one world; the geometry (trig, chords, Jacobian rows) and the measurement
@@ -367,7 +368,7 @@ def initialize(measurement: Measurement, heading_l: float, params: EstimatorPara
 def predict(state: EstimatorState, inputs: Inputs, t_s: float, params: EstimatorParams) -> EstimatorState:
     """Propagate to time ``t_s`` (>= state.t_s) with ``inputs`` held over the interval.
 
-    ``inputs.psi_f`` is the follower's heading at the *start* of the interval (``state.t_s``);
+    ``inputs.psi_f`` is the follower's course at the *start* of the interval (``state.t_s``);
     it turns at ``g tan(phi_f) / V_f`` over the interval, as ``chi_l`` does at the leader's rate.
 
     The chords of both coordinated turns are exact for constant inputs (module docstring).
@@ -631,7 +632,7 @@ def relative(state: EstimatorState, inputs: Inputs) -> EstimatedRelative:
     """The estimate in the project's symbols (module :mod:`formation_bridge.relative`).
 
     ``eta_l`` is taken against the estimated leader course ``chi_l``, ``eta_f`` against the
-    follower's heading ``inputs.psi_f``; sigmas from ``P`` through the Jacobian (``psi_f``
+    follower's course ``inputs.psi_f``; sigmas from ``P`` through the Jacobian (``psi_f``
     taken as exact); rates from ``d' = v_f - v_l`` with the inputs.
     """
     x = state.xhat.tolist()
@@ -722,6 +723,8 @@ class RelativeEstimator:
         self.state: EstimatorState | None = None
         self._airspeed_f = self._climb_f = None
         self._attitude: tuple[float, float, float] | None = None
+        self._course_f: float | None = None
+        """The follower's course from the held attitude and VFR_HUD (recomputed when either changes)."""
         self._attitude_t_s = 0.0
         self._airspeed_l = None
         self._climb_l = 0.0
@@ -741,12 +744,14 @@ class RelativeEstimator:
         """The held inputs (heading as last received), or None until own attitude and both airspeeds arrived."""
         if self._attitude is None or self._airspeed_f is None or self._airspeed_l is None:
             return None
-        phi, theta, psi = self._attitude
-        course = psi + course_offset_scalar(phi, theta, self._climb_f, self._airspeed_f)
-        return Inputs(self._airspeed_f, self._climb_f, phi, course, self._airspeed_l, self._phi_l, self._climb_l)
+        if self._course_f is None:
+            phi, theta, psi = self._attitude
+            self._course_f = psi + course_offset_scalar(phi, theta, self._climb_f, self._airspeed_f)
+        return Inputs(self._airspeed_f, self._climb_f, self._attitude[0], self._course_f, self._airspeed_l,
+                      self._phi_l, self._climb_l)
 
     def inputs_at(self, t_s: float) -> Inputs | None:
-        """The held inputs with the follower's heading carried to ``t_s`` along its turn rate.
+        """The held inputs with the follower's course carried to ``t_s`` along its turn rate.
 
         ``psi_f(t) = psi_f(t_att) + g tan(phi_f) / V_f (t - t_att)``: holding the last heading
         instead would bias the predicted relative velocity by ``V_f chi_dot_f`` times the
@@ -779,6 +784,7 @@ class RelativeEstimator:
         if not self._ok(t_s, phi_f, theta_f, psi_f):
             return
         self._attitude = (phi_f, theta_f, psi_f)
+        self._course_f = None
         self._attitude_t_s = t_s
         self._att_log.append((t_s, phi_f, theta_f, psi_f))
 
@@ -787,6 +793,7 @@ class RelativeEstimator:
         if not self._ok(t_s, airspeed_f, climb_f):
             return
         self._airspeed_f, self._climb_f = airspeed_f, climb_f
+        self._course_f = None
 
     def on_leader_vfr_hud(self, t_s: float, airspeed_l: float, climb_l: float) -> None:
         """The leader's VFR_HUD broadcast: airspeed (m/s), climb (m/s)."""
@@ -800,8 +807,10 @@ class RelativeEstimator:
         With the pitch (and a leader VFR_HUD already received) the yaw becomes a course
         measurement through :func:`~formation_bridge.relative.course_offset_scalar`; without
         it the yaw is taken as the course."""
-        if not self._ok(t_s, phi_l, heading_l) or (theta_l is not None and not self._ok(theta_l)):
+        if not self._ok(t_s, phi_l, heading_l):
             return False
+        if theta_l is not None and not self._ok(theta_l):
+            theta_l = None  # counted; the yaw is still a (less exact) measurement of the course
         if theta_l is not None and self._airspeed_l is not None:
             heading_l = heading_l + course_offset_scalar(phi_l, theta_l, self._climb_l, self._airspeed_l)
         self.advance(t_s)

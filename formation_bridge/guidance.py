@@ -31,11 +31,18 @@ slot behind it flies straight back through the leader. So the law keeps a sphere
   ``d + t a`` (``a`` from the follower's airspeed and course; at most ``imminent_s``: the
   airspeed lags its command by seconds, so a follower still closing fast collides before a
   slower command takes effect);
-- if either comes within ``R_h`` of the leader, ``u`` is replaced by its projection on the
-  tangent of the ``R_h`` circle on the side the path was passing (the actual path's, if that
-  one conflicts) -- the smallest change that makes it graze the circle, but at least half its
-  speed along the tangent; inside the circle: straight outwards at its speed -- and
-  ``v_c = u + (V_l, 0) + omega_l z x d`` is flown instead.
+- if the commanded path enters the circle of radius ``R_h``, ``u`` is replaced by its projection
+  on the tangent of that circle on the side it was passing (the smallest change that makes it
+  graze the circle; it never closes faster than the command) -- except that a follower behind
+  the leader and more than 30 deg off its tail passes astern (it cannot outrun the leader to pass
+  ahead; a JSBSim figure-8 follower that tried collided);
+- if only the actual path enters (the command already falls back, the aircraft has not yet),
+  a side-step is added: ``u`` plus the actual closing rate along the normal to the line of
+  sight, towards the side the command passes (it must not undo the law's own sideways intent;
+  a command within ~15 deg of the line of sight takes the actual path's side);
+- inside the circle: ``u``'s sideways part is kept and it moves outwards at least at ``|u|`` (a
+  side-step there too made in-trail followers chatter from side to side: more collisions);
+- ``v_c = u + (V_l, 0) + omega_l z x d`` is flown instead.
 
 Away from a conflict the law is unchanged, bit for bit (tests/test_guidance.py).
 
@@ -55,9 +62,12 @@ from formation_bridge.config import require
 from formation_bridge.relative import wrap_pi
 
 
-MIN_TANGENT_FRACTION = 0.5
-"""In a conflict the commanded relative velocity keeps at least this fraction of its speed along
-the tangent (its projection alone can vanish when the command points the other way)."""
+ASTERN_MIN_SIN = 0.5
+"""A follower behind the leader and more than 30 deg off its tail passes astern. Closer to the
+tail (overtaking in trail) the other rules choose: stepping across the tail there collided more."""
+SIDEWAYS_FRACTION = 0.25
+"""A command whose sideways part is under this fraction of its speed (within ~15 deg of the line
+of sight) has no side of its own: a side-step then follows the actual path's side."""
 
 
 @dataclass(frozen=True)
@@ -103,27 +113,42 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     leader where the straight path from ``(d_x, d_y)`` -- commanded, or actual ``(a_x, a_y)``
     (the follower's airspeed lags its command by seconds) -- would enter the keep-out sphere (see
     the module doc), and where it was (a mask); arrays. ``z``: the follower's height above the
-    leader; ``goal_dist``: its distance to the set-point."""
+    leader; ``goal_dist``: its distance to the set-point. Never a faster closing rate on the
+    leader than commanded."""
     big_r = np.minimum(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
+    by_command = _enters(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)
     by_actual = _enters(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)
-    conflict = (r_h2 > 0) & (by_actual | _enters(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s))
+    conflict = (r_h2 > 0) & (by_command | by_actual)
     if not np.any(conflict):
         return u_x, u_y, conflict
-    speed = np.hypot(u_x, u_y)
     dist = np.maximum(np.hypot(d_x, d_y), 1e-9)
     p_x, p_y = d_x / dist, d_y / dist
-    w_x, w_y = np.where(by_actual, a_x, u_x), np.where(by_actual, a_y, u_y)  # whose side the path passes
-    side = np.where(p_x * w_y - p_y * w_x >= 0.0, 1.0, -1.0)
+    # the side: the one the command passes (a side-step must not undo the law's own sideways
+    # intent); a command (nearly) along the line of sight takes the actual path's side
+    cross_u, cross_a = p_x * u_y - p_y * u_x, p_x * a_y - p_y * a_x
+    sideways = by_command | (np.abs(cross_u) > SIDEWAYS_FRACTION * np.hypot(u_x, u_y))
+    side = np.where(np.where(sideways, cross_u, cross_a) >= 0.0, 1.0, -1.0)
+    # a follower behind the leader passes astern (the side whose normal points backwards): it
+    # cannot outrun the leader to pass ahead of it
+    side = np.where((p_x < 0.0) & (np.abs(p_y) > ASTERN_MIN_SIN), np.sign(p_y), side)
+    n_x, n_y = -side * p_y, side * p_x  # unit normal to the line of sight, towards that side
     sin_b = np.sqrt(np.clip(r_h2, 0.0, None)) / dist
     inside = sin_b >= 1.0
     sin_b = np.minimum(sin_b, 1.0)
     cos_b = np.sqrt(1.0 - sin_b * sin_b)
-    t_x = np.where(inside, p_x, -p_x * cos_b - side * p_y * sin_b)
-    t_y = np.where(inside, p_y, -p_y * cos_b + side * p_x * sin_b)
-    # the projection on the tangent (the smallest change), but at least half the commanded speed along it
-    along = np.where(inside, speed, np.maximum(u_x * t_x + u_y * t_y, MIN_TANGENT_FRACTION * speed))
-    return np.where(conflict, along * t_x, u_x), np.where(conflict, along * t_y, u_y), conflict
+    t_x, t_y = -p_x * cos_b + n_x * sin_b, -p_y * cos_b + n_y * sin_b  # the tangent on that side
+    radial = u_x * p_x + u_y * p_y  # > 0: moving away from the leader
+    # the command's own path enters: its projection on the tangent (the smallest change; positive
+    # inside the cone, and never closing faster than the command)
+    along = np.maximum(u_x * t_x + u_y * t_y, 0.0)  # (the astern tangent can point away from u: then hold)
+    # only the actual path enters (the command already falls back): side-step at the actual closing rate
+    step = np.maximum(-(a_x * p_x + a_y * p_y), 0.0)
+    # inside: keep the sideways part, move outwards at least at the command's speed
+    out = np.maximum(radial, np.hypot(u_x, u_y)) - radial
+    new_x = np.where(inside, u_x + out * p_x, np.where(by_command, along * t_x, u_x + step * n_x))
+    new_y = np.where(inside, u_y + out * p_y, np.where(by_command, along * t_y, u_y + step * n_y))
+    return np.where(conflict, new_x, u_x), np.where(conflict, new_y, u_y), conflict
 
 
 def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: float, r_h2: float,
@@ -142,20 +167,29 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     r_h2 = big_r * big_r - z * z
     if r_h2 <= 0.0:
         return None
-    by_actual = _enters_scalar(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)
-    if not (by_actual or _enters_scalar(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)):
+    by_command = _enters_scalar(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)
+    if not (by_command or _enters_scalar(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)):
         return None
-    speed = math.hypot(u_x, u_y)
     dist = max(math.hypot(d_x, d_y), 1e-9)
     p_x, p_y = d_x / dist, d_y / dist
     sin_b = math.sqrt(r_h2) / dist
+    cross = p_x * u_y - p_y * u_x
+    if not (by_command or abs(cross) > SIDEWAYS_FRACTION * math.hypot(u_x, u_y)):
+        cross = p_x * a_y - p_y * a_x
+    side = 1.0 if cross >= 0.0 else -1.0
+    if p_x < 0.0 and abs(p_y) > ASTERN_MIN_SIN:
+        side = 1.0 if p_y > 0.0 else -1.0
+    n_x, n_y = -side * p_y, side * p_x
     if sin_b >= 1.0:
-        return speed * p_x, speed * p_y
-    w_x, w_y = (a_x, a_y) if by_actual else (u_x, u_y)
-    side = 1.0 if p_x * w_y - p_y * w_x >= 0.0 else -1.0
+        radial = u_x * p_x + u_y * p_y
+        out = max(radial, math.hypot(u_x, u_y)) - radial
+        return u_x + out * p_x, u_y + out * p_y
+    if not by_command:
+        step = max(-(a_x * p_x + a_y * p_y), 0.0)
+        return u_x + step * n_x, u_y + step * n_y
     cos_b = math.sqrt(1.0 - sin_b * sin_b)
-    t_x, t_y = -p_x * cos_b - side * p_y * sin_b, -p_y * cos_b + side * p_x * sin_b
-    along = max(u_x * t_x + u_y * t_y, MIN_TANGENT_FRACTION * speed)
+    t_x, t_y = -p_x * cos_b + n_x * sin_b, -p_y * cos_b + n_y * sin_b
+    along = max(u_x * t_x + u_y * t_y, 0.0)
     return along * t_x, along * t_y
 
 

@@ -110,6 +110,8 @@ def course_and_flight_path(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return np.linalg.norm(v, axis=-1), np.arctan2(v[..., 1], v[..., 0]), np.arctan2(-v[..., 2], horizontal)
 
 
+MIN_AIRSPEED_MPS = 5.0
+"""Below this airspeed :func:`course_offset` is zero (no flight: nothing to correct)."""
 ALPHA_LIMITS_RAD = (-0.35, 0.52)
 """The angle of attack :func:`course_offset` solves for is clipped to these (-20 deg, +30 deg):
 outside them the aircraft is stalled and the zero-sideslip model has nothing to say."""
@@ -120,26 +122,30 @@ def course_offset(phi, theta, climb_mps, airspeed_mps):
     from the attitude and the climb rate, for zero sideslip (a coordinated turn).
 
     The airspeed vector lies at the angle of attack ``alpha`` below the nose in the body x-z
-    plane; banked, that plane is tilted, so the vector points off the heading to the inside of
-    the turn: ``chi - psi = atan2(-sin(phi) sin(alpha), cos(theta) cos(alpha) + sin(theta)
+    plane; banked, that plane is tilted, so the vector points off the heading to the outside of
+    the turn (the nose points into it): ``chi - psi = atan2(-sin(phi) sin(alpha), cos(theta) cos(alpha) + sin(theta)
     cos(phi) sin(alpha))``, about ``-alpha sin(phi)`` (-1.7 deg for our airframe at 6.6 deg of
     alpha in a 16 deg bank; docs/estimator.md). ``alpha`` solves the vertical component, the
     flight-path angle ``sin(gamma) = climb / V``:
     ``-sin(theta) cos(alpha) + cos(theta) cos(phi) sin(alpha) = -sin(gamma)``. Zero with wings
     level, and when ``theta`` equals the flight-path angle (the kinematic world: no alpha).
-    Arrays broadcast; see :func:`course_offset_scalar` for one aircraft."""
+    Zero, too, where the inputs say nothing physical: airspeed under :data:`MIN_AIRSPEED_MPS` or a
+    climb rate not below it. Arrays broadcast; see :func:`course_offset_scalar` for one aircraft."""
     phi, theta = np.asarray(phi, dtype=float), np.asarray(theta, dtype=float)
-    sin_gamma = np.clip(np.asarray(climb_mps, dtype=float) / np.maximum(np.asarray(airspeed_mps, dtype=float), 1.0),
-                        -1.0, 1.0)
+    climb, airspeed = np.asarray(climb_mps, dtype=float), np.asarray(airspeed_mps, dtype=float)
+    sin_gamma = np.clip(climb / np.maximum(airspeed, 1.0), -1.0, 1.0)
     a, b = -np.sin(theta), np.cos(theta) * np.cos(phi)
     alpha = np.arctan2(b, a) - np.arccos(np.clip(-sin_gamma / np.maximum(np.hypot(a, b), 1e-12), -1.0, 1.0))
     alpha = np.clip(alpha, *ALPHA_LIMITS_RAD)
-    return np.arctan2(-np.sin(phi) * np.sin(alpha),
-                      np.cos(theta) * np.cos(alpha) + np.sin(theta) * np.cos(phi) * np.sin(alpha))
+    offset = np.arctan2(-np.sin(phi) * np.sin(alpha),
+                        np.cos(theta) * np.cos(alpha) + np.sin(theta) * np.cos(phi) * np.sin(alpha))
+    return np.where((airspeed >= MIN_AIRSPEED_MPS) & (np.abs(climb) < airspeed), offset, 0.0)
 
 
 def course_offset_scalar(phi: float, theta: float, climb_mps: float, airspeed_mps: float) -> float:
     """:func:`course_offset` for one aircraft in ``math`` (the estimator's per-message path)."""
+    if not (airspeed_mps >= MIN_AIRSPEED_MPS and abs(climb_mps) < airspeed_mps):
+        return 0.0
     sin_gamma = min(max(climb_mps / max(airspeed_mps, 1.0), -1.0), 1.0)
     a, b = -math.sin(theta), math.cos(theta) * math.cos(phi)
     alpha = math.atan2(b, a) - math.acos(min(max(-sin_gamma / max(math.hypot(a, b), 1e-12), -1.0), 1.0))

@@ -146,6 +146,10 @@ class _Constant:
 
         return Command(ENV.airspeed_max_mps, float(action[1]) * ENV.roll_limit_rad, None)
 
+    def normalise(self, cmd):
+        lo, hi = ENV.airspeed_min_mps, ENV.airspeed_max_mps
+        return np.array([2 * (cmd.airspeed_mps - lo) / (hi - lo) - 1, cmd.roll_rad / ENV.roll_limit_rad])
+
 
 def _fly_range_profile(core, ranges_m):
     """Steps of :func:`step` but with the fix at the given ranges (one per 50 ms step); the roll
@@ -183,6 +187,7 @@ def test_separation_guard_hands_a_learned_controller_over_to_the_law_near_the_le
         assert all(r == pytest.approx(full) for r in rolls[60:] if r is not None)
         return
     assert guarding[at[2]] and guarding[at[4]] and not guarding[at[6]]  # 12 m in; 16 m still in; 25 m out
+    # (while guarded, the policy's previous action was the law's command in the policy's own scaling)
     assert rolls[at[2]] < full - 5 and rolls[at[6]] == pytest.approx(full)
     assert core.stats["guard_ticks"] > 100
     events = [e for _, e in core.events if "separation guard" in e]

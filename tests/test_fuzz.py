@@ -328,7 +328,9 @@ def test_a_stray_attitude_far_off_the_clock_is_held_not_followed():
 
 @pytest.mark.slow
 def test_udp_fuzz_foreign_formation_holds(tmp_path, corpus):
-    # 30 s: the approach from 6 m off takes up to ~20 s under the paper sensor, then 10 s in the band
+    # 30 s: 20 s to approach from 6 m off, then 10 s in the band. Since headings became courses the
+    # EKF's early range estimate under the paper sensor's 1/r noise runs long (+2.3 m for 5-14 s in
+    # seed 1's flight, +0.7 m before; not explained yet), and seed 1 sat 2.0-2.1 m short until 17 s
     r = fuzz.fuzz_udp(tmp_path / "foreign", 10_000, seed=0, identity="foreign", duration_s=30.0, corpus=corpus)
     assert r["fc_exit"] == 0 and r["bridge_exit"] == 0 and r["bridge"]["end_reason"] == "done"
     assert r["injected"] == {"to_fc": 10_000, "to_bridge": 10_000}

@@ -51,36 +51,49 @@ def test_a_turned_relative_velocity_is_tangent_to_the_keep_out_circle():
     assert np.array_equal(t_x[~conflict], u_x[~conflict]) and np.array_equal(t_y[~conflict], u_y[~conflict])
     c = conflict
     out = c & (dist > r_h)
-    # the smallest change: the orthogonal projection on the tangent, but at least half the speed along it
     speed = np.hypot(u_x, u_y)
-    assert np.all(np.hypot(t_x, t_y)[c] <= speed[c] * (1 + 1e-12))
-    projected = out & (np.hypot(t_x, t_y) > 0.5 * speed * (1 + 1e-9))
-    assert projected.sum() > 100
-    np.testing.assert_allclose(((u_x - t_x) * t_x + (u_y - t_y) * t_y)[projected], 0.0, atol=1e-9)
-    np.testing.assert_allclose(np.hypot(t_x, t_y)[out & ~projected], 0.5 * speed[out & ~projected], rtol=1e-9)
+    # the smallest change: the orthogonal projection on the tangent, never faster, never closing faster
+    assert np.all(np.hypot(t_x, t_y)[out] <= speed[out] * (1 + 1e-12))
+    moved = out & (np.hypot(t_x, t_y) > 0)
+    np.testing.assert_allclose(((u_x - t_x) * t_x + (u_y - t_y) * t_y)[moved], 0.0, atol=1e-9)
+    closing_old, closing_new = -(d_x * u_x + d_y * u_y) / dist, -(d_x * t_x + d_y * t_y) / dist
+    assert np.all(closing_new[c] <= closing_old[c] + 1e-9)
     cross_new = d_x * t_y - d_y * t_x
     cross_old = d_x * u_y - d_y * u_x
     # the new straight path grazes the circle of radius R_h: miss distance |d x u| / |u| == R_h
-    np.testing.assert_allclose((np.abs(cross_new) / np.hypot(t_x, t_y))[out], r_h[out], rtol=1e-9)
-    assert np.all((d_x * t_x + d_y * t_y)[out] <= 1e-9)  # still closing: it goes round, not away
-    assert np.all(np.sign(cross_new[out & (cross_old != 0)]) == np.sign(cross_old[out & (cross_old != 0)]))
+    np.testing.assert_allclose(np.abs(cross_new[moved]) / np.hypot(t_x, t_y)[moved], r_h[moved], rtol=1e-9)
+    # on the side it was passing; but from behind, more than 30 deg off the tail: astern
+    astern = (d_x < 0) & (np.abs(d_y) > 0.5 * dist)
+    same = moved & ~astern & (cross_old != 0)
+    assert same.sum() > 100 and np.all(np.sign(cross_new[same]) == np.sign(cross_old[same]))
+    behind = moved & astern
+    # (the side whose normal to the line of sight points back, -x: round the leader's tail)
+    assert behind.sum() > 50 and np.all(np.sign(cross_new[behind]) == np.sign(d_y[behind]))
+    # inside the circle: the sideways part kept, outwards at least at the command's speed
     inside = c & (dist < r_h)
     assert inside.any()
-    np.testing.assert_allclose((t_x * d_x + t_y * d_y)[inside], (speed * dist)[inside], rtol=1e-9)
+    radial_new = (t_x * d_x + t_y * d_y)[inside] / dist[inside]
+    assert np.all(radial_new >= speed[inside] * (1 - 1e-9))
+    np.testing.assert_allclose(cross_new[inside], cross_old[inside], rtol=1e-9, atol=1e-9)
 
 
-def test_a_follower_still_closing_fast_is_turned_although_its_command_is_clear():
+def test_a_follower_still_closing_fast_side_steps_although_its_command_is_clear():
     """The command already says "fall back" (its path is clear), but the follower is still
-    flying at the leader (its airspeed lags): the actual path, checked 3 s ahead, conflicts, and
-    the command is turned onto the tangent on the side the follower is actually passing."""
+    flying at the leader (its airspeed lags): the actual path, checked 1.5 s ahead, conflicts, and
+    a side-step at the actual closing rate is added towards the side it is passing -- the
+    command's own closing rate is kept, not raised (a tangent would point at the leader)."""
     d_x, d_y = np.array([-20.0]), np.array([2.0])  # 20 m behind, 2 m right
     u_x, u_y = np.array([-6.0]), np.array([0.0])  # commanded: straight back, away from the leader
     a_x, a_y = np.array([8.0]), np.array([0.0])  # actual: 8 m/s at it, 2.5 s to the leader
     gains = GuidanceGains()
     t_x, t_y, conflict = avoid_leader(d_x, d_y, 0.0, u_x, u_y, a_x, a_y, 50.0, R_D, gains)
     assert conflict[0]
-    assert t_y[0] > 0  # passes on its right, the side it is already on (d_y > 0)
-    assert np.hypot(t_x, t_y)[0] == pytest.approx(0.5 * 6.0)  # its own projection is negative: the floor
+    p = np.array([d_x[0], d_y[0]]) / np.hypot(d_x[0], d_y[0])
+    new, old = np.array([t_x[0], t_y[0]]), np.array([u_x[0], u_y[0]])
+    assert new @ p == pytest.approx(old @ p)  # the same rate along the line of sight (falling back)
+    step = new - old  # normal to the line of sight, as large as the actual closing rate
+    assert step @ p == pytest.approx(0.0, abs=1e-12) and np.hypot(*step) == pytest.approx(-8.0 * p[0])
+    assert t_y[0] > 0  # to its right, the side it is already on (d_y > 0)
     # at 2 m/s it is still 17 m away after the 1.5 s looked at: no conflict
     _, _, later = avoid_leader(d_x, d_y, 0.0, u_x, u_y, a_x / 4, a_y, 50.0, R_D, gains)
     assert not later[0]
@@ -151,3 +164,54 @@ def test_followers_started_close_in_all_directions_never_collide(tmp_path):
     collided_on, r_min = _closest_approach(tmp_path, GuidanceGains())
     assert collided_off >= 1
     assert collided_on == 0 and r_min >= 6.0, (collided_on, r_min)
+
+
+BEHIND = """name: behind
+duration_s: 30
+control_hz: 20
+leader:
+  start: {{altitude_m: 300, airspeed_mps: 24, course_deg: 0}}
+  program:
+    - {{duration_s: 30, airspeed_mps: 24}}
+formation: {{range_m: 30, eta_l_deg: {eta}, xi_f_deg: 0}}
+follower_start: {{range_m: [12, 20], eta_l_deg: [170, 190], xi_f_deg: [0, 0], airspeed_mps: [26, 30],
+                 course_offset_deg: [-3, 3]}}
+sensor: none
+wind: {{north_mps: 0, east_mps: 0, down_mps: 0}}
+settle_by_s: 25
+steady_window_s: 5
+"""
+
+
+def _collisions_from_behind(tmp_path, eta_deg: float, gains: GuidanceGains) -> tuple[int, float]:
+    from formation_bridge.baseline import Baseline, baseline_config
+    from formation_bridge.env import EnvConfig, FormationVecEnv
+
+    path = tmp_path / f"behind_{eta_deg:g}.yaml"
+    path.write_text(BEHIND.format(eta=eta_deg))
+    env = FormationVecEnv(baseline_config(EnvConfig(scenarios=(str(path),), obs_source="truth")), 64, seed=0,
+                          autoreset=False)
+    law = Baseline.for_env(env, gains)
+    obs, _ = env.reset()
+    alive, collided, r_min = np.ones(64, bool), np.zeros(64, bool), np.inf
+    for _ in range(int(env.episode_steps.max())):
+        obs, _, terminated, truncated, info = env.step(law(obs))
+        r_min = min(r_min, float(np.min(info["r"][alive])))
+        collided |= alive & terminated
+        alive &= ~(terminated | truncated)
+    return int(collided.sum()), r_min
+
+
+def test_followers_overtaking_from_close_behind(tmp_path):
+    """Started 12-20 m dead behind the leader and 2-6 m/s faster (the airspeed lag lets them close for
+    seconds whatever is commanded). Slot behind-left (200, 225 deg): no collision with the cone, and
+    never closer than without it. Slot dead behind (in trail, 180 deg), the hardest case: the cone
+    cuts the collisions from 15 of 64 to 2 of 64 in the measurement behind this test -- a reduction,
+    not a guarantee (docs/guidance.md)."""
+    for eta in (200.0, 225.0):
+        off, r_off = _collisions_from_behind(tmp_path, eta, GuidanceGains(separation_m=0.0))
+        on, r_on = _collisions_from_behind(tmp_path, eta, GuidanceGains())
+        assert on == 0 and r_on >= r_off, (eta, on, r_on, r_off)
+    off, _ = _collisions_from_behind(tmp_path, 180.0, GuidanceGains(separation_m=0.0))
+    on, _ = _collisions_from_behind(tmp_path, 180.0, GuidanceGains())
+    assert off >= 8 and on <= off // 4, (off, on)
