@@ -511,15 +511,18 @@ class BridgeCore:
 
     def _decide(self, est) -> Setpoint | None:
         c, o, ld = self.cfg, self.own, self.leader
+        # ObsInputs' fields in order (r, eta_l, eta_f, xi_f, V_l, V_f, phi_l, phi_f, climb_l, climb_f,
+        # r_d, eta_l_d, xi_f_d); checked as floats (a controller may read the inputs directly: the
+        # baseline does, with no features) before becoming one-element arrays
+        values = (est.r, est.eta_l, est.eta_f, est.xi_f, ld["airspeed"], o["airspeed"], ld.get("roll", 0.0), o["roll"],
+                  ld.get("climb", 0.0), o.get("climb", 0.0), c.r_d_m, c.eta_l_d_rad, c.xi_f_d_rad)
+        if not (all(math.isfinite(v) for v in values) and np.all(np.isfinite(self.prev_action))):
+            self.stats["nonfinite_skipped"] += 1
+            return None
         one = np.ones(1)
-        inputs = ObsInputs(r=one * est.r, eta_l=one * est.eta_l, eta_f=one * est.eta_f, xi_f=one * est.xi_f,
-                           airspeed_l=one * ld["airspeed"], airspeed_f=one * o["airspeed"],
-                           phi_l=one * ld.get("roll", 0.0), phi_f=one * o["roll"], climb_l=one * ld.get("climb", 0.0),
-                           climb_f=one * o.get("climb", 0.0), r_d=one * c.r_d_m, eta_l_d=one * c.eta_l_d_rad,
-                           xi_f_d=one * c.xi_f_d_rad, prev_action=self.prev_action[None, :])
+        inputs = ObsInputs(*(one * v for v in values), prev_action=self.prev_action[None, :])
         obs = observe(self.controller.features, inputs) if self.controller.features else np.zeros((1, 0))
-        # the inputs too: a controller may read them directly (the baseline does, with no features)
-        if not (np.all(np.isfinite(obs)) and all(np.all(np.isfinite(v)) for v in inputs)):
+        if not np.all(np.isfinite(obs)):
             self.stats["nonfinite_skipped"] += 1
             return None
         controller = self._guarded(est.r)
