@@ -61,7 +61,6 @@ from formation_bridge.airframe import G_MPS2
 from formation_bridge.config import require
 from formation_bridge.relative import wrap_pi
 
-
 ASTERN_MIN_SIN = 0.5
 """A follower behind the leader and more than 30 deg off its tail passes astern. Closer to the
 tail (overtaking in trail) the other rules choose: stepping across the tail there collided more."""

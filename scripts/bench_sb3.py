@@ -91,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     for s, b in zip(sb3["scenarios"], law["scenarios"], strict=True):
         def ratio(key, s=s, b=b):
             return None if not b[key] else s[key] / b[key]
-        rows.append({"scenario": s["scenario"], "sb3_range_rms_m": s["range_rms_m"], "law_range_rms_m": b["range_rms_m"],
+        rows.append({"scenario": s["scenario"], "sb3_range_rms_m": s["range_rms_m"],
+                     "law_range_rms_m": b["range_rms_m"],
                      "sb3_azimuth_rms_deg": s["azimuth_rms_deg"], "law_azimuth_rms_deg": b["azimuth_rms_deg"],
                      "range_ratio": ratio("range_rms_m"), "azimuth_ratio": ratio("azimuth_rms_deg"),
                      "sb3_success": s["success_rate"], "law_success": b["success_rate"],
@@ -102,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(out))
     sys.stderr.write(f"SB3 TD3: {steps:,} env steps, {model._n_updates:,} updates in {train_s:.0f} s "
                      f"({steps / train_s:.0f} steps/s)\n")
-    sys.stderr.write("| scenario | range RMS SB3 / law | azimuth RMS SB3 / law | success SB3 / law |\n|---|---|---|---|\n")
+    sys.stderr.write("| scenario | range RMS SB3 / law | azimuth RMS SB3 / law | success SB3 / law |\n"
+                     "|---|---|---|---|\n")
     for r in rows:
         sys.stderr.write(f"| {r['scenario']} | {r['sb3_range_rms_m']:.2f} / {r['law_range_rms_m']:.2f} m | "
                          f"{r['sb3_azimuth_rms_deg']:.2f} / {r['law_azimuth_rms_deg']:.2f}° | "
