@@ -339,11 +339,12 @@ class FormationVecEnv:
         self._body = np.stack(m)
         self._attitude_f = np.stack([follower.phi_rad, theta_f, psi_f])
         self._heading_l, self._theta_l = heading_l, theta_l
-        # headings -> air-relative courses, as the bridge's estimator does (relative.course_offset)
-        rel = measurement_to_relative(
-            BodyMeasurement(*m), follower.phi_rad, theta_f, psi_f,
-            heading_l + course_offset(leader.phi_rad, theta_l, leader.climb_mps, leader.airspeed_mps),
-            course_f=psi_f + course_offset(follower.phi_rad, theta_f, follower.climb_mps, follower.airspeed_mps))
+        course_l, course_f = heading_l, psi_f
+        if self._jsbsim:  # headings -> air-relative courses, as the bridge's estimator does (kinematic: equal)
+            course_l = heading_l + course_offset(leader.phi_rad, theta_l, leader.climb_mps, leader.airspeed_mps)
+            course_f = psi_f + course_offset(follower.phi_rad, theta_f, follower.climb_mps, follower.airspeed_mps)
+        rel = measurement_to_relative(BodyMeasurement(*m), follower.phi_rad, theta_f, psi_f, course_l,
+                                      course_f=course_f)
         return np.stack([rel.r, rel.eta_l, rel.eta_f, rel.xi_f])
 
     def _sense(self) -> None:

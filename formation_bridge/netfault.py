@@ -189,15 +189,7 @@ class FaultyLink:
         """Send ``data`` on link ``name`` now, past the faults, from the legitimate peer's address:
         ``UP`` to the server from the back socket, ``DOWN`` to the client from the front port
         (False if no client has been heard on that link yet)."""
-        pair = self.pairs[name]
-        try:
-            if direction == UP:
-                pair.back.sendto(data, pair.server)
-            elif pair.client is not None:
-                pair.front.sendto(data, pair.client)
-            else:
-                return False
-        except OSError:  # a full socket buffer or a server that left: the datagram is lost, as on a link
+        if not self._send(name, direction, data):
             return False
         self.stats.injected[direction] += 1
         return True
@@ -253,7 +245,10 @@ class FaultyLink:
                 self._seq += 1
                 heapq.heappush(self._queue, (now + latency, self._seq, name, direction, data))
 
-    def _deliver(self, name: str, direction: str, data: bytes) -> None:
+    def _send(self, name: str, direction: str, data: bytes) -> bool:
+        """``UP`` to the server from the back socket, ``DOWN`` to the client from the front port;
+        False if there is no client yet or the send failed (a full buffer, a server that left:
+        the datagram is lost, as on a link)."""
         pair = self.pairs[name]
         try:
             if direction == UP:
@@ -261,10 +256,14 @@ class FaultyLink:
             elif pair.client is not None:
                 pair.front.sendto(data, pair.client)
             else:
-                return
+                return False
         except OSError:
-            return
-        self.stats.delivered[direction] += 1
+            return False
+        return True
+
+    def _deliver(self, name: str, direction: str, data: bytes) -> None:
+        if self._send(name, direction, data):
+            self.stats.delivered[direction] += 1
 
     def _run(self) -> None:
         readers = {self._wake_r: None}

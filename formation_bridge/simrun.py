@@ -61,11 +61,15 @@ def make_run_dir(parent: Path, scenario: str, suffix: str = "") -> Path:
     raise InputError("too many runs with the same timestamp", source=str(parent))
 
 
-def _read_line(proc: subprocess.Popen, timeout_s: float) -> dict | None:
+def read_json_line(proc: subprocess.Popen, timeout_s: float) -> dict | None:
+    """The next JSON line a child process (fc_sim) prints, None after ``timeout_s`` or for a blank
+    line; EOFError once it has closed its output."""
     ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
     if not ready:
         return None
     line = proc.stdout.readline()
+    if not line:
+        raise EOFError
     return json.loads(line) if line.strip() else None
 
 
@@ -118,7 +122,10 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
                           text=True, env=env)
     bridge = None
     try:
-        ready = _read_line(fc, 60.0)
+        try:
+            ready = read_json_line(fc, 60.0)
+        except EOFError:
+            ready = None
         if not ready or ready.get("event") != "ready":
             raise RuntimeError(f"the simulated FC did not start: {ready}")
         ports = ready["ports"]
@@ -135,10 +142,11 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
                                   text=True, env=env)
         done = None
         while done is None:
-            line = _read_line(fc, 30.0)
+            try:
+                line = read_json_line(fc, 30.0)
+            except EOFError:
+                raise RuntimeError(f"the simulated FC exited with {fc.wait(10)} (see {run_dir}/fc_sim.log)") from None
             if line is None:
-                if fc.poll() is not None:
-                    raise RuntimeError(f"the simulated FC exited with {fc.returncode} (see {run_dir}/fc_sim.log)")
                 continue
             if line.get("event") == "status" and not quiet:
                 sys.stderr.write(f"\r t {line['t_s']:6.1f}/{duration:.0f} s  r {line['r']:6.1f} m"
@@ -198,6 +206,25 @@ def read_truth(path: Path) -> dict[str, np.ndarray]:
         else:
             cols[key] = np.array([float(r[key]) for r in rows])
     return cols
+
+
+def truth_window(truth: dict[str, np.ndarray], t0_s: float, t1_s: float | None = None) -> dict[str, Any]:
+    """RMS and max |error| of the truth between two FC times (to the end by default), whether every
+    sample is inside the SPEC settle band (:func:`formation_bridge.metrics.in_band`), and the share
+    of samples flown on the bridge's roll (``roll_forced``)."""
+    from formation_bridge.metrics import in_band
+
+    t = truth["t_s"]
+    sel = (t >= t0_s) & (t <= (t[-1] if t1_s is None else t1_s))
+    out: dict[str, Any] = {"from_s": t0_s, "to_s": float(t[sel][-1]) if sel.any() else None}
+    for key in ("e_r_m", "e_eta_deg", "e_xi_deg"):
+        x = truth[key][sel]
+        out[f"{key}_rms"] = float(np.sqrt(np.mean(x ** 2)))
+        out[f"{key}_max"] = float(np.max(np.abs(x)))
+    out["in_band"] = bool(np.all(in_band(truth["e_r_m"][sel], np.radians(truth["e_eta_deg"][sel]),
+                                         np.radians(truth["e_xi_deg"][sel]))))
+    out["forced_share"] = float(np.mean(truth["roll_forced"][sel]))
+    return out
 
 
 def summarize(scn, truth: dict[str, np.ndarray], fc_done: dict, bridge: dict, who: str, duration: float) -> dict:

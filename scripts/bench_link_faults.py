@@ -40,7 +40,9 @@ import numpy as np  # noqa: E402
 
 from formation_bridge import mavlink_codec as mc  # noqa: E402
 from formation_bridge import netfault as nf  # noqa: E402
+from formation_bridge.metrics import in_band  # noqa: E402
 from formation_bridge.netfault import BLACKOUT, LinkFaults  # noqa: E402
+from formation_bridge.simrun import read_json_line, read_truth, truth_window  # noqa: E402
 
 CLEAN = LinkFaults()
 
@@ -100,17 +102,6 @@ class _Tap:
                 self.setpoints.append(self.t_s)
 
 
-def _json_line(proc, timeout_s: float) -> dict | None:
-    import select
-
-    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
-    if not ready:
-        return None
-    line = proc.stdout.readline()
-    if not line:
-        raise EOFError
-    return json.loads(line) if line.strip() else None
-
 
 def _bridge(link: nf.FaultyLink, scenario: Path, duration_s: float, log: Path, env: dict) -> subprocess.Popen:
     url = "udpout:127.0.0.1:{}".format
@@ -141,7 +132,7 @@ def fly(workdir: Path, duration_s: float, phases: list[Phase] | None = None, see
     done = None
     kill_at = restart_at = None
     try:
-        ready = _json_line(fc, 60.0)
+        ready = read_json_line(fc, 60.0)
         assert ready and ready.get("event") == "ready", ready
         with nf.FaultyLink(ready["ports"], seed=seed, tap=tap) as link:
             tap.link = link
@@ -151,7 +142,7 @@ def fly(workdir: Path, duration_s: float, phases: list[Phase] | None = None, see
                 if time.perf_counter() > deadline:
                     raise TimeoutError("the simulated FC did not finish")
                 try:
-                    line = _json_line(fc, 0.01)
+                    line = read_json_line(fc, 0.01)
                 except EOFError:
                     raise RuntimeError(f"the simulated FC exited with {fc.wait(5)}") from None
                 if line and line.get("event") == "done":
@@ -178,27 +169,11 @@ def fly(workdir: Path, duration_s: float, phases: list[Phase] | None = None, see
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(10)
-    from formation_bridge.simrun import read_truth
-
     return Flight(workdir, read_truth(workdir / "truth.csv"), done, outputs, proxy, tap.applied, tap.setpoints,
                   kill_at, restart_at, time.perf_counter() - wall0)
 
 
 # -- what a flight says ---------------------------------------------------------------------------------------
-
-
-def steady(truth: dict, t0_s: float, t1_s: float | None = None) -> dict:
-    """Errors (RMS, max |e|) on the truth between two FC times, the band verdict, the forced-roll share."""
-    t = truth["t_s"]
-    sel = (t >= t0_s) & (t <= (t[-1] if t1_s is None else t1_s))
-    out: dict = {"from_s": t0_s, "to_s": float(t[sel][-1]) if sel.any() else None}
-    for key in ("e_r_m", "e_eta_deg", "e_xi_deg"):
-        x = truth[key][sel]
-        out[f"{key}_rms"] = float(np.sqrt(np.mean(x ** 2)))
-        out[f"{key}_max"] = float(np.max(np.abs(x)))
-    out["in_band"] = bool(out["e_r_m_max"] <= 2.0 and out["e_eta_deg_max"] <= 3.0 and out["e_xi_deg_max"] <= 3.0)
-    out["forced_share"] = float(np.mean(truth["roll_forced"][sel]))
-    return out
 
 
 def closest(truth: dict, t0_s: float) -> float:
@@ -227,7 +202,7 @@ def commanded_after(truth: dict, t0_s: float) -> float | None:
 def in_band_after(truth: dict, t0_s: float) -> float | None:
     """When the formation was back inside the SPEC band to stay (until the end of the flight)."""
     t = truth["t_s"]
-    ok = (np.abs(truth["e_r_m"]) <= 2.0) & (np.abs(truth["e_eta_deg"]) <= 3.0) & (np.abs(truth["e_xi_deg"]) <= 3.0)
+    ok = in_band(truth["e_r_m"], np.radians(truth["e_eta_deg"]), np.radians(truth["e_xi_deg"]))
     bad = np.nonzero((t >= t0_s) & ~ok)[0]
     if not ok[-1]:
         return None
@@ -294,7 +269,7 @@ def first_setpoint(f: Flight, t0_s: float) -> float | None:
 
 def run_rate(name: str, faults: LinkFaults, root: Path, duration_s: float, window_s: float, seed: int) -> dict:
     f = fly(root / name.split(":")[0].replace(" ", "_").replace("%", "pc"), duration_s, both(faults), seed)
-    return {"case": name, "faults": asdict(faults), **steady(f.truth, duration_s - window_s),
+    return {"case": name, "faults": asdict(faults), **truth_window(f.truth, duration_s - window_s),
             "fc_end": _fc_end(f), "proxy": f.proxy, "bridge_commands": f.bridges[0].get("commands"),
             "bridge_ticks": f.bridges[0].get("ticks"), "fc_setpoints": f.fc_done["fc"]["set_attitude_target"],
             "stale_attitude": f.bridges[0].get("stale_attitude"), "wall_s": f.wall_s}
@@ -320,7 +295,7 @@ def run_outage(name: str, spec: dict, root: Path, duration_s: float, seed: int) 
             "failsafe_after_last_setpoint_s": None if fs is None or not before else fs - before[-1],
             "commanding_again_after_end_s": None if back is None else back - end,
             "in_band_again_after_end_s": None if in_band is None else in_band - end,
-            "fc_end": _fc_end(f), "end": steady(f.truth, float(f.truth["t_s"][-1]) - 5.0), "wall_s": f.wall_s,
+            "fc_end": _fc_end(f), "end": truth_window(f.truth, float(f.truth["t_s"][-1]) - 5.0), "wall_s": f.wall_s,
             "closest_after_m": closest(f.truth, start),
             "bridge_events": [e["event"] for e in f.bridges[0].get("events", [])]}
 
@@ -336,7 +311,7 @@ def run_restart(name: str, gap_s: float, root: Path, duration_s: float, seed: in
             "failsafe_after_kill_s": None if fs is None else fs - f.kill_at_s,
             "commanding_again_after_restart_s": None if back is None else back - f.restart_at_s,
             "in_band_again_after_restart_s": None if in_band is None else in_band - f.restart_at_s,
-            "fc_end": _fc_end(f), "end": steady(f.truth, float(f.truth["t_s"][-1]) - 5.0),
+            "fc_end": _fc_end(f), "end": truth_window(f.truth, float(f.truth["t_s"][-1]) - 5.0),
             "closest_after_m": closest(f.truth, f.kill_at_s),
             "old_bridge_exit": f.bridges[0]["exit"], "new_bridge_exit": f.bridges[-1]["exit"],
             "new_bridge_end": f.bridges[-1].get("end_reason"), "wall_s": f.wall_s}

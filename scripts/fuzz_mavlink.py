@@ -49,6 +49,7 @@ import numpy as np  # noqa: E402
 
 from formation_bridge import mavlink_codec as mc  # noqa: E402
 from formation_bridge import netfault as nf  # noqa: E402
+from formation_bridge.simrun import read_json_line, read_truth, truth_window  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -385,33 +386,10 @@ class SimClock:
 
 
 def steady_state(truth_csv: Path, window_s: float = 10.0) -> dict:
-    """RMS and max |error| over the last ``window_s`` of the simulator's truth, and whether every
-    sample is inside the SPEC band (|e_r| <= 2 m, |e_eta| <= 3 deg, |e_xi| <= 3 deg)."""
-    from formation_bridge.simrun import read_truth
-
+    """:func:`~formation_bridge.simrun.truth_window` over the last ``window_s`` of a truth log."""
     truth = read_truth(truth_csv)
-    t = truth["t_s"]
-    last = t >= t[-1] - window_s
-    out = {"t_end_s": float(t[-1]), "window_s": window_s}
-    for key in ("e_r_m", "e_eta_deg", "e_xi_deg"):
-        x = truth[key][last]
-        out[f"{key}_rms"] = float(np.sqrt(np.mean(x ** 2)))
-        out[f"{key}_max"] = float(np.max(np.abs(x)))
-    out["in_band"] = bool(out["e_r_m_max"] <= 2.0 and out["e_eta_deg_max"] <= 3.0 and out["e_xi_deg_max"] <= 3.0)
-    out["roll_forced_fraction"] = float(np.mean(truth["roll_forced"][last]))
-    return out
+    return truth_window(truth, float(truth["t_s"][-1]) - window_s)
 
-
-def _read_json_line(proc, timeout_s: float) -> dict | None:
-    import select
-
-    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
-    if not ready:
-        return None
-    line = proc.stdout.readline()
-    if not line:
-        raise EOFError
-    return json.loads(line) if line.strip() else None
 
 
 def fuzz_udp(workdir: Path, frames: int, seed: int = 0, identity: str = "foreign", duration_s: float = 60.0,
@@ -453,7 +431,7 @@ def fuzz_udp(workdir: Path, frames: int, seed: int = 0, identity: str = "foreign
     clock = SimClock()
     done = None
     try:
-        ready = _read_json_line(fc, 60.0)
+        ready = read_json_line(fc, 60.0)
         assert ready and ready.get("event") == "ready", ready
         with nf.FaultyLink(ready["ports"], seed=seed, tap=clock) as link:
             url = "udpout:127.0.0.1:{}".format
@@ -477,7 +455,7 @@ def fuzz_udp(workdir: Path, frames: int, seed: int = 0, identity: str = "foreign
                     link.inject(name, nf.DOWN, data)
                     sent_down += 1
                 try:
-                    line = _read_json_line(fc, 0.002)
+                    line = read_json_line(fc, 0.002)
                 except EOFError:
                     raise RuntimeError(f"the simulated FC exited with {fc.wait(5)} (see {workdir}/fc_sim.log)"
                                        ) from None

@@ -153,8 +153,9 @@ class _Constant:
 
 def _fly_range_profile(core, ranges_m):
     """Steps of :func:`step` but with the fix at the given ranges (one per 50 ms step); the roll
-    setpoint (deg) of each step's SET_ATTITUDE_TARGET (None if none was sent) and the guard flag."""
-    rolls, guarding = [], []
+    setpoint (deg) of each step's SET_ATTITUDE_TARGET (None if none was sent), the guard flag, and
+    the core's previous action with its last command."""
+    rolls, guarding, prev = [], [], []
     for k, r in enumerate(ranges_m):
         t = 0.05 * k
         out = core.on_message(LEADER, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 2, 1))
@@ -167,7 +168,8 @@ def _fly_range_profile(core, ranges_m):
         sat = [m for _, m in out if m.get_type() == "SET_ATTITUDE_TARGET"]
         rolls.append(math.degrees(mc.decode_set_attitude_target(sat[-1]).roll_rad) if sat else None)
         guarding.append(core.guarding)
-    return rolls, guarding
+        prev.append((core.prev_action.copy(), core.last_command))
+    return rolls, guarding, prev
 
 
 @pytest.mark.parametrize("guard", [True, False])
@@ -178,7 +180,7 @@ def test_separation_guard_hands_a_learned_controller_over_to_the_law_near_the_le
     core = BridgeCore(cfg, _Constant())
     profile = np.concatenate([np.full(60, 30.0), np.linspace(30, 12, 100), np.full(60, 12.0),
                               np.linspace(12, 16, 20), np.full(60, 16.0), np.linspace(16, 25, 40), np.full(60, 25.0)])
-    rolls, guarding = _fly_range_profile(core, profile)
+    rolls, guarding, prev = _fly_range_profile(core, profile)
     full = math.degrees(ENV.roll_limit_rad)
     at = np.cumsum([60, 100, 60, 20, 60, 40, 60]) - 1  # last step of each segment
     assert rolls[at[0]] == pytest.approx(full)  # 30 m: the policy flies
@@ -187,7 +189,10 @@ def test_separation_guard_hands_a_learned_controller_over_to_the_law_near_the_le
         assert all(r == pytest.approx(full) for r in rolls[60:] if r is not None)
         return
     assert guarding[at[2]] and guarding[at[4]] and not guarding[at[6]]  # 12 m in; 16 m still in; 25 m out
-    # (while guarded, the policy's previous action was the law's command in the policy's own scaling)
+    # while guarded, the policy's previous action is the law's command in the policy's own scaling
+    action, cmd = prev[at[4]]
+    np.testing.assert_allclose(action, _Constant().normalise(cmd), atol=1e-12)
+    assert not np.allclose(action, [1.0, 1.0])
     assert rolls[at[2]] < full - 5 and rolls[at[6]] == pytest.approx(full)
     assert core.stats["guard_ticks"] > 100
     events = [e for _, e in core.events if "separation guard" in e]

@@ -137,12 +137,12 @@ steady_window_s: 10
 """
 
 
-def _closest_approach(tmp_path, gains: GuidanceGains) -> tuple[int, float]:
+def _rollout(scenario_text: str, path, gains: GuidanceGains) -> tuple[int, float]:
+    """64 kinematic truth-fed worlds of the law on a scenario written to ``path``: (collisions, closest range)."""
     from formation_bridge.baseline import Baseline, baseline_config
     from formation_bridge.env import EnvConfig, FormationVecEnv
 
-    path = tmp_path / "close_start.yaml"
-    path.write_text(SCENARIO)
+    path.write_text(scenario_text)
     env = FormationVecEnv(baseline_config(EnvConfig(scenarios=(str(path),), obs_source="truth")), 64, seed=0,
                           autoreset=False)
     law = Baseline.for_env(env, gains)
@@ -150,7 +150,7 @@ def _closest_approach(tmp_path, gains: GuidanceGains) -> tuple[int, float]:
     alive, collided, r_min = np.ones(64, bool), np.zeros(64, bool), np.inf
     for _ in range(int(env.episode_steps.max())):
         obs, _, terminated, truncated, info = env.step(law(obs))
-        r_min = min(r_min, float(np.min((info["e_r"] + R_D)[alive])))
+        r_min = min(r_min, float(np.min(info["r"][alive])))
         collided |= alive & terminated
         alive &= ~(terminated | truncated)
     return int(collided.sum()), r_min
@@ -160,8 +160,9 @@ def test_followers_started_close_in_all_directions_never_collide(tmp_path):
     """Started 10-30 m from the leader at any azimuth with the slot behind-left: without the
     collision cone some fly through the leader (the env's 3 m collision); with it none come
     within 6 m (the sphere is 10 m; the follower's lag lets it cut inside a little)."""
-    collided_off, _ = _closest_approach(tmp_path, GuidanceGains(separation_m=0.0))
-    collided_on, r_min = _closest_approach(tmp_path, GuidanceGains())
+    path = tmp_path / "close_start.yaml"
+    collided_off, _ = _rollout(SCENARIO, path, GuidanceGains(separation_m=0.0))
+    collided_on, r_min = _rollout(SCENARIO, path, GuidanceGains())
     assert collided_off >= 1
     assert collided_on == 0 and r_min >= 6.0, (collided_on, r_min)
 
@@ -184,22 +185,7 @@ steady_window_s: 5
 
 
 def _collisions_from_behind(tmp_path, eta_deg: float, gains: GuidanceGains) -> tuple[int, float]:
-    from formation_bridge.baseline import Baseline, baseline_config
-    from formation_bridge.env import EnvConfig, FormationVecEnv
-
-    path = tmp_path / f"behind_{eta_deg:g}.yaml"
-    path.write_text(BEHIND.format(eta=eta_deg))
-    env = FormationVecEnv(baseline_config(EnvConfig(scenarios=(str(path),), obs_source="truth")), 64, seed=0,
-                          autoreset=False)
-    law = Baseline.for_env(env, gains)
-    obs, _ = env.reset()
-    alive, collided, r_min = np.ones(64, bool), np.zeros(64, bool), np.inf
-    for _ in range(int(env.episode_steps.max())):
-        obs, _, terminated, truncated, info = env.step(law(obs))
-        r_min = min(r_min, float(np.min(info["r"][alive])))
-        collided |= alive & terminated
-        alive &= ~(terminated | truncated)
-    return int(collided.sum()), r_min
+    return _rollout(BEHIND.format(eta=eta_deg), tmp_path / f"behind_{eta_deg:g}.yaml", gains)
 
 
 def test_followers_overtaking_from_close_behind(tmp_path):

@@ -131,7 +131,7 @@ def test_moderate_link_faults_formation_holds(tmp_path):
     for seed in (0, 1):
         f = bench.fly(tmp_path / f"seed{seed}", 20.0, bench.both(bench.MODERATE), seed=seed)
         assert not f.fc_done["failed"] and f.bridges[0]["exit"] == 0
-        s = bench.steady(f.truth, 12.0)  # the last 8 s
+        s = bench.truth_window(f.truth, 12.0)  # the last 8 s
         if s["in_band"] and s["forced_share"] == 1.0:
             break
     assert s["in_band"], s
@@ -169,5 +169,5 @@ def test_outage_and_bridge_restart_hand_over_to_the_fc_failsafe_and_back(tmp_pat
     assert bench.commanded_after(truth, again) - again <= 0.1
     assert f.bridges[-1]["exit"] == 0 and f.bridges[-1]["end_reason"] == "done"
     assert not f.fc_done["failed"] and f.fc_done["steps"] == 440
-    tail = bench.steady(truth, 19.0)
+    tail = bench.truth_window(truth, 19.0)
     assert tail["forced_share"] == 1.0 and tail["e_r_m_max"] < 10.0  # commanded, re-converging, not lost
