@@ -26,6 +26,10 @@ slot behind it flies straight back through the leader. So the law keeps a sphere
 - relative velocity in the leader's (rotating) frame ``u = v_c - (V_l, 0) - omega_l z x d``;
 - at the follower's vertical offset ``z = r sin xi_f`` the sphere's section has radius
   ``R_h = sqrt(R^2 - z^2)`` (none when ``|z| >= R``: stacked formations are already clear);
+- first a braking-distance cap: ``u``'s closing rate on the leader is cut to the speed ``c`` the
+  airframe can shed before the circle below, ``c tau + c^2 / (2 a) = dist - R_h`` (its airspeed
+  slews at ``a`` = 1.15 m/s^2 after ``tau`` = 2.1 s; the sideways part is kept). Without it the
+  saturated correction closed at ~11 m/s from 100 m out, and the cone acted 1.3 s from impact;
 - the straight relative path ``d + t u`` is looked along for ``t`` up to the time it takes to
   cover the distance to the set-point (at most ``lookahead_s``), and so is the *actual* one
   ``d + t a`` (``a`` from the follower's airspeed and course; at most ``imminent_s``: the
@@ -40,11 +44,12 @@ slot behind it flies straight back through the leader. So the law keeps a sphere
   a side-step is added: ``u`` plus the actual closing rate along the normal to the line of
   sight, towards the side the command passes (it must not undo the law's own sideways intent;
   a command within ~15 deg of the line of sight takes the actual path's side);
-- inside the circle: ``u``'s sideways part is kept and it moves outwards at least at ``|u|`` (a
-  side-step there too made in-trail followers chatter from side to side: more collisions);
+- inside the circle: ``u``'s sideways part is kept, it moves outwards at least at ``|u|``, and a
+  follower still closing side-steps at its actual closing rate towards the side its *actual* path
+  passes (the command's side flipped as it passed and made in-trail followers chatter);
 - ``v_c = u + (V_l, 0) + omega_l z x d`` is flown instead.
 
-Away from a conflict the law is unchanged, bit for bit (tests/test_guidance.py).
+Away from a conflict (and below the cap) the law is unchanged, bit for bit (tests/test_guidance.py).
 
 Altitude is left to the altitude mode (the flight controller holds or follows the
 formation's vertical offset), as for the 2D policies.
@@ -89,7 +94,17 @@ class GuidanceGains:
     JSBSim figure-8 followers as clear but swung them much wider in the kinematic world
     (docs/guidance.md)."""
 
+    brake_mps2: float = 1.15
+    """The closing speed on the leader is capped at what the airframe can shed before the keep-out
+    circle: ``c`` with ``c brake_lag_s + c^2 / (2 brake) = dist - R_h`` -- its airspeed slews at
+    ~1.15 m/s^2 after a ~2.1 s lag (docs/calibration.md: ``accel_max_mps2``, ``airspeed_tau_s``);
+    0: no cap."""
+    brake_lag_s: float = 2.1
+    """The reaction time in the braking distance above (the airspeed's time constant)."""
+
     def __post_init__(self) -> None:
+        require(self.brake_mps2 >= 0, "brake_mps2", f"must be >= 0 (got {self.brake_mps2})")
+        require(self.brake_lag_s >= 0, "brake_lag_s", f"must be >= 0 (got {self.brake_lag_s})")
         for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s"):
             require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
         require(self.separation_m >= 0, "separation_m", f"must be >= 0 (got {self.separation_m})")
@@ -107,6 +122,13 @@ def _enters(d_x, d_y, u_x, u_y, goal_dist, r_h2, lookahead_s):
     return q_x * q_x + q_y * q_y < r_h2
 
 
+def closing_cap(room, gains: GuidanceGains):
+    """The closing speed (m/s) that can be shed within ``room`` metres (arrays or floats):
+    ``a (sqrt(tau^2 + 2 room / a) - tau)``, the root of ``c tau + c^2 / (2 a) = room``."""
+    a, tau = gains.brake_mps2, gains.brake_lag_s
+    return a * (np.sqrt(tau * tau + 2.0 * room / a) - tau)
+
+
 def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: GuidanceGains):
     """The commanded relative velocity ``(u_x, u_y)`` (leader frame, m/s) turned away from the
     leader where the straight path from ``(d_x, d_y)`` -- commanded, or actual ``(a_x, a_y)``
@@ -116,13 +138,21 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     leader than commanded."""
     big_r = np.minimum(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
+    dist = np.maximum(np.hypot(d_x, d_y), 1e-9)
+    p_x, p_y = d_x / dist, d_y / dist
+    # the braking-distance cap: no faster closing on the leader than can be shed before the circle
+    room = np.maximum(dist - np.sqrt(np.clip(r_h2, 0.0, None)), 0.0)
+    if gains.brake_mps2 > 0:
+        excess = np.maximum(-(u_x * p_x + u_y * p_y) - closing_cap(room, gains), 0.0)
+    else:
+        excess = np.zeros_like(room)
+    capped = (r_h2 > 0) & (excess > 0)
+    u_x, u_y = np.where(capped, u_x + excess * p_x, u_x), np.where(capped, u_y + excess * p_y, u_y)
     by_command = _enters(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)
     by_actual = _enters(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)
     conflict = (r_h2 > 0) & (by_command | by_actual)
     if not np.any(conflict):
-        return u_x, u_y, conflict
-    dist = np.maximum(np.hypot(d_x, d_y), 1e-9)
-    p_x, p_y = d_x / dist, d_y / dist
+        return u_x, u_y, capped
     # the side: the one the command passes (a side-step must not undo the law's own sideways
     # intent); a command (nearly) along the line of sight takes the actual path's side
     cross_u, cross_a = p_x * u_y - p_y * u_x, p_x * a_y - p_y * a_x
@@ -145,9 +175,14 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     step = np.maximum(-(a_x * p_x + a_y * p_y), 0.0)
     # inside: keep the sideways part, move outwards at least at the command's speed
     out = np.maximum(radial, np.hypot(u_x, u_y)) - radial
-    new_x = np.where(inside, u_x + out * p_x, np.where(by_command, along * t_x, u_x + step * n_x))
-    new_y = np.where(inside, u_y + out * p_y, np.where(by_command, along * t_y, u_y + step * n_y))
-    return np.where(conflict, new_x, u_x), np.where(conflict, new_y, u_y), conflict
+    # ...and, still closing, side-steps at that rate towards the side its actual path passes (that
+    # side does not flip while it passes; the command's side did, and made in-trail followers chatter)
+    side_a = np.where(cross_a >= 0.0, 1.0, -1.0)
+    in_x = u_x + out * p_x - step * side_a * p_y
+    in_y = u_y + out * p_y + step * side_a * p_x
+    new_x = np.where(inside, in_x, np.where(by_command, along * t_x, u_x + step * n_x))
+    new_y = np.where(inside, in_y, np.where(by_command, along * t_y, u_y + step * n_y))
+    return np.where(conflict, new_x, u_x), np.where(conflict, new_y, u_y), conflict | capped
 
 
 def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: float, r_h2: float,
@@ -166,11 +201,19 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     r_h2 = big_r * big_r - z * z
     if r_h2 <= 0.0:
         return None
-    by_command = _enters_scalar(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)
-    if not (by_command or _enters_scalar(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)):
-        return None
     dist = max(math.hypot(d_x, d_y), 1e-9)
     p_x, p_y = d_x / dist, d_y / dist
+    capped = False
+    if gains.brake_mps2 > 0.0:
+        a, tau = gains.brake_mps2, gains.brake_lag_s
+        room = max(dist - math.sqrt(r_h2), 0.0)
+        excess = -(u_x * p_x + u_y * p_y) - a * (math.sqrt(tau * tau + 2.0 * room / a) - tau)
+        capped = excess > 0.0
+    if capped:
+        u_x, u_y = u_x + excess * p_x, u_y + excess * p_y
+    by_command = _enters_scalar(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)
+    if not (by_command or _enters_scalar(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)):
+        return (u_x, u_y) if capped else None
     sin_b = math.sqrt(r_h2) / dist
     cross = p_x * u_y - p_y * u_x
     if not (by_command or abs(cross) > SIDEWAYS_FRACTION * math.hypot(u_x, u_y)):
@@ -179,12 +222,13 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     if p_x < 0.0 and abs(p_y) > ASTERN_MIN_SIN:
         side = 1.0 if p_y > 0.0 else -1.0
     n_x, n_y = -side * p_y, side * p_x
+    step = max(-(a_x * p_x + a_y * p_y), 0.0)
     if sin_b >= 1.0:
         radial = u_x * p_x + u_y * p_y
         out = max(radial, math.hypot(u_x, u_y)) - radial
-        return u_x + out * p_x, u_y + out * p_y
+        side_a = 1.0 if p_x * a_y - p_y * a_x >= 0.0 else -1.0
+        return u_x + out * p_x - step * side_a * p_y, u_y + out * p_y + step * side_a * p_x
     if not by_command:
-        step = max(-(a_x * p_x + a_y * p_y), 0.0)
         return u_x + step * n_x, u_y + step * n_y
     cos_b = math.sqrt(1.0 - sin_b * sin_b)
     t_x, t_y = -p_x * cos_b + n_x * sin_b, -p_y * cos_b + n_y * sin_b

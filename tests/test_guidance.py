@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_bridge.guidance import GuidanceGains, avoid_leader, guidance_action_scalar, guidance_commands
+from formation_bridge.guidance import (
+    GuidanceGains,
+    avoid_leader,
+    closing_cap,
+    guidance_action_scalar,
+    guidance_commands,
+)
 
 R_D = 30.0
 
@@ -42,7 +48,7 @@ def test_a_turned_relative_velocity_is_tangent_to_the_keep_out_circle():
     d_x, d_y, z = rng.uniform(-40, 40, n), rng.uniform(-40, 40, n), rng.uniform(-12, 12, n)
     u_x, u_y = rng.uniform(-10, 10, n), rng.uniform(-10, 10, n)
     goal = rng.uniform(0, 80, n)
-    gains = GuidanceGains()
+    gains = GuidanceGains(brake_mps2=0.0)  # the cone's geometry alone (the cap: the next test)
     t_x, t_y, conflict = avoid_leader(d_x, d_y, z, u_x, u_y, u_x, u_y, goal, R_D, gains)  # actual = commanded
     r_h = np.sqrt(np.clip(10.0**2 - z * z, 0, None))
     dist = np.hypot(d_x, d_y)
@@ -69,12 +75,50 @@ def test_a_turned_relative_velocity_is_tangent_to_the_keep_out_circle():
     behind = moved & astern
     # (the side whose normal to the line of sight points back, -x: round the leader's tail)
     assert behind.sum() > 50 and np.all(np.sign(cross_new[behind]) == np.sign(d_y[behind]))
-    # inside the circle: the sideways part kept, outwards at least at the command's speed
+    # inside the circle: outwards at least at the command's speed; the sideways part kept and, if
+    # still closing, a side-step at the closing rate towards the side the (actual) path passes
     inside = c & (dist < r_h)
     assert inside.any()
     radial_new = (t_x * d_x + t_y * d_y)[inside] / dist[inside]
     assert np.all(radial_new >= speed[inside] * (1 - 1e-9))
-    np.testing.assert_allclose(cross_new[inside], cross_old[inside], rtol=1e-9, atol=1e-9)
+    side = np.where(cross_old >= 0, 1.0, -1.0)
+    expected = cross_old + dist * np.maximum(closing_old, 0.0) * side
+    assert (inside & (closing_old > 0)).sum() > 10 and (inside & (closing_old <= 0)).sum() > 10
+    np.testing.assert_allclose(cross_new[inside], expected[inside], rtol=1e-9, atol=1e-9)
+
+
+def test_the_closing_speed_is_capped_at_the_braking_distance():
+    """No output closes on the leader faster than the airframe can shed before the keep-out circle
+    (after its reaction time); where the cap alone acts, only the closing part changes."""
+    rng = np.random.default_rng(3)
+    n = 5000
+    d_x, d_y, z = rng.uniform(-80, 80, n), rng.uniform(-80, 80, n), rng.uniform(-12, 12, n)
+    u_x, u_y = rng.uniform(-15, 15, n), rng.uniform(-15, 15, n)
+    a_x, a_y = rng.uniform(-15, 15, n), rng.uniform(-15, 15, n)
+    goal = rng.uniform(0, 80, n)
+    gains = GuidanceGains()
+    t_x, t_y, changed = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, gains)
+    r_h2 = 10.0**2 - z * z
+    dist = np.hypot(d_x, d_y)
+    room = np.clip(dist - np.sqrt(np.clip(r_h2, 0, None)), 0, None)
+    cap = closing_cap(room, gains)
+    # the cap is the braking distance with a reaction time: c tau + c^2 / (2 a) == room
+    np.testing.assert_allclose(cap * gains.brake_lag_s + cap**2 / (2 * gains.brake_mps2), room, rtol=1e-9, atol=1e-9)
+    # no lag: the textbook stopping speed sqrt(2 a s)
+    np.testing.assert_allclose(closing_cap(room, GuidanceGains(brake_lag_s=0.0)), np.sqrt(2 * 1.15 * room), rtol=1e-12)
+    closing_old, closing_new = -(d_x * u_x + d_y * u_y) / dist, -(d_x * t_x + d_y * t_y) / dist
+    flat = r_h2 > 0
+    over = flat & (closing_old > cap)
+    assert over.sum() > 500 and np.all(changed[over])
+    assert np.all(closing_new[flat] <= np.maximum(cap[flat], 0.0) + 1e-9)
+    assert not changed[~flat].any()  # stacked: no cap and no cone
+    _, _, cone_only = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, GuidanceGains(brake_mps2=1e9))
+    alone = over & ~cone_only & (dist > np.sqrt(np.clip(r_h2, 0, None)))
+    # a cap that leaves a clear path: the closing rate is the cap, the sideways part is kept
+    cap_only = alone & (closing_new > cap - 1e-9)
+    assert cap_only.sum() > 50
+    np.testing.assert_allclose(closing_new[cap_only], cap[cap_only], rtol=1e-9)
+    np.testing.assert_allclose((d_x * t_y - d_y * t_x)[cap_only], (d_x * u_y - d_y * u_x)[cap_only], rtol=1e-9)
 
 
 def test_a_follower_still_closing_fast_side_steps_although_its_command_is_clear():
@@ -115,7 +159,8 @@ def test_the_scalar_law_equals_the_array_law_through_conflicts(r_max):
 def test_bad_separation_gains_are_refused():
     from formation_bridge.config import FieldError
 
-    for kwargs in ({"separation_m": -1.0}, {"separation_fraction": 1.0}, {"lookahead_s": 0.0}):
+    for kwargs in ({"separation_m": -1.0}, {"separation_fraction": 1.0}, {"lookahead_s": 0.0}, {"brake_mps2": -1.0},
+                   {"brake_lag_s": -0.5}):
         with pytest.raises(FieldError, match=next(iter(kwargs))):
             GuidanceGains(**kwargs)
 
@@ -190,14 +235,12 @@ def _collisions_from_behind(tmp_path, eta_deg: float, gains: GuidanceGains) -> t
 
 def test_followers_overtaking_from_close_behind(tmp_path):
     """Started 12-20 m dead behind the leader and 2-6 m/s faster (the airspeed lag lets them close for
-    seconds whatever is commanded). Slot behind-left (200, 225 deg): no collision with the cone, and
-    never closer than without it. Slot dead behind (in trail, 180 deg), the hardest case: the cone
-    cuts the collisions from 15 of 64 to 2 of 64 in the measurement behind this test -- a reduction,
-    not a guarantee (docs/guidance.md)."""
-    for eta in (200.0, 225.0):
+    seconds whatever is commanded): no collision with the cone, and never closer than without it,
+    for the slot behind-left (200, 225 deg) and dead behind (in trail, 180 deg: 15 of 64 collide
+    without the cone; 2 of 64 did with it until the follower side-stepped inside the circle too)."""
+    for eta in (180.0, 200.0, 225.0):
         off, r_off = _collisions_from_behind(tmp_path, eta, GuidanceGains(separation_m=0.0))
         on, r_on = _collisions_from_behind(tmp_path, eta, GuidanceGains())
         assert on == 0 and r_on >= r_off, (eta, on, r_on, r_off)
-    off, _ = _collisions_from_behind(tmp_path, 180.0, GuidanceGains(separation_m=0.0))
-    on, _ = _collisions_from_behind(tmp_path, 180.0, GuidanceGains())
-    assert off >= 8 and on <= off // 4, (off, on)
+        if eta == 180.0:
+            assert off >= 8, off  # the hard case is hard

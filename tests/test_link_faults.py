@@ -14,6 +14,7 @@ rates. Two flights here (~50 s together):
 """
 
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -124,6 +125,24 @@ def bench_stream():
     return module.FormationStream(0)
 
 
+def binomial_plausible(k: int, n: int, p: float, tail: float = 1e-6) -> bool:
+    """True unless k successes in n Bernoulli(p) draws lie in either tail of probability < ``tail``."""
+    if p <= 0.0:
+        return k == 0
+    log_pmf = [math.lgamma(n + 1) - math.lgamma(i + 1) - math.lgamma(n - i + 1) + i * math.log(p)
+               + (n - i) * math.log1p(-p) for i in range(n + 1)]
+    pmf = [math.exp(v) for v in log_pmf]
+    return sum(pmf[:k + 1]) >= tail and sum(pmf[k:]) >= tail
+
+
+def test_binomial_plausible_matches_the_tails():
+    assert binomial_plausible(9, 322, 0.05) and binomial_plausible(16, 322, 0.05)  # 9: 1.9 sigma low
+    assert not binomial_plausible(0, 322, 0.05)  # P(X = 0) = 0.95**322 = 6.8e-8
+    assert not binomial_plausible(60, 322, 0.05)  # 11 sigma high
+    assert binomial_plausible(0, 10, 0.05) and not binomial_plausible(1, 10, 0.0)
+    assert binomial_plausible(350, 2319, 0.15)  # no overflow at the downstream counts
+
+
 @pytest.mark.slow
 def test_moderate_link_faults_formation_holds(tmp_path):
     # a realtime flight on a shared 2-core machine: a second, differently seeded flight is allowed
@@ -136,8 +155,17 @@ def test_moderate_link_faults_formation_holds(tmp_path):
             break
     assert s["in_band"], s
     assert s["forced_share"] == 1.0  # the FC flew the bridge's roll all along: never 3 s without a setpoint
-    for what in ("dropped", "duplicated", "reordered"):
-        assert f.proxy[what]["up"] > 10 and f.proxy[what]["down"] > 10, (what, f.proxy)
+    # every fault was injected at its configured rate: each count is binomial over the datagrams
+    # that reached that draw, and must not sit in a 1e-6 tail (a fixed "> 10" failed CI once at 9
+    # duplicates of 322 upstream datagrams, 1.9 sigma below the mean, a legitimate draw)
+    m = bench.MODERATE
+    for d in ("up", "down"):
+        arrived, dropped = f.proxy["arrived"][d], f.proxy["dropped"][d]
+        kept = arrived - dropped
+        copies = kept + f.proxy["duplicated"][d]
+        for what, n, p in (("dropped", arrived, m.drop), ("duplicated", kept, m.duplicate),
+                           ("reordered", copies, m.reorder)):
+            assert binomial_plausible(f.proxy[what][d], n, p), (what, d, f.proxy)
     b = f.bridges[0]
     assert b["stale_attitude"] > 0  # duplicated / overtaken ATTITUDEs did not move the bridge's clock back
     assert f.fc_done["fc"]["set_attitude_target"] > 0.8 * b["commands"]
