@@ -101,7 +101,8 @@ class Controller:
     """``features`` for observe(); ``act(obs, inputs) -> a in [-1, 1]``; ``command(a) -> Command``.
 
     ``inputs`` (:class:`ObsInputs`) are what ``obs`` was computed from: a residual policy's base
-    law reads them."""
+    law reads them. (The bridge hands the :class:`BaselineController` its inputs as floats
+    rather than one-element arrays.)"""
 
     features: tuple[str, ...]
     action_size: int
@@ -158,18 +159,27 @@ class BaselineController(Controller):
         self.name = "baseline"
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
-        # the law in scalar math on the inputs (obs is empty: features == ()), ~10x the array version's speed
+        """The law in scalar math on the inputs (obs is empty: features == ()), ~10x the array
+        version's speed. ``inputs`` of one world: one-element arrays, or the floats themselves
+        (what the bridge's tick passes)."""
         law = self.law
-        a = guidance_action_scalar(float(inputs.r[0]), float(inputs.eta_l[0]), float(inputs.eta_f[0]),
-                                   float(inputs.xi_f[0]), float(inputs.airspeed_l[0]), float(inputs.airspeed_f[0]),
-                                   float(inputs.phi_l[0]), law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
-                                   self.airspeed_range, self.roll_max_rad)
-        return np.array(a)
+        values = inputs[:7] if isinstance(inputs.r, float) else [float(v[0]) for v in inputs[:7]]
+        return np.array(guidance_action_scalar(*values, law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
+                                               self.airspeed_range, self.roll_max_rad))
 
     def command(self, action: np.ndarray) -> Command:
-        a = np.clip(action, -1.0, 1.0)
+        a_airspeed, a_roll = float(action[0]), float(action[1])
+        # np.clip's result, in floats (NaN stays NaN, as with np.clip)
+        return self.command_scalar(min(max(a_airspeed, -1.0), 1.0), min(max(a_roll, -1.0), 1.0))
+
+    def command_scalar(self, a_airspeed: float, a_roll: float) -> Command:
+        """:meth:`command` on two floats in [-1, 1]."""
         lo, hi = self.airspeed_range
-        return Command(float(lo + 0.5 * (a[0] + 1.0) * (hi - lo)), float(a[1] * self.roll_max_rad), None)
+        return Command(lo + 0.5 * (a_airspeed + 1.0) * (hi - lo), a_roll * self.roll_max_rad, None)
+
+
+_NO_OBSERVATION = np.zeros((1, 0))
+"""The observation of a controller without features (the baseline reads its inputs directly)."""
 
 
 # -- configuration --------------------------------------------------------------------------------------
@@ -513,18 +523,23 @@ class BridgeCore:
         c, o, ld = self.cfg, self.own, self.leader
         # ObsInputs' fields in order (r, eta_l, eta_f, xi_f, V_l, V_f, phi_l, phi_f, climb_l, climb_f,
         # r_d, eta_l_d, xi_f_d); checked as floats (a controller may read the inputs directly: the
-        # baseline does, with no features) before becoming one-element arrays
+        # baseline does, with no features), then handed to a policy as one-element arrays
         values = (est.r, est.eta_l, est.eta_f, est.xi_f, ld["airspeed"], o["airspeed"], ld.get("roll", 0.0), o["roll"],
                   ld.get("climb", 0.0), o.get("climb", 0.0), c.r_d_m, c.eta_l_d_rad, c.xi_f_d_rad)
-        if not (all(math.isfinite(v) for v in values) and np.all(np.isfinite(self.prev_action))):
+        if not (all(map(math.isfinite, values)) and all(map(math.isfinite, self.prev_action.tolist()))):
             self.stats["nonfinite_skipped"] += 1
             return None
-        one = np.ones(1)
-        inputs = ObsInputs(*(one * v for v in values), prev_action=self.prev_action[None, :])
-        obs = observe(self.controller.features, inputs) if self.controller.features else np.zeros((1, 0))
-        if not np.all(np.isfinite(obs)):
-            self.stats["nonfinite_skipped"] += 1
-            return None
+        if isinstance(self.controller, BaselineController):
+            # the law reads the inputs as they are: floats, not one-element arrays (no numpy in its tick)
+            inputs = ObsInputs(*values, prev_action=self.prev_action[None, :])
+            obs = _NO_OBSERVATION
+        else:
+            one = np.ones(1)
+            inputs = ObsInputs(*(one * v for v in values), prev_action=self.prev_action[None, :])
+            obs = observe(self.controller.features, inputs) if self.controller.features else np.zeros((1, 0))
+            if not np.all(np.isfinite(obs)):
+                self.stats["nonfinite_skipped"] += 1
+                return None
         controller = self._guarded(est.r)
         try:
             action = np.asarray(controller.act(obs, inputs), dtype=float)
@@ -533,10 +548,10 @@ class BridgeCore:
             if self.stats["controller_errors"] == 1:
                 self._event(f"controller failed on its inputs ({err.__class__.__name__}: {err}): tick skipped")
             return None
-        if not np.all(np.isfinite(action)):
+        if not np.isfinite(action).all():
             self.stats["nonfinite_skipped"] += 1
             return None
-        action = np.clip(action, -1.0, 1.0)
+        action = action.clip(-1.0, 1.0)
         cmd = controller.command(action)
         if controller is self.controller:
             self.prev_action = action
@@ -804,6 +819,12 @@ class Link:
         if tlog is not None:
             self.attach(tlog)
 
+    def may_have_data(self, readable: set[int]) -> bool:
+        """Whether :meth:`recv` may return a message, given the descriptors a zero-timeout poll
+        found readable: a UDP link only if its socket is among them or a datagram it read still
+        holds messages; any other link always (read and see)."""
+        return not self.datagrams or bool(self._parsed) or self.fileno() in readable
+
     def attach(self, tlog: TlogWriter) -> None:
         def rx(conn, msg):
             if msg.get_type() != "BAD_DATA":
@@ -948,6 +969,13 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
         for link_name, out in core.on_message(link_role(lk.roles, msg, leader_sysid), msg):
             links[link_name].send(out)
 
+    # UDP sockets are read only when a poll finds them readable: one poll per pass instead of a
+    # recv that finds nothing on each idle link before every autopilot message
+    poller = select.poll()
+    for lk in unique:
+        if lk.datagrams:
+            poller.register(lk.fileno(), select.POLLIN)
+
     try:
         for lk in [*others, autopilot]:  # the autopilot link last: the simulated FC starts when it hears us
             lk.send(mc.heartbeat_companion())
@@ -956,12 +984,15 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
                 end_reason = signal.Signals(stop[0]).name
                 break
             got = valid = False  # BAD_DATA (e.g. a failed signature) is not traffic for the idle timeout
+            readable = {fd for fd, _ in poller.poll(0)}
             for lk in others:  # drain sensor and leader before each autopilot message (docs/mavlink.md)
+                if not lk.may_have_data(readable):
+                    continue
                 while (msg := lk.recv()) is not None:
                     got = True
                     valid = valid or msg.get_type() != "BAD_DATA"
                     feed(lk, msg)
-            msg = autopilot.recv()
+            msg = autopilot.recv() if autopilot.may_have_data(readable) else None
             if msg is not None:
                 got = True
                 valid = valid or msg.get_type() != "BAD_DATA"
@@ -973,12 +1004,14 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
                 end_reason = f"idle timeout: no valid message for {idle_timeout_s:g} s"
                 core._event(end_reason)
                 break
-            if not got:
-                select.select([lk.fileno() for lk in unique], [], [], 0.2)
-            if writer and core.rows:  # every tick's row reaches the OS at once (survives a kill)
+            if writer and core.rows and (not got or len(core.rows) > 1):
+                # every tick's row reaches the OS (survives a kill) before the bridge waits for input,
+                # or once a second one is waiting; not between a tick's setpoints and the messages after
                 writer.writerows(core.rows)
                 core.rows.clear()
                 csv_file.flush()
+            if not got:
+                select.select([lk.fileno() for lk in unique], [], [], 0.2)
             if status and now - last_status > 0.5:
                 last_status = now
                 status(core)

@@ -25,7 +25,12 @@ steps by the wall clock instead. Initial conditions are drawn exactly as ``eval 
 draws them (:class:`~formation_bridge.env.FormationVecEnv` with the same seed).
 
 Order of the messages of one step (the bridge relies on it): leader link, sensor link, then
-the follower link with ATTITUDE last before the TIMESYNC request.
+the follower link with ATTITUDE last before the TIMESYNC request; they are sent together once
+the step's last one is built (the bridge is woken once, not once per datagram). While the bridge
+computes a step's setpoints the FC does what does not depend on them: it writes the step's truth
+row, flies the leader through the next period and packs its broadcast (the same draws of the
+noise generator in the same order: the same datagrams and truth as stepping both aircraft after
+the barrier).
 
 Signing (``--signing-key FILE``): every endpoint signs what it sends and, like ArduPilot with a
 key set, drops every frame not signed with that key (RADIO_STATUS / RADIO excepted), with the
@@ -69,6 +74,14 @@ DEFAULT_INTERVAL_US = {mc.MSG_ID_HEARTBEAT: 1_000_000, mc.MSG_ID_SYS_STATUS: 1_0
 # Follower-link send order within a step: ATTITUDE last (the bridge ticks on it).
 STREAM_ORDER = (mc.MSG_ID_HEARTBEAT, mc.MSG_ID_SYS_STATUS, mc.MSG_ID_NAV_CONTROLLER_OUTPUT, mc.MSG_ID_VFR_HUD,
                 mc.MSG_ID_ATTITUDE)
+# GLOBAL_POSITION_INT (this FC's GPS truth) only when asked, as ArduPlane streams it: for a world
+# that stands this FC in for an external autopilot (formation_bridge.external, `sim
+# --follower-endpoint`). Off by default (ArduPlane's SR_POSITION is not), so the links of `sim` and
+# `fly` stay GPS-free; sent before ATTITUDE, which stays last.
+MSG_ID_GLOBAL_POSITION_INT = mc.mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+STREAMABLE = (*STREAMABLE, MSG_ID_GLOBAL_POSITION_INT)
+DEFAULT_INTERVAL_US[MSG_ID_GLOBAL_POSITION_INT] = -1
+STREAM_ORDER = (*STREAM_ORDER[:-1], MSG_ID_GLOBAL_POSITION_INT, STREAM_ORDER[-1])
 ACCEPTED_MODES = (mc.MODE_GUIDED, mc.MODE_LOITER, mc.MODE_RTL, mc.MODE_AUTO, mc.MODE_CIRCLE)
 """Modes the simulated FC flies; MANUAL/FBWA etc. need RC sticks and are DENIED."""
 FORCE_DISARM_MAGIC = 21196
@@ -316,6 +329,24 @@ def _slew(value: float, target: float, rate: float, dt_s: float) -> float:
     return value + max(-step, min(step, target - value))
 
 
+def global_position_int(origin, t_s: float, s):
+    """GLOBAL_POSITION_INT of a truth state ``s`` (AircraftState) in the NED frame of ``origin``
+    (:class:`~formation_bridge.sim.NedOrigin`): lat/lon 1e-7 deg, alt (ellipsoid) and
+    relative_alt (above the origin) in mm, ground velocity NED in cm/s, heading in cdeg."""
+    from formation_bridge.sim import ecef_to_geodetic
+
+    lat, lon, h = ecef_to_geodetic(origin.ecef_from_ned(s.position_ned_m))
+    v = s.velocity_ned_mps
+
+    def cm_s(x: float) -> int:
+        return max(-32767, min(32767, int(round(x * 100))))
+
+    return mc.mavlink.MAVLink_global_position_int_message(
+        int(round(t_s * 1000)), int(round(math.degrees(lat) * 1e7)), int(round(math.degrees(lon) * 1e7)),
+        int(round(h * 1000)), int(round(-float(s.position_ned_m[2]) * 1000)), cm_s(v[0]), cm_s(v[1]), cm_s(v[2]),
+        int(round(math.degrees(s.psi_rad) * 100)) % 36000)
+
+
 # -- the process: world, sockets, lockstep ------------------------------------------------------------
 
 
@@ -336,18 +367,34 @@ class Endpoint:
             signing.enable(self.rx, key, link_id)
         self.sent = 0
         self.datagrams = 0
+        self.held: list[tuple[Endpoint, bytes]] | None = None
+        """While set (:meth:`FcSim._emit`): frames are appended here, to be sent by :meth:`release`."""
 
     def send(self, msg, tx=None) -> None:
         self.transmit(mc.pack(msg, tx or self.tx))
 
     def transmit(self, buf: bytes) -> None:
-        """One packed frame (:func:`~formation_bridge.mavlink_codec.pack`) to every peer, one datagram each."""
+        """One packed frame (:func:`~formation_bridge.mavlink_codec.pack`) to every peer, one datagram
+        each (or into :attr:`held`)."""
+        if self.held is not None:
+            self.held.append((self, buf))
+        else:
+            self._sendto_peers(buf)
+        self.sent += 1
+
+    def _sendto_peers(self, buf: bytes) -> None:
         for peer in self.peers:
             try:
                 self.sock.sendto(buf, peer)
             except OSError:
                 pass
-        self.sent += 1
+
+    @staticmethod
+    def release(held: list[tuple[Endpoint, bytes]]) -> None:
+        """Send held frames, in the order they were held (across endpoints), and forget them."""
+        for ep, buf in held:
+            ep._sendto_peers(buf)
+        held.clear()
 
     def rx_stats(self) -> dict[str, int]:
         """Datagrams received, and the frames in them the parser took (parsed) and refused (bad)."""
@@ -428,6 +475,13 @@ class FcSim:
         self.timing = SensorTiming(self.sensor, self.dt_s, 1)
         self._ring: list = [None] * self.timing.history
         self._LEADER, self._FOLLOWER = LEADER, FOLLOWER
+        self._leader_frames: list[bytes] | None = None
+        """The leader broadcast of the coming step, packed ahead (:meth:`_leader_broadcast`)."""
+        self._truth_row: tuple | None = None
+        self._leader_state = None
+        """The leader's JSBSim state (AircraftState) after its last flight; None: not read yet."""
+        self._held: list[tuple[Endpoint, bytes]] = []
+        """The frames of one step, sent together at its end (:meth:`_emit`)."""
         self.origin_alt_m = self.world.origin.alt_m
         self._views_cache: tuple | None = None
         """(leader view, follower view) of the world as it is now; dropped by :meth:`_step_world`."""
@@ -454,7 +508,7 @@ class FcSim:
         self.k = 0
         self.lockstep_timeouts = 0
         self.setpoint_latency_s: list[float] = []
-        self._attitude_sent: tuple[int, float] | None = None
+        self._attitude_sent: tuple[int, float | None] | None = None
         self._timesync_pending: int | None = None
         self.failed = False
         self.end_reason = ""
@@ -494,10 +548,25 @@ class FcSim:
         return own
 
     def _step_world(self) -> None:
-        """One control period of the world with the current setpoints; the per-step caches go stale."""
+        """One control period of the world with the current setpoints; the per-step caches go stale.
+
+        The leader (which flies its programme, whatever the bridge says) has usually been flown
+        through this period already, by :meth:`_fly_leader_ahead` while the bridge was computing:
+        :meth:`JSBSimWorld.step <formation_bridge.jsbsim_world.JSBSimWorld.step>` then finds its
+        flight done and flies only the follower. The aircraft are separate JSBSim instances, so
+        the order changes no bit of either (tests/test_fc_sim.py).
+        """
         self._views_cache = self._own_cache = None
         self.world.step(np.array([self.sp.roll_rad]), np.array([self.sp.airspeed_mps]),
                         np.array([self.sp.altitude_up_m]))
+        self._leader_state = None  # (read again when needed: a leader not flown ahead has moved)
+
+    def _fly_leader_ahead(self) -> None:
+        """The leader's flight of the next :meth:`_step_world`, done now
+        (:meth:`JSBSimWorld.fly_leaders_ahead <formation_bridge.jsbsim_world.JSBSimWorld.fly_leaders_ahead>`)."""
+        self.world.fly_leaders_ahead()
+        if not self.world.failed[0]:
+            self._leader_state = self.world.twins[0].leader.state()  # for its broadcast (_leader_broadcast)
 
     def _record_truth(self) -> None:
         leader, follower = self._views()
@@ -522,30 +591,68 @@ class FcSim:
                    math.degrees(float(rel.xi_f)), e_r, math.degrees(e_eta), math.degrees(e_xi),
                    mode, int(self.sp.roll_forced), math.degrees(self.sp.roll_rad), self.sp.airspeed_mps,
                    self.sp.altitude_up_m)
-            if _CSV_PLAIN.isdisjoint(mode):
-                # what csv.writer writes for this row (excel dialect: nothing to quote, "\r\n"), in one format
-                self._truth_file.write(_TRUTH_ROW % row)
-            else:
-                self._truth.writerow([f % v for f, v in zip(_TRUTH_FORMATS, row, strict=True)])
+            self._write_truth()
+            self._truth_row = row  # written by _write_truth, while the bridge computes (run)
+
+    def _write_truth(self) -> None:
+        """The truth row of the last :meth:`_record_truth` into the CSV (if not yet written)."""
+        row, self._truth_row = self._truth_row, None
+        if row is None:
+            return
+        if _CSV_PLAIN.isdisjoint(row[18]):
+            # what csv.writer writes for this row (excel dialect: nothing to quote, "\r\n"), in one format
+            self._truth_file.write(_TRUTH_ROW % row)
+        else:
+            self._truth.writerow([f % v for f, v in zip(_TRUTH_FORMATS, row, strict=True)])
 
     # -- outputs of one step -------------------------------------------------------------------------
 
+    def _leader_broadcast(self, t_s: float) -> list[bytes]:
+        """The leader link's frames of the step at ``t_s`` (the leader's own autopilot broadcast),
+        packed; the leader's JSBSim state must be the one at ``t_s``. Draws the broadcast's noise
+        from :attr:`rng`: called in the same place of the draw sequence as if at the step itself
+        (the step's first draws; :meth:`run` calls it ahead, after the previous step's last)."""
+        t_us = int(round(t_s * 1e6))
+        if t_us < self.leader_next_us:
+            return []
+        frames = []
+        tx = self.leader_tx
+        self.leader_next_us = t_us + int(round(self.cfg.leader_interval_s * 1e6))
+        s = self._leader_state
+        if s is None:
+            s = self._leader_state = self._state(self._LEADER)
+        if t_us >= self.leader_hb_next_us:
+            self.leader_hb_next_us = t_us + 1_000_000
+            frames.append(mc.pack(mc.heartbeat_autopilot(mc.MODE_AUTO, True), tx))
+        yaw = s.psi_rad + self.sensor.sigma_eta_rad * self.rng.standard_normal()
+        vs = s.airspeed_mps + self.sensor.sigma_v_mps * self.rng.standard_normal()
+        frames.append(mc.pack(mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, 0.5,
+                                         s.altitude_m, -float(s.velocity_ned_mps[2])), tx))
+        frames.append(mc.pack(mc.attitude(t_s, s.phi_rad, s.theta_rad, yaw, s.p_rad_s, s.q_rad_s, s.r_rad_s), tx))
+        return frames
+
     def _emit(self, lockstep: bool) -> None:
+        """Send the step's messages (module doc for the order), all together at the end: the
+        bridge is woken once per step, not once per datagram."""
+        eps = self._endpoints()
+        for ep in eps:
+            ep.held = self._held
+        try:
+            self._emit_held(lockstep)
+        finally:
+            for ep in eps:
+                ep.held = None
+            Endpoint.release(self._held)
+            if self._attitude_sent is not None and self._attitude_sent[1] is None:
+                self._attitude_sent = (self._attitude_sent[0], time.perf_counter())  # sent now
+
+    def _emit_held(self, lockstep: bool) -> None:
         t_s, t_us = self.t_s, int(round(self.t_s * 1e6))
         noise_v = self.sensor.sigma_v_mps
-        # leader link: the leader's own autopilot broadcast
-        if t_us >= self.leader_next_us:
-            self.leader_next_us = t_us + int(round(self.cfg.leader_interval_s * 1e6))
-            s = self._state(self._LEADER)
-            if t_us >= self.leader_hb_next_us:
-                self.leader_hb_next_us = t_us + 1_000_000
-                self.leader_ep.send(mc.heartbeat_autopilot(mc.MODE_AUTO, True), self.leader_tx)
-            yaw = s.psi_rad + self.sensor.sigma_eta_rad * self.rng.standard_normal()
-            vs = s.airspeed_mps + noise_v * self.rng.standard_normal()
-            self.leader_ep.send(mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, 0.5,
-                                           s.altitude_m, -float(s.velocity_ned_mps[2])), self.leader_tx)
-            self.leader_ep.send(mc.attitude(t_s, s.phi_rad, s.theta_rad, yaw, s.p_rad_s, s.q_rad_s, s.r_rad_s),
-                                self.leader_tx)
+        # leader link: the leader's own autopilot broadcast (packed ahead by run, or now)
+        frames, self._leader_frames = self._leader_frames, None
+        for buf in self._leader_broadcast(t_s) if frames is None else frames:
+            self.leader_ep.transmit(buf)
         # sensor link: a fix taken now enters the latency ring; what arrives now is sent
         self._sense()
         # follower link
@@ -569,10 +676,12 @@ class FcSim:
                 throttle = self.world.twins[0].follower.last_cmds.throttle
                 self.follower_ep.send(mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, throttle,
                                                  up + self.origin_alt_m, -float(s.velocity_ned_mps[2])))
+            elif msg_id == MSG_ID_GLOBAL_POSITION_INT:
+                self.follower_ep.send(global_position_int(self.world.origin, t_s, s))
             elif msg_id == mc.MSG_ID_ATTITUDE:
                 self.follower_ep.send(mc.attitude(t_s, s.phi_rad, s.theta_rad, s.psi_rad, s.p_rad_s, s.q_rad_s,
                                                   s.r_rad_s))
-                self._attitude_sent = (int(round(t_s * 1000)), time.perf_counter())
+                self._attitude_sent = (int(round(t_s * 1000)), None)  # time stamped when sent (_emit)
         if lockstep:
             ts1 = int(round(t_s * 1e9)) + 1  # +1: never 0 (tc1 = 0 marks a request)
             self._timesync_pending = ts1
@@ -630,16 +739,22 @@ class FcSim:
         """Poll until the barrier is answered (if ``barrier``) or the wall time passes; True if answered."""
         eps = self._endpoints()
         socks = [ep.sock for ep in eps]
-        ready = eps
+        ready = self._readable(eps, socks)
         while True:
-            if self._poll(ready) and barrier:
+            if ready and self._poll(ready) and barrier:
                 return True
             left = until_wall - time.perf_counter()
             if left <= 0:
                 return False
             readable = select.select(socks, [], [], left)[0]
-            # only the sockets with something to read (a timeout: all of them once more, as before)
-            ready = [ep for ep in eps if ep.sock in readable] if readable else eps
+            # only the sockets with something to read (a timeout: whatever came since, once more)
+            ready = [ep for ep in eps if ep.sock in readable] if readable else self._readable(eps, socks)
+
+    @staticmethod
+    def _readable(eps: list[Endpoint], socks: list[socket.socket]) -> list[Endpoint]:
+        """The endpoints with something to read now (one select, not a recv that finds nothing on each)."""
+        readable = select.select(socks, [], [], 0)[0]
+        return [ep for ep in eps if ep.sock in readable] if readable else []
 
     # -- main loop ------------------------------------------------------------------------------------
 
@@ -661,13 +776,19 @@ class FcSim:
         next_status = wall0
         self._record_truth()
         while True:
-            self._poll()
+            eps = self._endpoints()
+            self._poll(self._readable(eps, [ep.sock for ep in eps]))
             if self.stop_signal and not self.end_reason:
                 self.end_reason = f"stopped by {signal.Signals(self.stop_signal).name}"
             last = self.k >= self.n_steps or self.failed or self.world.failed[0] or bool(self.stop_signal)
             self._emit(lockstep and not last)
             if last:
                 break
+            # While the bridge computes this step's setpoints: what does not depend on them (the
+            # truth row's write, the leader's next period and its broadcast; same results, same order)
+            self._write_truth()
+            self._fly_leader_ahead()
+            self._leader_frames = self._leader_broadcast((self.k + 1) * self.dt_s)  # the next step's t_s
             if lockstep:
                 if not self._wait(time.perf_counter() + cfg.lockstep_timeout_s, barrier=True):
                     self.lockstep_timeouts += 1
@@ -710,6 +831,7 @@ class FcSim:
 
     def close(self) -> None:
         if self._truth_file:
+            self._write_truth()
             self._truth_file.close()
             self._truth_file = None
         for ep in self._endpoints():

@@ -140,6 +140,7 @@ class JSBSimWorld:
         self.altitude_cmd_m = np.zeros(n_worlds)
         """Follower altitude setpoint, m up in the shared NED frame (= -down)."""
         self.failed = np.zeros(n_worlds, dtype=bool)
+        self._leaders_flown = False  # by fly_leaders_ahead, for the next step
         self.end_reason = [""] * n_worlds
         self._pos = np.zeros((2, n_worlds, 3))
         self._vel_air = np.zeros((2, n_worlds, 3))
@@ -158,6 +159,8 @@ class JSBSimWorld:
 
     def set_state(self, mask: np.ndarray, x_new: np.ndarray, wind_ned: np.ndarray) -> None:
         """Place the worlds in ``mask``: x_new (7, 2, M) kinematic layout, wind (3, M) m/s NED."""
+        if self._leaders_flown:
+            raise RuntimeError("JSBSimWorld.set_state: called between fly_leaders_ahead and step")
         rows = np.nonzero(np.asarray(mask, dtype=bool))[0]
         for j, i in enumerate(rows):
             twin = self.twins[i]
@@ -174,6 +177,18 @@ class JSBSimWorld:
             self.altitude_cmd_m[i] = -self.x[D_, FOLLOWER, i]
 
     # -- stepping ------------------------------------------------------------------------
+
+    def fly_leaders_ahead(self) -> None:
+        """Fly every leader through the coming control period now: its programme does not depend
+        on the follower's setpoints, so a caller waiting for them (fc_sim in lockstep) can do this
+        while it waits; the next :meth:`step` then flies only the followers, with the same bits."""
+        if self.program is None:
+            raise RuntimeError("JSBSimWorld.fly_leaders_ahead: set .program (a ProgramTable) first")
+        leader = self.program.commands(self.t_s)
+        for i, twin in enumerate(self.twins):
+            if not self.failed[i]:
+                twin.fly_leader(leader.roll_rad[i], leader.airspeed_mps[i], leader.climb_mps[i])
+        self._leaders_flown = True
 
     def step(self, roll_cmd_rad: np.ndarray, airspeed_cmd_mps: np.ndarray,
              altitude_cmd_m: np.ndarray | None = None) -> None:
@@ -195,13 +210,15 @@ class JSBSimWorld:
             # shared (tangent-plane) frame: convert at the follower's current position.
             h_offset = twin.follower.aircraft.measure().altitude_m + self.x[D_, FOLLOWER, i]
             states = twin.step(leader.roll_rad[i], leader.airspeed_mps[i], leader.climb_mps[i],
-                               roll[i], airspeed[i], float(self.altitude_cmd_m[i] + h_offset))
+                               roll[i], airspeed[i], float(self.altitude_cmd_m[i] + h_offset),
+                               leader_flown=self._leaders_flown)
             if twin.ended:
                 self.failed[i] = True
                 ends = (twin.leader.aircraft.end_reason, twin.follower.aircraft.end_reason)
                 self.end_reason[i] = f"leader {ends[0]}" if ends[0] else f"follower {ends[1]}"
             if _finite(states.leader) and _finite(states.follower):
                 self._record(i, states.leader, states.follower)
+        self._leaders_flown = False
         self.t_s = self.t_s + self.dt_s
 
     def _record(self, i: int, leader: AircraftState, follower: AircraftState) -> None:

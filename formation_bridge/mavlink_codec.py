@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 
 os.environ["MAVLINK20"] = "1"  # before any pymavlink import (mavutil reads it at import)
 
@@ -436,13 +437,50 @@ def drop_partial(mav: mavlink.MAVLink) -> int:
     return n
 
 
+_FRAME_V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header + CRC around the payload
+_DIALECTS: dict[type, tuple[type, type]] = {}
+"""MAVLink class -> its module's (MAVError, MAVLink_bad_data)."""
+
+
 def parse_datagram(mav: mavlink.MAVLink, data: bytes) -> list:
     """Every message of one UDP datagram, BAD_DATA included. A datagram carries whole frames, so
     a frame cut off at its end (or one whose corrupt length byte runs past it) is dropped with it:
-    a byte-stream parser would complete it with the next datagram's bytes and lose that one too."""
+    a byte-stream parser would complete it with the next datagram's bytes and lose that one too.
+
+    A datagram that is exactly one MAVLink 2 frame (what every peer of ours sends) is decoded
+    directly (:func:`_parse_one_frame`); anything else goes through pymavlink's byte parser."""
+    if (len(data) >= _FRAME_V2_OVERHEAD and data[0] == mavlink.PROTOCOL_MARKER_V2 and not data[2] & ~1
+            and len(data) == data[1] + _FRAME_V2_OVERHEAD + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] & 1 else 0)
+            and mav.buf_len() == 0):
+        return [_parse_one_frame(mav, data)]
     out = mav.parse_buffer(data) or []
     drop_partial(mav)
     return out
+
+
+def _parse_one_frame(mav: mavlink.MAVLink, data: bytes):
+    """``mav.parse_buffer(data)`` for a datagram of exactly one MAVLink 2 frame with valid
+    incompat flags, the parser's buffer empty: the same message (or BAD_DATA), counters and parser
+    state, without its byte-by-byte bookkeeping (``MAVLink.parse_char`` and its legacy parser,
+    pymavlink 2.4; tests/test_mavlink_codec.py compares the two)."""
+    dialect = _DIALECTS.get(type(mav))
+    if dialect is None:  # mavutil links may parse with another generated dialect (its own MAVError class)
+        module = sys.modules[type(mav).__module__]
+        dialect = _DIALECTS[type(mav)] = (module.MAVError, module.MAVLink_bad_data)
+    mav.total_bytes_received += len(data)
+    mav.have_prefix_error = False
+    mav.expected_length = _FRAME_V2_OVERHEAD  # where the parser leaves it after a version 2 frame
+    try:
+        m = mav.decode(bytearray(data))  # the CRC, the signature (signing.py's check) and the fields
+    except dialect[0] as reason:  # robust_parsing (new_mav, mavutil links): a bad frame is BAD_DATA
+        if not mav.robust_parsing:
+            raise
+        m = dialect[1](bytearray(data), reason.message)
+        mav.total_receive_errors += 1
+    mav.total_packets_received += 1
+    if mav.callback is not None and mav.callback_args is not None and mav.callback_kwargs is not None:
+        mav.callback(m, *mav.callback_args, **mav.callback_kwargs)
+    return m
 
 
 __all__ = [name for name in dir() if not name.startswith("_") and name not in ("annotations", "math", "os")]

@@ -157,14 +157,22 @@ class TwinSim:
         return TwinStates(self.leader.reset(leader, wind_ned_mps, trim=leader_trim),
                           self.follower.reset(follower, wind_ned_mps, trim=follower_trim))
 
+    def fly_leader(self, roll_rad: float, airspeed_mps: float, climb_mps: float | None,
+                   altitude_m: float | None = None) -> None:
+        """The leader's half of :meth:`step`: one control period of the leader alone."""
+        self.leader.fly(Setpoints(float(roll_rad), float(airspeed_mps), altitude_m,
+                                  None if climb_mps is None else float(climb_mps)), self.steps_per_control)
+
     def step(self, leader_roll_rad: float, leader_airspeed_mps: float, leader_climb_mps: float | None,
              follower_roll_rad: float, follower_airspeed_mps: float, follower_altitude_m: float | None,
-             leader_altitude_m: float | None = None) -> TwinStates:
+             leader_altitude_m: float | None = None, *, leader_flown: bool = False) -> TwinStates:
         """One control period. Leader: roll, airspeed, climb rate (None: hold altitude, or
-        ``leader_altitude_m``); follower: roll, airspeed, altitude (None: hold)."""
-        n = self.steps_per_control
-        self.leader.fly(Setpoints(float(leader_roll_rad), float(leader_airspeed_mps), leader_altitude_m,
-                                  None if leader_climb_mps is None else float(leader_climb_mps)), n)
+        ``leader_altitude_m``); follower: roll, airspeed, altitude (None: hold). ``leader_flown``:
+        the leader has been flown through this period already (:meth:`fly_leader`); the two
+        aircraft are separate JSBSim instances, so the order changes no bit of either."""
+        if not leader_flown:
+            self.fly_leader(leader_roll_rad, leader_airspeed_mps, leader_climb_mps, leader_altitude_m)
         self.follower.fly(Setpoints(float(follower_roll_rad), float(follower_airspeed_mps),
-                                    None if follower_altitude_m is None else float(follower_altitude_m)), n)
+                                    None if follower_altitude_m is None else float(follower_altitude_m)),
+                          self.steps_per_control)
         return TwinStates(self.leader.state(), self.follower.state())

@@ -192,3 +192,31 @@ def test_ground_station_reads_telemetry_with_pymavlink():
         conn.close()
     finally:
         stop(proc)
+
+
+def test_leader_flown_ahead_is_bit_for_bit_the_world_step():
+    """In lockstep the FC flies the leader's next period while the bridge computes (its programme
+    does not depend on the setpoints), then the follower on them: the world must be exactly what
+    JSBSimWorld.step makes of the same setpoints, step after step."""
+    import io
+
+    import numpy as np
+
+    from formation_bridge.fc_sim import FcSim, FcSimConfig, Setpoints
+
+    ahead, whole = (FcSim(FcSimConfig(seed=4, duration_s=5.0), out=io.StringIO()) for _ in range(2))
+    try:
+        for k in range(40):
+            sp = Setpoints(0.3 * math.sin(0.2 * k), 22.0 + 0.1 * k, float(-ahead.world.x[2, 1, 0]) + 0.05 * k, True)
+            ahead.sp = sp
+            ahead._fly_leader_ahead()
+            ahead._step_world()
+            whole.world.step(np.array([sp.roll_rad]), np.array([sp.airspeed_mps]), np.array([sp.altitude_up_m]))
+            for name in ("x", "theta_rad", "psi_rad", "_pos", "_vel_air", "t_s", "altitude_cmd_m", "failed"):
+                assert np.array_equal(getattr(ahead.world, name), getattr(whole.world, name)), (k, name)
+            for who in ("leader", "follower"):
+                a, b = (getattr(w.world.twins[0], who).state() for w in (ahead, whole))
+                assert all(np.array_equal(u, v) for u, v in zip(a, b, strict=True)), (k, who)
+    finally:
+        ahead.close()
+        whole.close()

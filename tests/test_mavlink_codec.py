@@ -147,3 +147,61 @@ def test_tlog_readable_by_mavutil(tmp_path):
     while (m := conn.recv_msg()) is not None:
         types.append(m.get_type())
     assert types == ["HEARTBEAT", "ATTITUDE"]
+
+
+def _parser_state(mav):
+    return (mav.total_bytes_received, mav.total_packets_received, mav.total_receive_errors, mav.expected_length,
+            mav.have_prefix_error, mav.buf_len(), mav.signing.goodsig_count, mav.signing.badsig_count,
+            mav.signing.reject_count, dict(mav.signing.stream_timestamps))
+
+
+def _datagrams(signed_key=None):
+    """Datagrams a link may carry: whole frames (plain, signed, corrupted, truncated, two in one,
+    MAVLink 1, garbage, a frame with trailing bytes), from two senders."""
+    from formation_bridge import signing
+
+    tx_a, tx_b = mc.new_mav(1, 1), mc.new_mav(2, 1)
+    if signed_key is not None:
+        signing.enable(tx_a, signed_key, 0, initial_timestamp=1000)
+    msgs = [mc.attitude(1.0, 0.1, -0.2, 0.3), mc.vfr_hud(24.0, 23.5, 0.4, 0.5, 310.0, -0.3),
+            mc.heartbeat_autopilot(mc.MODE_GUIDED, True), mc.landing_target_body_frd(0.95, 30.0, 0.2, -0.1),
+            mc.timesync(0, 5)]
+    good = [mc.pack(m, tx) for m in msgs for tx in (tx_a, tx_b)]
+    bad_crc = bytearray(good[0])
+    bad_crc[-1 if signed_key is None else -14] ^= 0xFF
+    bad_sig = bytearray(good[2])
+    bad_sig[-1] ^= 0x55  # (a signature byte when signed, else the CRC)
+    v1 = mc.mavlink.MAVLink(None, 3, 1)
+    v1.WIRE_PROTOCOL_VERSION = "1.0"
+    frame_v1 = mc.attitude(2.0, 0.0, 0.0, 0.0).pack(v1, force_mavlink1=True)
+    bad_flags = bytearray(good[4])
+    bad_flags[2] |= 0x04
+    return [*good, bytes(bad_crc), bytes(bad_sig), good[0][:-3], good[1] + good[3], frame_v1, b"\x00\x01\x02",
+            good[5] + b"\x00", bytes(bad_flags), good[6], good[6]]  # (the repeat: a replay when signed)
+
+
+@pytest.mark.parametrize("dialect", ["ardupilotmega", "all"])  # (mavutil links may parse with "all")
+@pytest.mark.parametrize("signed", [False, True])
+def test_one_frame_fast_path_equals_pymavlink_parser(signed, dialect):
+    """parse_datagram's direct decode of a one-frame datagram gives what pymavlink's byte parser
+    gives: the same messages (or BAD_DATA, with its reason), counters, signing state and parser state."""
+    import importlib
+
+    from formation_bridge import signing
+
+    key = signing.SigningKey(bytes(range(1, 33))) if signed else None
+    module = importlib.import_module(f"pymavlink.dialects.v20.{dialect}")
+    fast, slow = module.MAVLink(None, 9, 1), module.MAVLink(None, 9, 1)
+    fast.robust_parsing = slow.robust_parsing = True
+    if key is not None:
+        for mav in (fast, slow):
+            signing.enable(mav, key, 0, initial_timestamp=1000)
+    for data in _datagrams(key):
+        got = mc.parse_datagram(fast, data)
+        want = module.MAVLink.parse_buffer(slow, data) or []
+        mc.drop_partial(slow)
+        assert [(m.get_type(), bytes(m.get_msgbuf()), getattr(m, "reason", None)) for m in got] == \
+               [(m.get_type(), bytes(m.get_msgbuf()), getattr(m, "reason", None)) for m in want], data
+        assert [m.to_dict() for m in got if m.get_type() != "BAD_DATA"] == \
+               [m.to_dict() for m in want if m.get_type() != "BAD_DATA"]
+        assert _parser_state(fast) == _parser_state(slow), data
