@@ -206,9 +206,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    if args.follower_endpoint:
-        raise NotImplementedYet(f"{PROG} sim --follower-endpoint: not implemented yet (use `fly --connect`)")
     from formation_bridge.simrun import format_summary, run_sim
+
+    if args.follower_endpoint is not None:  # an external autopilot runs on its own clock: realtime, --realtime or not
+        from formation_bridge.external import format_external_summary, run_external_sim
+
+        summary = run_external_sim(args.follower_endpoint, args.scenario, args.policy, args.duration, args.seed,
+                                   args.out, plots=not args.no_plots, signing_key=args.signing_key)
+        sys.stderr.write(format_external_summary(summary) + "\n")
+        if args.json:
+            _emit_json(summary)
+        return 0
 
     summary = run_sim(args.scenario, args.policy, args.duration, args.seed, args.realtime, args.out,
                       plots=not args.no_plots, signing_key=args.signing_key)
@@ -281,7 +289,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="run at wall-clock speed (default: lockstep)")
     p.add_argument("--out", metavar="DIR", help="parent of the run directory (default: runs/)")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--follower-endpoint", metavar="URL", help="fly an external autopilot (e.g. ArduPlane SITL)")
+    p.add_argument("--follower-endpoint", metavar="URL",
+                   help="the follower is an external autopilot (e.g. ArduPlane SITL, tcp:127.0.0.1:5760): the world "
+                   "simulates the leader and the sensor around it, takes it off and into GUIDED, and relays its link "
+                   "to the bridge (GPS messages kept back); realtime only (docs/mavlink.md)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing in both processes (they read the file; "
                    "32 raw bytes or 64 hex characters, mode 0600)")

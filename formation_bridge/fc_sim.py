@@ -329,6 +329,17 @@ def _slew(value: float, target: float, rate: float, dt_s: float) -> float:
     return value + max(-step, min(step, target - value))
 
 
+def leader_streams(t_s: float, s, sensor, rng: np.random.Generator) -> list:
+    """The leader autopilot's VFR_HUD and ATTITUDE at ``t_s`` for its state ``s`` (AircraftState),
+    the heading and airspeed with the sensor profile's broadcast noise drawn from ``rng`` (yaw
+    first, then airspeed). Shared by this FC and the external world (:mod:`formation_bridge.external`)."""
+    yaw = s.psi_rad + sensor.sigma_eta_rad * rng.standard_normal()
+    vs = s.airspeed_mps + sensor.sigma_v_mps * rng.standard_normal()
+    return [mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, 0.5, s.altitude_m,
+                       -float(s.velocity_ned_mps[2])),
+            mc.attitude(t_s, s.phi_rad, s.theta_rad, yaw, s.p_rad_s, s.q_rad_s, s.r_rad_s)]
+
+
 def global_position_int(origin, t_s: float, s):
     """GLOBAL_POSITION_INT of a truth state ``s`` (AircraftState) in the NED frame of ``origin``
     (:class:`~formation_bridge.sim.NedOrigin`): lat/lon 1e-7 deg, alt (ellipsoid) and
@@ -624,11 +635,7 @@ class FcSim:
         if t_us >= self.leader_hb_next_us:
             self.leader_hb_next_us = t_us + 1_000_000
             frames.append(mc.pack(mc.heartbeat_autopilot(mc.MODE_AUTO, True), tx))
-        yaw = s.psi_rad + self.sensor.sigma_eta_rad * self.rng.standard_normal()
-        vs = s.airspeed_mps + self.sensor.sigma_v_mps * self.rng.standard_normal()
-        frames.append(mc.pack(mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, 0.5,
-                                         s.altitude_m, -float(s.velocity_ned_mps[2])), tx))
-        frames.append(mc.pack(mc.attitude(t_s, s.phi_rad, s.theta_rad, yaw, s.p_rad_s, s.q_rad_s, s.r_rad_s), tx))
+        frames.extend(mc.pack(msg, tx) for msg in leader_streams(t_s, s, self.sensor, self.rng))
         return frames
 
     def _emit(self, lockstep: bool) -> None:

@@ -62,15 +62,26 @@ def make_run_dir(parent: Path, scenario: str, suffix: str = "") -> Path:
 
 
 def read_json_line(proc: subprocess.Popen, timeout_s: float) -> dict | None:
-    """The next JSON line a child process (fc_sim) prints, None after ``timeout_s`` or for a blank
-    line; EOFError once it has closed its output."""
+    """The next JSON line a child process (fc_sim) prints, None after ``timeout_s``, for a blank
+    line or for a line that is not JSON (skipped, noted on stderr); EOFError once it has closed
+    its output."""
     ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
     if not ready:
         return None
     line = proc.stdout.readline()
     if not line:
         raise EOFError
-    return json.loads(line) if line.strip() else None
+    if not line.strip():
+        return None
+    try:
+        event = json.loads(line)
+    except json.JSONDecodeError:
+        event = None
+    if isinstance(event, dict):
+        return event
+    # a stray print in the child: not an event; say so, one line per line, and carry on
+    sys.stderr.write(f"note: not a JSON event from the child process (skipped): {line.strip()[:120]!r}\n")
+    return None
 
 
 def resolve_controller(policy: str | None) -> tuple[str | None, str]:
