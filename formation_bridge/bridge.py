@@ -33,7 +33,8 @@ carries several) with explicit target system and optional MAVLink 2 signing
 (:mod:`formation_bridge.signing`); every packet received (message hooks) and sent (send
 callback) into ``mavlink.tlog`` (8-byte big-endian µs wall time + raw packet, unbuffered; UDP
 parsed one datagram at a time, so a cut-off frame costs only its own datagram), a
-row per tick into ``telemetry.csv`` (flushed per tick), so both survive a SIGKILL. In the
+row per tick into ``telemetry.csv`` (flushed before the bridge waits for input, and at the
+latest one pass after its tick), so both survive a SIGKILL (the CSV less at most the last row). In the
 simulator's lockstep it answers the FC's TIMESYNC requests after the tick's setpoints
 (docs/mavlink.md). :func:`make_bridge` builds the core that ``sim`` and ``fly`` both run.
 """
@@ -969,14 +970,13 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
         for link_name, out in core.on_message(link_role(lk.roles, msg, leader_sysid), msg):
             links[link_name].send(out)
 
-    # UDP sockets are read only when a poll finds them readable: one poll per pass instead of a
-    # recv that finds nothing on each idle link before every autopilot message
-    poller = select.poll()
-    for lk in unique:
-        if lk.datagrams:
-            poller.register(lk.fileno(), select.POLLIN)
-
     try:
+        # UDP sockets are read only when a poll finds them readable: one poll per pass instead of a
+        # recv that finds nothing on each idle link before every autopilot message
+        poller = select.poll()
+        for lk in unique:
+            if lk.datagrams:
+                poller.register(lk.fileno(), select.POLLIN)
         for lk in [*others, autopilot]:  # the autopilot link last: the simulated FC starts when it hears us
             lk.send(mc.heartbeat_companion())
         while not core.done:
@@ -984,6 +984,7 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
                 end_reason = signal.Signals(stop[0]).name
                 break
             got = valid = False  # BAD_DATA (e.g. a failed signature) is not traffic for the idle timeout
+            rows_waiting = bool(core.rows)
             readable = {fd for fd, _ in poller.poll(0)}
             for lk in others:  # drain sensor and leader before each autopilot message (docs/mavlink.md)
                 if not lk.may_have_data(readable):
@@ -1004,9 +1005,11 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
                 end_reason = f"idle timeout: no valid message for {idle_timeout_s:g} s"
                 core._event(end_reason)
                 break
-            if writer and core.rows and (not got or len(core.rows) > 1):
+            if writer and core.rows and (not got or rows_waiting):
                 # every tick's row reaches the OS (survives a kill) before the bridge waits for input,
-                # or once a second one is waiting; not between a tick's setpoints and the messages after
+                # and at the latest one pass after its tick (a busy link never leaves the loop idle):
+                # a kill loses at most the last tick's row. Not written in the pass of its own tick
+                # unless the link is idle: the setpoints and the next messages come first.
                 writer.writerows(core.rows)
                 core.rows.clear()
                 csv_file.flush()

@@ -51,6 +51,7 @@ import math
 import select
 import signal
 import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -346,8 +347,10 @@ def global_position_int(origin, t_s: float, s):
     relative_alt (above the origin) in mm, ground velocity NED in cm/s, heading in cdeg."""
     from formation_bridge.sim import ecef_to_geodetic
 
-    lat, lon, h = ecef_to_geodetic(origin.ecef_from_ned(s.position_ned_m))
     v = s.velocity_ned_mps
+    mc._finite("GLOBAL_POSITION_INT", north=float(s.position_ned_m[0]), east=float(s.position_ned_m[1]),
+               down=float(s.position_ned_m[2]), vn=float(v[0]), ve=float(v[1]), vd=float(v[2]), psi=float(s.psi_rad))
+    lat, lon, h = ecef_to_geodetic(origin.ecef_from_ned(s.position_ned_m))
 
     def cm_s(x: float) -> int:
         return max(-32767, min(32767, int(round(x * 100))))
@@ -361,14 +364,39 @@ def global_position_int(origin, t_s: float, s):
 # -- the process: world, sockets, lockstep ------------------------------------------------------------
 
 
+_SO_TIMESTAMPNS = 35 if sys.platform.startswith("linux") else None
+"""Linux socket(7) ``SO_TIMESTAMPNS``: the kernel stamps each datagram's arrival (CLOCK_REALTIME,
+ns). Python's socket module does not name it. Elsewhere a datagram's arrival is when it is read."""
+
+
+def _arrival_s(ancillary) -> float | None:
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= 16:
+            sec, nsec = struct.unpack("qq", data[:16])
+            return sec + nsec * 1e-9
+    return None
+
+
 class Endpoint:
-    """One bound UDP socket that answers every peer it has heard from."""
+    """One bound UDP socket that answers every peer it has heard from.
+
+    Each message :meth:`receive` returns carries ``rx_wall_s``: the kernel's arrival time of its
+    datagram (``time.time()``'s clock), or the time it was read where the kernel gives none. The
+    setpoint latency is measured with it, so work the FC does before it reads its socket (the
+    leader's look-ahead in lockstep) does not count as the bridge's."""
 
     def __init__(self, host: str, port: int, sysid: int, compid: int, key: SigningKey | None = None,
                  link_id: int = 0) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
+        self.stamped = False
+        if _SO_TIMESTAMPNS is not None:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                self.stamped = True
+            except OSError:
+                pass
         self.port = self.sock.getsockname()[1]
         self.peers: list[tuple[str, int]] = []
         self.tx = mc.new_mav(sysid, compid)
@@ -416,15 +444,24 @@ class Endpoint:
         out = []
         while True:
             try:
-                data, addr = self.sock.recvfrom(65535)
+                if self.stamped:
+                    data, ancillary, _, addr = self.sock.recvmsg(65535, 64)
+                    arrived = _arrival_s(ancillary)
+                else:
+                    (data, addr), arrived = self.sock.recvfrom(65535), None
             except (BlockingIOError, InterruptedError):
                 return out
             except OSError:  # ICMP port unreachable from a peer that left
                 continue
+            if arrived is None:
+                arrived = time.time()
             self.datagrams += 1
             if addr not in self.peers:
                 self.peers.append(addr)
-            out.extend(m for m in mc.parse_datagram(self.rx, data) if m.get_type() != "BAD_DATA")
+            for m in mc.parse_datagram(self.rx, data):
+                if m.get_type() != "BAD_DATA":
+                    m.rx_wall_s = arrived
+                    out.append(m)
 
 
 @dataclass
@@ -651,7 +688,7 @@ class FcSim:
                 ep.held = None
             Endpoint.release(self._held)
             if self._attitude_sent is not None and self._attitude_sent[1] is None:
-                self._attitude_sent = (self._attitude_sent[0], time.perf_counter())  # sent now
+                self._attitude_sent = (self._attitude_sent[0], time.time())  # sent now (the arrivals' clock)
 
     def _emit_held(self, lockstep: bool) -> None:
         t_s, t_us = self.t_s, int(round(self.t_s * 1e6))
@@ -734,7 +771,7 @@ class FcSim:
                     continue
                 if kind == "SET_ATTITUDE_TARGET" and self._attitude_sent is not None \
                         and msg.time_boot_ms == self._attitude_sent[0]:
-                    self.setpoint_latency_s.append(time.perf_counter() - self._attitude_sent[1])
+                    self.setpoint_latency_s.append(msg.rx_wall_s - self._attitude_sent[1])
                     self._attitude_sent = None
                 if own is None:
                     own = self.own_state()

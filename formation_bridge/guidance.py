@@ -130,12 +130,12 @@ def closing_cap(room, gains: GuidanceGains):
 
 
 def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: GuidanceGains):
-    """The commanded relative velocity ``(u_x, u_y)`` (leader frame, m/s) turned away from the
-    leader where the straight path from ``(d_x, d_y)`` -- commanded, or actual ``(a_x, a_y)``
-    (the follower's airspeed lags its command by seconds) -- would enter the keep-out sphere (see
-    the module doc), and where it was (a mask); arrays. ``z``: the follower's height above the
-    leader; ``goal_dist``: its distance to the set-point. Never a faster closing rate on the
-    leader than commanded."""
+    """The commanded relative velocity ``(u_x, u_y)`` (leader frame, m/s) capped at the braking
+    distance and turned away from the leader where the straight path from ``(d_x, d_y)`` --
+    commanded, or actual ``(a_x, a_y)`` (the follower's airspeed lags its command by seconds) --
+    would enter the keep-out sphere (see the module doc), and where it was changed (a mask:
+    capped or turned); arrays. ``z``: the follower's height above the leader; ``goal_dist``: its
+    distance to the set-point. Never a faster closing rate on the leader than commanded."""
     big_r = np.minimum(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
     dist = np.maximum(np.hypot(d_x, d_y), 1e-9)
@@ -146,7 +146,7 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
         excess = np.maximum(-(u_x * p_x + u_y * p_y) - closing_cap(room, gains), 0.0)
     else:
         excess = np.zeros_like(room)
-    capped = (r_h2 > 0) & (excess > 0)
+    capped = (r_h2 > 0) & (excess > 0) & (room > 0)  # (inside the circle rule 7 moves it outwards)
     u_x, u_y = np.where(capped, u_x + excess * p_x, u_x), np.where(capped, u_y + excess * p_y, u_y)
     by_command = _enters(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)
     by_actual = _enters(d_x, d_y, a_x, a_y, goal_dist, r_h2, gains.imminent_s)
@@ -177,7 +177,8 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     out = np.maximum(radial, np.hypot(u_x, u_y)) - radial
     # ...and, still closing, side-steps at that rate towards the side its actual path passes (that
     # side does not flip while it passes; the command's side did, and made in-trail followers chatter)
-    side_a = np.where(cross_a >= 0.0, 1.0, -1.0)
+    # (an actual path along the line of sight has no side: the side of the leader's track it is on)
+    side_a = np.where(np.abs(cross_a) > 1e-6 * np.hypot(a_x, a_y), np.sign(cross_a), np.where(p_y >= 0.0, 1.0, -1.0))
     in_x = u_x + out * p_x - step * side_a * p_y
     in_y = u_y + out * p_y + step * side_a * p_x
     new_x = np.where(inside, in_x, np.where(by_command, along * t_x, u_x + step * n_x))
@@ -196,7 +197,7 @@ def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: fl
 
 def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x: float, a_y: float,
                   goal_dist: float, r_d: float, gains: GuidanceGains) -> tuple[float, float] | None:
-    """:func:`avoid_leader` for one world in ``math`` (the bridge's fast path); None: no conflict."""
+    """:func:`avoid_leader` for one world in ``math`` (the bridge's fast path); None: unchanged."""
     big_r = min(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
     if r_h2 <= 0.0:
@@ -208,7 +209,7 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
         a, tau = gains.brake_mps2, gains.brake_lag_s
         room = max(dist - math.sqrt(r_h2), 0.0)
         excess = -(u_x * p_x + u_y * p_y) - a * (math.sqrt(tau * tau + 2.0 * room / a) - tau)
-        capped = excess > 0.0
+        capped = excess > 0.0 and room > 0.0
     if capped:
         u_x, u_y = u_x + excess * p_x, u_y + excess * p_y
     by_command = _enters_scalar(d_x, d_y, u_x, u_y, goal_dist, r_h2, gains.lookahead_s)
@@ -226,7 +227,11 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     if sin_b >= 1.0:
         radial = u_x * p_x + u_y * p_y
         out = max(radial, math.hypot(u_x, u_y)) - radial
-        side_a = 1.0 if p_x * a_y - p_y * a_x >= 0.0 else -1.0
+        cross_a = p_x * a_y - p_y * a_x
+        if abs(cross_a) > 1e-6 * math.hypot(a_x, a_y):
+            side_a = 1.0 if cross_a > 0.0 else -1.0
+        else:
+            side_a = 1.0 if p_y >= 0.0 else -1.0
         return u_x + out * p_x - step * side_a * p_y, u_y + out * p_y + step * side_a * p_x
     if not by_command:
         return u_x + step * n_x, u_y + step * n_y

@@ -184,6 +184,10 @@ class JSBSimWorld:
         while it waits; the next :meth:`step` then flies only the followers, with the same bits."""
         if self.program is None:
             raise RuntimeError("JSBSimWorld.fly_leaders_ahead: set .program (a ProgramTable) first")
+        if not np.all(self._placed):
+            raise RuntimeError("JSBSimWorld.fly_leaders_ahead: place every world with set_state() first")
+        if self._leaders_flown:
+            raise RuntimeError("JSBSimWorld.fly_leaders_ahead: the leaders are flown ahead already (step first)")
         leader = self.program.commands(self.t_s)
         for i, twin in enumerate(self.twins):
             if not self.failed[i]:
@@ -203,6 +207,7 @@ class JSBSimWorld:
         if altitude_cmd_m is not None:
             self.altitude_cmd_m = np.array(altitude_cmd_m, dtype=float).reshape(self.n)
         leader = self.program.commands(self.t_s)
+        flown, self._leaders_flown = self._leaders_flown, False  # (cleared even if a twin raises)
         for i, twin in enumerate(self.twins):
             if self.failed[i]:
                 continue
@@ -211,14 +216,13 @@ class JSBSimWorld:
             h_offset = twin.follower.aircraft.measure().altitude_m + self.x[D_, FOLLOWER, i]
             states = twin.step(leader.roll_rad[i], leader.airspeed_mps[i], leader.climb_mps[i],
                                roll[i], airspeed[i], float(self.altitude_cmd_m[i] + h_offset),
-                               leader_flown=self._leaders_flown)
+                               leader_flown=flown)
             if twin.ended:
                 self.failed[i] = True
                 ends = (twin.leader.aircraft.end_reason, twin.follower.aircraft.end_reason)
                 self.end_reason[i] = f"leader {ends[0]}" if ends[0] else f"follower {ends[1]}"
             if _finite(states.leader) and _finite(states.follower):
                 self._record(i, states.leader, states.follower)
-        self._leaders_flown = False
         self.t_s = self.t_s + self.dt_s
 
     def _record(self, i: int, leader: AircraftState, follower: AircraftState) -> None:

@@ -24,10 +24,17 @@ import sys
 import tempfile
 
 
+class RunFailed(Exception):
+    """A ``sim`` run that did not finish (its last stderr line says why)."""
+
+
 def run_once(duration_s: float, scenario: str, seed: int, out: str) -> dict:
     cmd = [sys.executable, "-m", "formation_bridge", "sim", "--scenario", scenario, "--duration", repr(duration_s),
            "--seed", str(seed), "--out", out, "--no-plots", "--json"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise RunFailed(f"bench_sim: `{' '.join(cmd[2:])}` exited {proc.returncode}: {last}")
     s = json.loads(proc.stdout)
     lat = s.get("setpoint_latency_us") or {}
     bridge = s.get("bridge") or {}
@@ -45,10 +52,20 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
+    if a.runs < 1 or not a.duration > 0:
+        print(f"bench_sim: --runs must be >= 1 and --duration > 0 (got {a.runs}, {a.duration})", file=sys.stderr)
+        return 2
     runs = []
     with tempfile.TemporaryDirectory(prefix="bench_sim_") as tmp:
         for k in range(a.runs):
-            r = run_once(a.duration, a.scenario, a.seed, os.path.join(tmp, str(k)))
+            try:
+                r = run_once(a.duration, a.scenario, a.seed, os.path.join(tmp, str(k)))
+            except RunFailed as err:
+                print(err, file=sys.stderr)
+                return 2 if "exited 2" in str(err) else 1
+            if r["step_us_median"] is None or not r["latency_us"].get("median"):
+                print(f"bench_sim: run {k + 1} reported no bridge step or latency figures", file=sys.stderr)
+                return 1
             runs.append(r)
             if not a.json:
                 lat = r["latency_us"]

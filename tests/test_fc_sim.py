@@ -220,3 +220,42 @@ def test_leader_flown_ahead_is_bit_for_bit_the_world_step():
     finally:
         ahead.close()
         whole.close()
+
+
+def test_flying_the_leaders_ahead_twice_is_refused():
+    import io
+
+    from formation_bridge.fc_sim import FcSim, FcSimConfig
+
+    fc = FcSim(FcSimConfig(seed=4, duration_s=5.0), out=io.StringIO())
+    try:
+        fc.world.fly_leaders_ahead()
+        with pytest.raises(RuntimeError, match="flown ahead already"):
+            fc.world.fly_leaders_ahead()  # a second flight of the same period would fly it twice
+        fc._step_world()
+        fc.world.fly_leaders_ahead()  # the next period, after the step
+    finally:
+        fc.close()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_TIMESTAMPNS (kernel receive stamps) is Linux's")
+def test_a_datagram_is_stamped_when_it_arrives_not_when_it_is_read():
+    """The setpoint latency uses the kernel's arrival stamp: work the FC does before reading its
+    socket (the leader's look-ahead) is not counted as the bridge's."""
+    import time
+
+    from formation_bridge.fc_sim import Endpoint
+
+    ep = Endpoint("127.0.0.1", 0, mc.FOLLOWER_SYSID, mc.AUTOPILOT_COMPONENT)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert ep.stamped
+        sent = time.time()
+        tx.sendto(mc.pack(mc.heartbeat_companion(), mc.new_mav(1, 191)), ("127.0.0.1", ep.port))
+        time.sleep(0.05)
+        read = time.time()
+        (msg,) = ep.receive()
+        assert sent - 0.01 <= msg.rx_wall_s <= read - 0.045
+    finally:
+        tx.close()
+        ep.sock.close()

@@ -115,10 +115,15 @@ def test_the_closing_speed_is_capped_at_the_braking_distance():
     _, _, cone_only = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, GuidanceGains(brake_mps2=1e9))
     alone = over & ~cone_only & (dist > np.sqrt(np.clip(r_h2, 0, None)))
     # a cap that leaves a clear path: the closing rate is the cap, the sideways part is kept
-    cap_only = alone & (closing_new > cap - 1e-9)
+    cap_only = alone
     assert cap_only.sum() > 50
     np.testing.assert_allclose(closing_new[cap_only], cap[cap_only], rtol=1e-9)
     np.testing.assert_allclose((d_x * t_y - d_y * t_x)[cap_only], (d_x * u_y - d_y * u_x)[cap_only], rtol=1e-9)
+    # inside the circle there is no room to brake: no cap, the follower moves out at the command's speed
+    inside = flat & (dist < np.sqrt(np.clip(r_h2, 0, None)))
+    assert inside.sum() > 20
+    radial_new = (t_x * d_x + t_y * d_y)[inside] / dist[inside]
+    assert np.all(radial_new >= np.hypot(u_x, u_y)[inside] * (1 - 1e-9))
 
 
 def test_a_follower_still_closing_fast_side_steps_although_its_command_is_clear():
