@@ -981,31 +981,25 @@ def main(argv: list[str] | None = None) -> int:
 def join_truth_nearest(telemetry: Path, truth: dict[str, np.ndarray], tolerance_s: float = 0.06) -> None:
     """Add the truth to telemetry.csv by the nearest autopilot time (the bridge's clock) within
     ``tolerance_s``; sim's :func:`~formation_bridge.simrun.join_truth` matches exact sim times."""
-    from formation_bridge.simrun import TRUTH_JOIN
+    from formation_bridge.simrun import join_truth
 
-    if not telemetry.is_file() or "autopilot_t_s" not in truth or not len(truth["autopilot_t_s"]):
+    if "autopilot_t_s" not in truth or not len(truth["autopilot_t_s"]):
         return
     t_ap = truth["autopilot_t_s"]
-    with open(telemetry, newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows:
-        return
-    head, body = rows[0], rows[1:]
-    tmp = telemetry.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow([*head, *(f"truth_{k}" for k in TRUTH_JOIN)])
-        for row in body:
-            try:
-                t = float(row[0])
-            except (ValueError, IndexError):
-                t = math.nan
-            i = int(np.clip(np.searchsorted(t_ap, t), 1, len(t_ap) - 1)) if len(t_ap) > 1 else 0
-            if len(t_ap) > 1 and abs(t_ap[i - 1] - t) < abs(t_ap[i] - t):
-                i -= 1
-            ok = math.isfinite(t) and abs(t_ap[i] - t) <= tolerance_s
-            w.writerow([*row, *((f"{truth[k][i]:.4f}" if ok else "") for k in TRUTH_JOIN)])
-    tmp.replace(telemetry)
+
+    def nearest(text: str) -> int | None:
+        try:
+            t = float(text)
+        except ValueError:
+            return None
+        if not math.isfinite(t):
+            return None
+        i = int(np.clip(np.searchsorted(t_ap, t), 1, len(t_ap) - 1)) if len(t_ap) > 1 else 0
+        if len(t_ap) > 1 and abs(t_ap[i - 1] - t) < abs(t_ap[i] - t):
+            i -= 1
+        return i if abs(t_ap[i] - t) <= tolerance_s else None
+
+    join_truth(telemetry, truth, nearest)
 
 
 def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", policy: str | None = None,

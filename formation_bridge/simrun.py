@@ -275,11 +275,14 @@ TRUTH_JOIN = ("r_m", "eta_l_deg", "xi_f_deg", "e_r_m", "e_eta_deg", "e_xi_deg", 
               "leader_d_m", "follower_n_m", "follower_e_m", "follower_d_m")
 
 
-def join_truth(telemetry: Path, truth: dict[str, np.ndarray]) -> None:
-    """Add the simulator's truth (same autopilot time) to every row of telemetry.csv (atomic rewrite)."""
+def join_truth(telemetry: Path, truth: dict[str, np.ndarray], index_of=None) -> None:
+    """Add the simulator's truth to every row of telemetry.csv (atomic rewrite): the truth row
+    ``index_of(row's time text)`` (None: no truth for that row); by default the row of the same
+    autopilot time (sim's lockstep clock is the truth's)."""
     if not telemetry.is_file():
         return
-    index = {f"{t:.3f}": i for i, t in enumerate(truth["t_s"])}
+    if index_of is None:
+        index_of = {f"{t:.3f}": i for i, t in enumerate(truth["t_s"])}.get
     with open(telemetry, newline="") as f:
         rows = list(csv.reader(f))
     if not rows:
@@ -290,7 +293,7 @@ def join_truth(telemetry: Path, truth: dict[str, np.ndarray]) -> None:
         w = csv.writer(f)
         w.writerow([*head, *(f"truth_{k}" for k in TRUTH_JOIN)])
         for row in body:
-            i = index.get(row[0])
+            i = index_of(row[0]) if row else None
             w.writerow([*row, *(("" if i is None else f"{truth[k][i]:.4f}") for k in TRUTH_JOIN)])
     tmp.replace(telemetry)
 
