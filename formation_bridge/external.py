@@ -74,7 +74,6 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, NamedTuple, TextIO
 
 import numpy as np
@@ -577,11 +576,9 @@ class ExternalWorld:
         except AutopilotLost as err:
             raise ExternalUnreachable(f"{err} before a HEARTBEAT") from None
         self.first_heartbeat_wall = time.monotonic()
-        from formation_bridge.jsbsim_world import TRIM_POINTS, trim_table
+        from formation_bridge.jsbsim_world import envelope_trim
 
-        env = self.airframe.envelope  # the leader's start trim, flown now (~1 s) rather than at the scenario's start
-        trim_table(self.airframe.jsbsim_model, tuple(np.linspace(env.airspeed_min_mps, env.airspeed_max_mps,
-                                                                 TRIM_POINTS)))
+        envelope_trim(self.airframe)  # the leader's start trim, flown now (~1 s; cached), not at the scenario's start
         sysid = self.target_sysid
         self.leader_sysid = mc.LEADER_SYSID if sysid != mc.LEADER_SYSID else mc.LEADER_SYSID + 1
         key = self.cfg.signing_key
@@ -651,7 +648,7 @@ class ExternalWorld:
     def _place(self) -> float:
         """The origin under the follower's fix (at home altitude) and the leader around it; returns
         the wall time the follower's position was taken for (the scenario's t = 0)."""
-        from formation_bridge.jsbsim_world import AUTOPILOT_HZ, TRIM_POINTS, physics_hz_for, trim_table
+        from formation_bridge.jsbsim_world import AUTOPILOT_HZ, envelope_trim, physics_hz_for
         from formation_bridge.scenarios import ProgramTable
         from formation_bridge.sim import InitialState, NedOrigin
         from formation_bridge.twin import AutopilotTrim, PilotedAircraft
@@ -660,12 +657,11 @@ class ExternalWorld:
         self.origin = NedOrigin(math.degrees(fix.lat_rad), math.degrees(fix.lon_rad), fix.alt_m - fix.relative_alt_m)
         self.home_amsl_m = fix.alt_m - fix.relative_alt_m
         model = self.airframe.jsbsim_model
-        env = self.airframe.envelope
         physics_hz = physics_hz_for(1.0 / self.dt_s)
         self.steps_per_control = max(1, round(physics_hz / (1.0 / self.dt_s)))
         self.leader = PilotedAircraft(model, dt_s=1.0 / physics_hz, origin=self.origin,
                                       autopilot_every=max(1, round(physics_hz / AUTOPILOT_HZ)))
-        trim = trim_table(model, tuple(np.linspace(env.airspeed_min_mps, env.airspeed_max_mps, TRIM_POINTS)))
+        trim = envelope_trim(self.airframe)
         # the follower where it is now (the first step follows at once): the geometry holds at t = 0
         t0_wall = time.monotonic()
         p_f, v_f = self._follower_now(t0_wall)
@@ -978,16 +974,15 @@ def main(argv: list[str] | None = None) -> int:
 # -- the parent: world and bridge as processes, then the run directory (as simrun.run_sim) ---------------
 
 
-def join_truth_nearest(telemetry: Path, truth: dict[str, np.ndarray], tolerance_s: float = 0.06) -> None:
-    """Add the truth to telemetry.csv by the nearest autopilot time (the bridge's clock) within
-    ``tolerance_s``; sim's :func:`~formation_bridge.simrun.join_truth` matches exact sim times."""
-    from formation_bridge.simrun import join_truth
-
-    if "autopilot_t_s" not in truth or not len(truth["autopilot_t_s"]):
-        return
-    t_ap = truth["autopilot_t_s"]
+def nearest_truth_row(truth: dict[str, np.ndarray], tolerance_s: float = 0.06):
+    """The row lookup for :func:`~formation_bridge.simrun.join_truth`: the truth row of the nearest
+    autopilot time (the bridge's clock) within ``tolerance_s``, or None (sim's default matches exact
+    sim times)."""
+    t_ap = truth.get("autopilot_t_s")
 
     def nearest(text: str) -> int | None:
+        if t_ap is None or not len(t_ap):
+            return None
         try:
             t = float(text)
         except ValueError:
@@ -999,7 +994,7 @@ def join_truth_nearest(telemetry: Path, truth: dict[str, np.ndarray], tolerance_
             i -= 1
         return i if abs(t_ap[i] - t) <= tolerance_s else None
 
-    join_truth(telemetry, truth, nearest)
+    return nearest
 
 
 def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", policy: str | None = None,
@@ -1008,41 +1003,30 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
     """``sim --follower-endpoint``: the world (:class:`ExternalWorld`) and the bridge as processes;
     the run directory as ``sim`` writes it. Bad input (the URL, an autopilot that never answers):
     InputError."""
-    from formation_bridge import paths
-    from formation_bridge.airframe import load_airframe
     from formation_bridge.bridge import parse_link_url
-    from formation_bridge.scenarios import load_scenario, scenario_path
     from formation_bridge.simrun import (
-        PARTIAL,
         TRUTH_FILE,
-        make_plots,
-        make_run_dir,
+        bridge_failed,
+        finish_run,
+        prepare_run,
         read_json_line,
         read_truth,
-        resolve_controller,
+        start_bridge,
+        status_text,
+        stop_processes,
         summarize,
     )
 
     parse_link_url(follower_endpoint, "--follower-endpoint")  # a garbled URL: exit 2 before anything starts
-    scn = load_scenario(scenario, load_airframe(None))
-    if signing_key is not None:
-        from formation_bridge.signing import load_key
-
-        load_key(signing_key)
-        signing_key = str(Path(signing_key).resolve())
-    policy_dir, who = resolve_controller(policy)
-    duration = float(duration_s or scn.duration_s)
-    run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name, PARTIAL)
-    final_dir = run_dir.with_name(run_dir.name[:-len(PARTIAL)])
-    scenario_arg = str(scenario_path(scenario).resolve())
-    env = {**os.environ, "MAVLINK20": "1"}
+    setup = prepare_run(scenario, policy, duration_s, out, signing_key)
+    run_dir, duration = setup.run_dir, setup.duration
     cmd = [sys.executable, "-m", "formation_bridge.external", "--follower-endpoint", follower_endpoint,
-           "--scenario", scenario_arg, "--seed", str(seed), "--duration", repr(duration),
+           "--scenario", setup.scenario_arg, "--seed", str(seed), "--duration", repr(duration),
            "--truth-log", str(run_dir / TRUTH_FILE)]
-    if signing_key:
-        cmd += ["--signing-key", signing_key]
+    if setup.signing_key:
+        cmd += ["--signing-key", setup.signing_key]
     world = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "world.log", "w"),  # noqa: SIM115
-                             text=True, env=env)
+                             text=True, env=setup.env)
     bridge = None
     try:
         ready = None
@@ -1063,17 +1047,9 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
         if not ready or ready.get("event") != "ready":
             raise RuntimeError(f"the world process did not start (see {run_dir}/world.log)")
         ports = ready["ports"]
-        url = "udpout:127.0.0.1:{}"
-        br_cmd = [sys.executable, "-m", "formation_bridge.bridge", "--connect", url.format(ports["autopilot"]),
-                  "--leader", url.format(ports["leader"]), "--sensor", url.format(ports["sensor"]),
-                  "--scenario", scenario_arg, "--target-sysid", str(ready["target_sysid"]),
-                  "--leader-sysid", str(ready["leader_sysid"]), "--idle-timeout", "30", "--log", str(run_dir)]
-        if policy_dir:
-            br_cmd += ["--policy", policy_dir]
-        if signing_key:
-            br_cmd += ["--signing-key", signing_key]
-        bridge = subprocess.Popen(br_cmd, stdout=subprocess.PIPE,  # noqa: SIM115
-                                  stderr=open(run_dir / "bridge.log", "w"), text=True, env=env)
+        bridge = start_bridge(setup, ports["autopilot"], ports["leader"], ports["sensor"],
+                              ["--target-sysid", str(ready["target_sysid"]), "--leader-sysid",
+                               str(ready["leader_sysid"]), "--idle-timeout", "30"])
         done = None
         bridge_exit = None
         while done is None:
@@ -1093,10 +1069,7 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
             if event == "start" and not quiet:
                 sys.stderr.write(f"external follower: {line['phase']} (mode {', '.join(line['mode'])})\n")
             elif event == "status" and not quiet:
-                sys.stderr.write(f"\r t {line['t_s']:6.1f}/{duration:.0f} s  r {line['r']:6.1f} m"
-                                 f"  e_r {line['e_r']:+7.1f} m  e_eta {line['e_eta_deg']:+7.1f} deg"
-                                 f"  e_xi {line['e_xi_deg']:+5.1f} deg  {line['mode']}"
-                                 f"{' cmd' if line['forced'] else ''} ")
+                sys.stderr.write(status_text(line, duration))
                 sys.stderr.flush()
             elif event == "done":
                 done = line
@@ -1121,25 +1094,16 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
         if bridge_summary is None and bridge_exit is not None:
             bridge_summary = {}  # killed: no summary of its own
         elif bridge_summary is None:
-            log = run_dir / "bridge.log"
-            last = log.read_text().strip().splitlines()[-1:] if log.is_file() else []
-            raise RuntimeError(f"the bridge exited with {bridge.returncode}{': ' + last[0] if last else ''} "
-                               f"(see {log})")
+            raise bridge_failed(run_dir, bridge.returncode)
     finally:
-        for proc in (world, bridge):
-            if proc is not None and proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+        stop_processes(world, bridge)
     if not (run_dir / TRUTH_FILE).is_file():
         raise RuntimeError(f"the scenario never started: {done.get('end_reason')} (see {run_dir}/world.log)")
     truth = read_truth(run_dir / TRUTH_FILE)
     if not truth or len(truth["t_s"]) < 2:
         raise RuntimeError(f"the scenario ended at once: {done.get('end_reason')}")
-    summary = summarize(scn, truth, done, bridge_summary, who, duration)
-    summary["run_dir"] = str(final_dir)
+    summary = summarize(setup.scn, truth, done, bridge_summary, setup.who, duration)
+    summary["run_dir"] = str(setup.final_dir)
     summary["sim_speedup"] = done.get("sim_speedup")
     summary["clock"] = "realtime"
     summary["follower_endpoint"] = follower_endpoint
@@ -1148,12 +1112,8 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
                                                     "torch_imported")}
     summary["signing"] = ({"world": (done.get("link") or {}).get("signing"),
                            "bridge": {k: v.get("signing") for k, v in (bridge_summary.get("links") or {}).items()}}
-                          if signing_key else None)
-    join_truth_nearest(run_dir / "telemetry.csv", truth)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
-    if plots:
-        make_plots(run_dir, truth)
-    run_dir.rename(final_dir)
+                          if setup.signing_key else None)
+    finish_run(setup, summary, truth, plots, nearest_truth_row(truth))
     return summary
 
 
@@ -1184,7 +1144,7 @@ __all__ = [
     "ROUTED_MESSAGES",
     "StartSequence",
     "format_external_summary",
-    "join_truth_nearest",
+    "nearest_truth_row",
     "leader_start",
     "routed_to_bridge",
     "run_external_sim",

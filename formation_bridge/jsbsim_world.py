@@ -82,6 +82,13 @@ class TrimTable(NamedTuple):
         return alpha, theta_int, float(np.interp(airspeed_mps, self.airspeed_mps, self.throttle_int))
 
 
+def envelope_trim(airframe) -> TrimTable:
+    """:func:`trim_table` of an airframe's model over its airspeed envelope (:data:`TRIM_POINTS`)."""
+    env = airframe.envelope
+    return trim_table(airframe.jsbsim_model,
+                      tuple(np.linspace(env.airspeed_min_mps, env.airspeed_max_mps, TRIM_POINTS)))
+
+
 @functools.lru_cache(maxsize=8)
 def trim_table(model: str, airspeeds_mps: tuple[float, ...], altitude_m: float = 300.0) -> TrimTable:
     """Fly the model level at each airspeed for :data:`TRIM_SETTLE_S` under its autopilot and
@@ -129,10 +136,9 @@ class JSBSimWorld:
         self.twins = [TwinSim(model, control_hz=control_hz, physics_hz=self.physics_hz, autopilot_hz=AUTOPILOT_HZ,
                               origin=origin) for _ in range(n_worlds)]
         self.origin = origin
-        env = airframe.envelope
-        self.trim = trim_table(model, tuple(np.linspace(env.airspeed_min_mps, env.airspeed_max_mps, TRIM_POINTS)))
+        self.trim = envelope_trim(airframe)
         self.x = np.zeros((7, 2, n_worlds))
-        self.x[V_] = env.airspeed_min_mps  # placeholder until placed
+        self.x[V_] = airframe.envelope.airspeed_min_mps  # placeholder until placed
         self.theta_rad = np.zeros((2, n_worlds))
         self.psi_rad = np.zeros((2, n_worlds))
         self.t_s = np.zeros(n_worlds)

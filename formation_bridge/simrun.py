@@ -20,6 +20,7 @@ import os
 import select
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -100,37 +101,112 @@ def resolve_controller(policy: str | None) -> tuple[str | None, str]:
     return None, "baseline"
 
 
-def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_s: float | None = None,
-            seed: int = 0, realtime: bool = False, out: str | None = None, plots: bool = True,
-            quiet: bool = False, signing_key: str | None = None) -> dict[str, Any]:
-    """Run both processes; ``signing_key`` (a key file path, checked here first) turns on MAVLink 2
-    signing in both: each process reads the file itself, the key never appears on a command line."""
+@dataclass
+class RunSetup:
+    """What ``sim`` (:func:`run_sim`) and ``sim --follower-endpoint``
+    (:func:`formation_bridge.external.run_external_sim`) share before their processes start."""
+
+    scn: Any
+    duration: float
+    run_dir: Path
+    """Written under ``<name>.partial`` and renamed to ``final_dir`` once complete."""
+    final_dir: Path
+    scenario_arg: str
+    env: dict[str, str]
+    policy_dir: str | None
+    who: str
+    signing_key: str | None
+    """The key file's absolute path (each process reads it itself; the key is never on a command line)."""
+
+
+def prepare_run(scenario: str, policy: str | None, duration_s: float | None, out: str | None,
+                signing_key: str | None) -> RunSetup:
+    """Check the inputs (InputError, exit 2, before anything starts) and make the run directory."""
     from formation_bridge.airframe import load_airframe
     from formation_bridge.scenarios import load_scenario, scenario_path
 
-    airframe = load_airframe(None)
-    scn = load_scenario(scenario, airframe)  # unknown name, bad file, unflyable: InputError (exit 2)
+    scn = load_scenario(scenario, load_airframe(None))  # unknown name, bad file, unflyable: InputError
     if signing_key is not None:
         from formation_bridge.signing import load_key
 
         load_key(signing_key)  # a bad or too-open key file: exit 2 before anything starts
         signing_key = str(Path(signing_key).resolve())
     policy_dir, who = resolve_controller(policy)
-    duration = float(duration_s or scn.duration_s)
     # written under <name>.partial (a SIGKILL leaves it there, its logs readable to the last
     # packet) and renamed to <name> once complete: a run directory is never half-written under its name
     run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name, PARTIAL)
-    final_dir = run_dir.with_name(run_dir.name[:-len(PARTIAL)])
-    scenario_arg = str(scenario_path(scenario).resolve())
-    env = {**os.environ, "MAVLINK20": "1"}
-    fc_cmd = [sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", scenario_arg, "--seed", str(seed),
+    return RunSetup(scn, float(duration_s or scn.duration_s), run_dir, run_dir.with_name(run_dir.name[:-len(PARTIAL)]),
+                    str(scenario_path(scenario).resolve()), {**os.environ, "MAVLINK20": "1"}, policy_dir, who,
+                    signing_key)
+
+
+def start_bridge(setup: RunSetup, autopilot_port: int, leader_port: int, sensor_port: int,
+                 extra: list[str]) -> subprocess.Popen:
+    """The bridge process on the three loopback ports, logging into the run directory."""
+    url = "udpout:127.0.0.1:{}"
+    cmd = [sys.executable, "-m", "formation_bridge.bridge", "--connect", url.format(autopilot_port),
+           "--leader", url.format(leader_port), "--sensor", url.format(sensor_port),
+           "--scenario", setup.scenario_arg, *extra, "--log", str(setup.run_dir)]
+    if setup.policy_dir:
+        cmd += ["--policy", setup.policy_dir]
+    if setup.signing_key:
+        cmd += ["--signing-key", setup.signing_key]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(setup.run_dir / "bridge.log", "w"),  # noqa: SIM115
+                            text=True, env=setup.env)
+
+
+def status_text(line: dict, duration: float) -> str:
+    """The live status line of a world's ``status`` event (with the speed-up when it reports wall time)."""
+    speed = f"x{line['t_s'] / max(line['wall_s'], 1e-9):.1f} " if "wall_s" in line else ""
+    return (f"\r t {line['t_s']:6.1f}/{duration:.0f} s  r {line['r']:6.1f} m  e_r {line['e_r']:+7.1f} m"
+            f"  e_eta {line['e_eta_deg']:+7.1f} deg  e_xi {line['e_xi_deg']:+5.1f} deg  "
+            f"{line['mode']}{' cmd' if line['forced'] else ''}  {speed}")
+
+
+def bridge_failed(run_dir: Path, returncode: int | None) -> RuntimeError:
+    """The error for a bridge that exited without its summary: its code and its log's last line."""
+    log = run_dir / "bridge.log"
+    last = log.read_text().strip().splitlines()[-1:] if log.is_file() else []
+    return RuntimeError(f"the bridge exited with {returncode}{': ' + last[0] if last else ''} (see {log})")
+
+
+def stop_processes(*procs: subprocess.Popen | None) -> None:
+    """Terminate what still runs (10 s to exit, then killed)."""
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def finish_run(setup: RunSetup, summary: dict[str, Any], truth: dict[str, np.ndarray], plots: bool,
+               index_of=None) -> None:
+    """Truth into telemetry.csv (:func:`join_truth`), summary.json, the plots; then the run
+    directory takes its final name."""
+    join_truth(setup.run_dir / "telemetry.csv", truth, index_of)
+    (setup.run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
+    if plots:
+        make_plots(setup.run_dir, truth)
+    setup.run_dir.rename(setup.final_dir)
+
+
+def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_s: float | None = None,
+            seed: int = 0, realtime: bool = False, out: str | None = None, plots: bool = True,
+            quiet: bool = False, signing_key: str | None = None) -> dict[str, Any]:
+    """Run both processes; ``signing_key`` (a key file path, checked here first) turns on MAVLink 2
+    signing in both: each process reads the file itself, the key never appears on a command line."""
+    setup = prepare_run(scenario, policy, duration_s, out, signing_key)
+    run_dir, duration = setup.run_dir, setup.duration
+    fc_cmd = [sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", setup.scenario_arg, "--seed", str(seed),
               "--duration", repr(duration), "--truth-log", str(run_dir / TRUTH_FILE)]
     if realtime:
         fc_cmd.append("--realtime")
-    if signing_key:
-        fc_cmd += ["--signing-key", signing_key]
+    if setup.signing_key:
+        fc_cmd += ["--signing-key", setup.signing_key]
     fc = subprocess.Popen(fc_cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "fc_sim.log", "w"),  # noqa: SIM115
-                          text=True, env=env)
+                          text=True, env=setup.env)
     bridge = None
     try:
         try:
@@ -140,17 +216,8 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
         if not ready or ready.get("event") != "ready":
             raise RuntimeError(f"the simulated FC did not start: {ready}")
         ports = ready["ports"]
-        url = "udpout:127.0.0.1:{}"
-        br_cmd = [sys.executable, "-m", "formation_bridge.bridge", "--connect", url.format(ports["follower"]),
-                  "--leader", url.format(ports["leader"]), "--sensor", url.format(ports["sensor"]),
-                  "--scenario", scenario_arg, "--until", repr(duration), "--idle-timeout", "15",
-                  "--log", str(run_dir)]
-        if policy_dir:
-            br_cmd += ["--policy", policy_dir]
-        if signing_key:
-            br_cmd += ["--signing-key", signing_key]
-        bridge = subprocess.Popen(br_cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "bridge.log", "w"),  # noqa: SIM115
-                                  text=True, env=env)
+        bridge = start_bridge(setup, ports["follower"], ports["leader"], ports["sensor"],
+                              ["--until", repr(duration), "--idle-timeout", "15"])
         done = None
         while done is None:
             try:
@@ -160,11 +227,7 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
             if line is None:
                 continue
             if line.get("event") == "status" and not quiet:
-                sys.stderr.write(f"\r t {line['t_s']:6.1f}/{duration:.0f} s  r {line['r']:6.1f} m"
-                                 f"  e_r {line['e_r']:+7.1f} m"
-                                 f"  e_eta {line['e_eta_deg']:+7.1f} deg  e_xi {line['e_xi_deg']:+5.1f} deg  "
-                                 f"{line['mode']}{' cmd' if line['forced'] else ''}  "
-                                 f"x{line['t_s'] / max(line['wall_s'], 1e-9):.1f} ")
+                sys.stderr.write(status_text(line, duration))
                 sys.stderr.flush()
             elif line.get("event") == "done":
                 done = line
@@ -176,34 +239,21 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
             bridge.terminate()
             bridge.wait(10)
         if bridge.returncode != 0:
-            log = run_dir / "bridge.log"
-            last = log.read_text().strip().splitlines()[-1:] if log.is_file() else []
-            raise RuntimeError(f"the bridge exited with {bridge.returncode}"
-                               f"{': ' + last[0] if last else ''} (see {log})")
+            raise bridge_failed(run_dir, bridge.returncode)
         bridge_out = bridge.stdout.read().strip().splitlines()
         bridge_summary = json.loads(bridge_out[-1]) if bridge_out else json.loads(
             (run_dir / "bridge.json").read_text())
     finally:
-        for proc in (fc, bridge):
-            if proc is not None and proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+        stop_processes(fc, bridge)
     truth = read_truth(run_dir / TRUTH_FILE)
-    summary = summarize(scn, truth, done, bridge_summary, who, duration)
-    summary["run_dir"] = str(final_dir)
+    summary = summarize(setup.scn, truth, done, bridge_summary, setup.who, duration)
+    summary["run_dir"] = str(setup.final_dir)
     summary["sim_speedup"] = done.get("sim_speedup")
     summary["clock"] = "realtime" if realtime else "lockstep"
     summary["signing"] = ({"fc": done.get("signing"),
                            "bridge": {k: v.get("signing") for k, v in (bridge_summary.get("links") or {}).items()}}
-                          if signing_key else None)
-    join_truth(run_dir / "telemetry.csv", truth)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
-    if plots:
-        make_plots(run_dir, truth)
-    run_dir.rename(final_dir)
+                          if setup.signing_key else None)
+    finish_run(setup, summary, truth, plots)
     return summary
 
 

@@ -602,6 +602,19 @@ def _world(plane, tmp_path, **cfg):
     return world, out.events
 
 
+def _fly(tmp_path, what=None, t_s: float = 0.6, **cfg):
+    """An ExternalWorld flown around a new FakePlane, with ``what(plane)`` done ``t_s`` after
+    GUIDED took (if given): (the world's done event, the plane, when ``what`` ran)."""
+    plane = FakePlane()
+    at = _after(plane, what, t_s) if what is not None else []
+    world, _ = _world(plane, tmp_path, **cfg)
+    try:
+        done = world.run()
+    finally:
+        plane.close()
+    return done, plane, at
+
+
 def _after(plane, what, t_s):
     """A script: ``what(plane)`` once, ``t_s`` after the world's GUIDED took; the time it ran."""
     at = []
@@ -675,25 +688,13 @@ def test_the_hand_back_runs_when_the_world_fails_inside(tmp_path, monkeypatch):
 
 
 def test_a_bridge_gone_silent_ends_the_run_and_hands_back(tmp_path):
-    plane = FakePlane()
-    at = _after(plane, lambda p: setattr(p, "bridge_silent", True), 0.6)
-    world, _ = _world(plane, tmp_path, bridge_silent_s=1.5)
-    try:
-        done = world.run()
-    finally:
-        plane.close()
+    done, plane, at = _fly(tmp_path, lambda p: setattr(p, "bridge_silent", True), 0.6, bridge_silent_s=1.5)
     assert at and done["failed"] and done["end_reason"] == "the bridge went silent for 1.5 s"
     assert plane.mode == mc.MODE_LOITER and done["hand_back"]["result"] == "LOITER"
 
 
 def test_a_stale_position_stops_the_sensor_then_fails_the_run(tmp_path):
-    plane = FakePlane()
-    at = _after(plane, lambda p: setattr(p, "send_gpi", False), 1.0)
-    world, _ = _world(plane, tmp_path)
-    try:
-        done = world.run()
-    finally:
-        plane.close()
+    done, plane, at = _fly(tmp_path, lambda p: setattr(p, "send_gpi", False), 1.0)
     assert at and done["failed"] and done["end_reason"] == "position stream lost (no GLOBAL_POSITION_INT for 2 s)"
     before = [t for t, *_ in plane.landing_targets if t < at[0]]
     after = [t for t, *_ in plane.landing_targets if t > at[0] + 0.9]  # 0.5 s stale (this profile: no latency) + margin
@@ -705,13 +706,7 @@ def test_a_stale_position_stops_the_sensor_then_fails_the_run(tmp_path):
 
 
 def test_nan_attitude_never_reaches_the_wire(tmp_path):
-    plane = FakePlane()
-    at = _after(plane, lambda p: setattr(p, "nan_attitude", True), 1.0)
-    world, _ = _world(plane, tmp_path)
-    try:
-        done = world.run()
-    finally:
-        plane.close()
+    done, plane, at = _fly(tmp_path, lambda p: setattr(p, "nan_attitude", True), 1.0)
     assert at and done["end_reason"] == "attitude stream lost (no ATTITUDE for 2 s)"
     assert len(plane.landing_targets) > 10
     assert all(math.isfinite(v) for row in plane.landing_targets for v in row[1:])
