@@ -665,6 +665,10 @@ class BridgeCore:
 # -- the I/O shell ---------------------------------------------------------------------------------------
 
 
+_TLOG_STAMP = struct.Struct(">Q")
+"""A tlog record's timestamp: µs since the epoch, big-endian."""
+
+
 class TlogWriter:
     """Standard tlog: per packet, 8-byte big-endian µs (wall clock) + the raw MAVLink packet.
 
@@ -674,12 +678,14 @@ class TlogWriter:
 
     def __init__(self, path: str | Path) -> None:
         self.f = open(path, "wb", buffering=0)  # noqa: SIM115
+        self._fd = self.f.fileno()
         self.packets = 0
 
     def write(self, buf: bytes) -> None:
-        view = memoryview(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
-        while view:  # a regular file takes it whole; loop for the rare short write (disk nearly full)
-            view = view[self.f.write(view):]
+        record = _TLOG_STAMP.pack(int(time.time() * 1e6)) + buf
+        written = os.write(self._fd, record)
+        while written < len(record):  # a regular file takes it whole; loop for the rare short write (disk nearly full)
+            written += os.write(self._fd, record[written:])
         self.packets += 1
 
     def flush(self) -> None:
@@ -817,6 +823,8 @@ class Link:
         self.datagrams = self.addr.kind in ("udpin", "udpout")
         """UDP: parsed a datagram at a time (:meth:`recv`); serial and TCP are byte streams."""
         self._parsed: deque = deque()
+        self._fd = self.fileno() if self.datagrams else None
+        """A UDP link's descriptor (its socket's, for the link's life): asked once, not every pass."""
         if tlog is not None:
             self.attach(tlog)
 
@@ -824,7 +832,7 @@ class Link:
         """Whether :meth:`recv` may return a message, given the descriptors a zero-timeout poll
         found readable: a UDP link only if its socket is among them or a datagram it read still
         holds messages; any other link always (read and see)."""
-        return not self.datagrams or bool(self._parsed) or self.fileno() in readable
+        return not self.datagrams or bool(self._parsed) or self._fd in readable
 
     def attach(self, tlog: TlogWriter) -> None:
         def rx(conn, msg):
@@ -963,6 +971,8 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
     autopilot = links[AUTOPILOT]
     others = [lk for lk in unique if lk is not autopilot]
     last_rx = last_status = time.monotonic()
+    woken: set[int] | None = None
+    """The descriptors the idle wait returned readable, for the next pass."""
     end_reason = ""
     leader_sysid = core.cfg.leader_sysid
 
@@ -985,7 +995,10 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
                 break
             got = valid = False  # BAD_DATA (e.g. a failed signature) is not traffic for the idle timeout
             rows_waiting = bool(core.rows)
-            readable = {fd for fd, _ in poller.poll(0)}
+            if woken is None:
+                readable = {fd for fd, _ in poller.poll(0)}
+            else:  # just woken by the wait below: what it found readable (no second poll)
+                readable, woken = woken, None
             for lk in others:  # drain sensor and leader before each autopilot message (docs/mavlink.md)
                 if not lk.may_have_data(readable):
                     continue
@@ -1014,7 +1027,7 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
                 core.rows.clear()
                 csv_file.flush()
             if not got:
-                select.select([lk.fileno() for lk in unique], [], [], 0.2)
+                woken = set(select.select([lk.fileno() for lk in unique], [], [], 0.2)[0]) or None
             if status and now - last_status > 0.5:
                 last_status = now
                 status(core)

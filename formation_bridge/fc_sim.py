@@ -63,7 +63,7 @@ from formation_bridge import mavlink_codec as mc
 from formation_bridge import signing
 from formation_bridge.airframe import Envelope
 from formation_bridge.relative import relative_state, wrap_pi
-from formation_bridge.sensors import add_noise, measure_body
+from formation_bridge.sensors import add_noise_one, measure_body_one
 from formation_bridge.signing import SigningKey
 
 STREAMABLE = (mc.MSG_ID_HEARTBEAT, mc.MSG_ID_SYS_STATUS, mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD,
@@ -580,17 +580,18 @@ class FcSim:
         return (twin.leader if who == self._LEADER else twin.follower).state()
 
     def _views(self) -> tuple:
-        """(world.leader, world.follower): built once per world step (each property builds copies)."""
+        """(leader, follower) of the world now (:meth:`JSBSimWorld.aircraft_now
+        <formation_bridge.jsbsim_world.JSBSimWorld.aircraft_now>`): read once per world step."""
         views = self._views_cache
         if views is None:
-            views = self._views_cache = (self.world.leader, self.world.follower)
+            views = self._views_cache = (self.world.aircraft_now(self._LEADER), self.world.aircraft_now(self._FOLLOWER))
         return views
 
     def own_state(self) -> OwnState:
         own = self._own_cache
         if own is None:
             x = self.world.x[:, self._FOLLOWER, 0]
-            v = self._views()[1].velocity_air_ned[0]
+            v = self._views()[1].velocity_air_ned
             own = self._own_cache = OwnState(float(x[0]), float(x[1]), float(-x[2]), math.atan2(v[1], v[0]),
                                              float(x[3]))
         return own
@@ -618,8 +619,8 @@ class FcSim:
 
     def _record_truth(self) -> None:
         leader, follower = self._views()
-        rel = relative_state(leader.position_ned[0], leader.velocity_air_ned[0], follower.position_ned[0],
-                             follower.velocity_air_ned[0])
+        rel = relative_state(leader.position_ned, leader.velocity_air_ned, follower.position_ned,
+                             follower.velocity_air_ned)
         f = self.scenario.formation
         e_r = float(rel.r - f.range_m)
         e_eta = float(wrap_pi(rel.eta_l - f.eta_l_rad))
@@ -631,10 +632,10 @@ class FcSim:
         elif rel.r > self.env.config.lost_range_m:
             self.failed, self.end_reason = True, f"leader lost (r = {float(rel.r):.0f} m)"
         if self._truth:
-            pl, pf = leader.position_ned[0], follower.position_ned[0]
+            pl, pf = leader.position_ned, follower.position_ned
             mode = mc.MODE_NAMES.get(self.fc.mode, str(self.fc.mode))
-            row = (self.t_s, pl[0], pl[1], pl[2], pf[0], pf[1], pf[2], leader.airspeed_mps[0],
-                   follower.airspeed_mps[0], math.degrees(leader.phi_rad[0]), math.degrees(follower.phi_rad[0]),
+            row = (self.t_s, pl[0], pl[1], pl[2], pf[0], pf[1], pf[2], leader.airspeed_mps,
+                   follower.airspeed_mps, math.degrees(leader.phi_rad), math.degrees(follower.phi_rad),
                    float(rel.r), math.degrees(float(rel.eta_l)), math.degrees(float(rel.eta_f)),
                    math.degrees(float(rel.xi_f)), e_r, math.degrees(e_eta), math.degrees(e_xi),
                    mode, int(self.sp.roll_forced), math.degrees(self.sp.roll_rad), self.sp.airspeed_mps,
@@ -732,16 +733,15 @@ class FcSim:
             self.follower_ep.send(mc.timesync(0, ts1))
 
     def _sense(self) -> None:
+        # one world: the scalar forms of measure_body / add_noise / SensorTiming.step (same draws, same bits)
         leader, follower = self._views()
-        theta_f, psi_f = self.world.theta_rad[self._FOLLOWER], self.world.psi_rad[self._FOLLOWER]
-        m = add_noise(measure_body(leader.position_ned, follower.position_ned, follower.phi_rad, theta_f, psi_f),
-                      self.sensor, self.rng)
-        k = self.timing.step_index[0]
-        self._ring[k % self.timing.history] = (self.t_s, float(m.range_m[0]), float(m.azimuth_rad[0]),
-                                               float(m.elevation_rad[0]))
-        arrived, source = self.timing.step(self.rng)
-        if arrived[0]:
-            t_sample, r, az, el = self._ring[int(source[0]) % self.timing.history]
+        m = add_noise_one(measure_body_one(leader.position_ned, follower.position_ned, follower.phi_rad,
+                                           follower.theta_rad, follower.psi_rad), self.sensor, self.rng)
+        k = int(self.timing.step_index[0])
+        self._ring[k % self.timing.history] = (self.t_s, *m)
+        source = self.timing.step_one(self.rng)
+        if source is not None:
+            t_sample, r, az, el = self._ring[source % self.timing.history]
             self.sensor_ep.send(mc.landing_target_body_frd(t_sample, r, az, el), self.sensor_tx)
 
     # -- inputs -------------------------------------------------------------------------------------

@@ -120,6 +120,19 @@ def _finite(s: AircraftState) -> bool:
                          + s.theta_rad + s.psi_rad)
 
 
+class AircraftNow(NamedTuple):
+    """One aircraft of one world (:meth:`JSBSimWorld.aircraft_now`): shared NED frame, SI units."""
+
+    position_ned: np.ndarray
+    """(3,), m."""
+    velocity_air_ned: np.ndarray
+    """(3,), m/s, relative to the air mass."""
+    airspeed_mps: float
+    phi_rad: float
+    theta_rad: float
+    psi_rad: float
+
+
 class JSBSimWorld:
     """N JSBSim leader-follower twins stepped in a Python loop (N small: evaluation, not training)."""
 
@@ -190,7 +203,7 @@ class JSBSimWorld:
         while it waits; the next :meth:`step` then flies only the followers, with the same bits."""
         if self.program is None:
             raise RuntimeError("JSBSimWorld.fly_leaders_ahead: set .program (a ProgramTable) first")
-        if not np.all(self._placed):
+        if not self._placed.all():
             raise RuntimeError("JSBSimWorld.fly_leaders_ahead: place every world with set_state() first")
         if self._leaders_flown:
             raise RuntimeError("JSBSimWorld.fly_leaders_ahead: the leaders are flown ahead already (step first)")
@@ -206,22 +219,23 @@ class JSBSimWorld:
         (m up in the shared frame) None = hold the last setpoint."""
         if self.program is None:
             raise RuntimeError("JSBSimWorld.step: set .program (a ProgramTable) first")
-        if not np.all(self._placed):
+        if not self._placed.all():
             raise RuntimeError("JSBSimWorld.step: place every world with set_state() first")
         roll = np.asarray(roll_cmd_rad, dtype=float).reshape(self.n)
         airspeed = np.asarray(airspeed_cmd_mps, dtype=float).reshape(self.n)
         if altitude_cmd_m is not None:
             self.altitude_cmd_m = np.array(altitude_cmd_m, dtype=float).reshape(self.n)
-        leader = self.program.commands(self.t_s)
         flown, self._leaders_flown = self._leaders_flown, False  # (cleared even if a twin raises)
+        leader = None if flown else self.program.commands(self.t_s)  # (flown ahead: read then)
         for i, twin in enumerate(self.twins):
             if self.failed[i]:
                 continue
             # The autopilot holds altitude above the ellipsoid; the setpoint is height in the
             # shared (tangent-plane) frame: convert at the follower's current position.
             h_offset = twin.follower.aircraft.measure().altitude_m + self.x[D_, FOLLOWER, i]
-            states = twin.step(leader.roll_rad[i], leader.airspeed_mps[i], leader.climb_mps[i],
-                               roll[i], airspeed[i], float(self.altitude_cmd_m[i] + h_offset),
+            leader_cmd = (0.0, 0.0, None) if leader is None else (leader.roll_rad[i], leader.airspeed_mps[i],
+                                                                  leader.climb_mps[i])
+            states = twin.step(*leader_cmd, roll[i], airspeed[i], float(self.altitude_cmd_m[i] + h_offset),
                                leader_flown=flown)
             if twin.ended:
                 self.failed[i] = True
@@ -258,6 +272,12 @@ class JSBSimWorld:
     @property
     def leader(self) -> AircraftView:
         return self._view(LEADER)
+
+    def aircraft_now(self, k: int, i: int = 0) -> AircraftNow:
+        """Aircraft ``k`` (LEADER or FOLLOWER) of world ``i`` as the views give it, for one world
+        (copies; what fc_sim reads each step, without building both whole views)."""
+        return AircraftNow(self._pos[k, i].copy(), self._vel_air[k, i].copy(), float(self.x[V_, k, i]),
+                           float(self.x[PHI_, k, i]), float(self.theta_rad[k, i]), float(self.psi_rad[k, i]))
 
     @property
     def follower(self) -> AircraftView:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import sys
 
 os.environ["MAVLINK20"] = "1"  # before any pymavlink import (mavutil reads it at import)
@@ -416,10 +417,71 @@ def new_mav(sysid: int, compid: int) -> mavlink.MAVLink:
 
 
 def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bytes:
-    """Encode ``msg`` with ``mav``'s identity and sequence number (advanced by one)."""
-    buf = msg.pack(mav)
+    """Encode ``msg`` with ``mav``'s identity and sequence number (advanced by one).
+
+    The bytes of pymavlink's ``msg.pack(mav)``; on an unsigned link a message without text fields
+    is framed here (:func:`_frame_unsigned`: the same header, trailing-zero trim and CRC, about
+    half the time) and ``msg`` is left as it was (pymavlink's pack also stores the frame on it).
+    A signing link goes through pymavlink (the signature and its timestamp)."""
+    layout = None if mav.signing.sign_outgoing else _layout(type(msg))
+    buf = msg.pack(mav) if layout is None else _frame_unsigned(msg, layout, mav)
     mav.seq = (mav.seq + 1) % 256
     return buf
+
+
+class _Layout(NamedTuple):
+    """A message class's wire layout, for :func:`_frame_unsigned` and :func:`_decode_unsigned`."""
+
+    msg_id: int
+    crc_extra: int
+    unpacker: struct.Struct
+    fields: tuple[tuple[int, int], ...]
+    """Per field in constructor order: (index of its first value in the wire tuple, its number of values)."""
+    wire: tuple[tuple[str, int], ...]
+    """Per wire value in order: (field name, element index or -1 for a scalar)."""
+
+
+_LAYOUTS: dict[type, _Layout | None] = {}
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def _layout(cls: type) -> _Layout | None:
+    """The layout of a generated MAVLink 2 message class (None: one with text fields, or of a
+    MAVLink 1 dialect: left to pymavlink). ``lengths``, ``array_lengths`` and ``ordered_fieldnames``
+    are in wire order, ``orders`` maps a field (constructor order) to its wire position."""
+    try:
+        return _LAYOUTS[cls]
+    except KeyError:
+        pass
+    layout = None
+    module = sys.modules.get(cls.__module__)
+    if (cls.fieldnames and "char" not in cls.fieldtypes
+            and getattr(module, "WIRE_PROTOCOL_VERSION", None) == "2.0"):
+        lengths = cls.lengths
+        fields = tuple((sum(lengths[:cls.orders[i]]), lengths[cls.orders[i]]) for i in range(len(cls.fieldnames)))
+        wire: list[tuple[str, int]] = []
+        for name in cls.ordered_fieldnames:
+            n = cls.array_lengths[cls.ordered_fieldnames.index(name)]
+            wire.extend([(name, -1)] if n == 0 else [(name, k) for k in range(n)])
+        layout = _Layout(cls.id, cls.crc_extra, cls.unpacker, fields, tuple(wire))
+    _LAYOUTS[cls] = layout
+    return layout
+
+
+def _frame_unsigned(msg, layout: _Layout, mav) -> bytes:
+    """pymavlink's MAVLink 2 ``MAVLink_message._pack`` without a signature: header, payload with
+    its trailing zero bytes cut (at least one byte kept), CRC over header[1:] + payload + CRC_EXTRA."""
+    values = [getattr(msg, name) if k < 0 else getattr(msg, name)[k] for name, k in layout.wire]
+    payload = layout.unpacker.pack(*values)
+    plen = len(payload)
+    while plen > 1 and payload[plen - 1] == 0:
+        plen -= 1
+    payload = payload[:plen]
+    msg_id = layout.msg_id
+    frame = _HEADER_V2.pack(mavlink.PROTOCOL_MARKER_V2, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                            msg_id & 0xFFFF, msg_id >> 16) + payload
+    return frame + _CRC.pack(mavlink.x25crc(frame[1:] + bytes((layout.crc_extra,))).crc)
 
 
 def parse(mav: mavlink.MAVLink, data: bytes) -> list:
@@ -466,12 +528,17 @@ def _parse_one_frame(mav: mavlink.MAVLink, data: bytes):
     dialect = _DIALECTS.get(type(mav))
     if dialect is None:  # mavutil links may parse with another generated dialect (its own MAVError class)
         module = sys.modules[type(mav).__module__]
-        dialect = _DIALECTS[type(mav)] = (module.MAVError, module.MAVLink_bad_data)
+        dialect = _DIALECTS[type(mav)] = (module.MAVError, module.MAVLink_bad_data, module)
+    module = dialect[2]
     mav.total_bytes_received += len(data)
     mav.have_prefix_error = False
     mav.expected_length = _FRAME_V2_OVERHEAD  # where the parser leaves it after a version 2 frame
     try:
-        m = mav.decode(bytearray(data))  # the CRC, the signature (signing.py's check) and the fields
+        # the CRC, the signature (signing.py's check) and the fields
+        m = _decode_unsigned(mav, bytearray(data), module) if not data[2] and mav.signing.secret_key is None \
+            else None
+        if m is None:
+            m = mav.decode(bytearray(data))
     except dialect[0] as reason:  # robust_parsing (new_mav, mavutil links): a bad frame is BAD_DATA
         if not mav.robust_parsing:
             raise
@@ -480,6 +547,37 @@ def _parse_one_frame(mav: mavlink.MAVLink, data: bytes):
     mav.total_packets_received += 1
     if mav.callback is not None and mav.callback_args is not None and mav.callback_kwargs is not None:
         mav.callback(m, *mav.callback_args, **mav.callback_kwargs)
+    return m
+
+
+def _decode_unsigned(mav, msgbuf: bytearray, module):
+    """``mav.decode(msgbuf)`` (pymavlink 2.4's generated ``MAVLink.decode``) for one unsigned
+    MAVLink 2 frame on a link without a signing key: the same message object and attributes
+    (``_msgbuf``, ``_payload``, ``_crc``, ``_header``, ``_signed``), its fields read through a
+    precomputed layout. None (the caller then asks pymavlink) for an unknown id, a message with
+    text fields, a length that does not match, or a bad CRC (pymavlink raises its own error)."""
+    msg_id = msgbuf[7] | msgbuf[8] << 8 | msgbuf[9] << 16
+    msgtype = module.mavlink_map.get(msg_id)
+    if msgtype is None:
+        return None
+    layout = _layout(msgtype)
+    mlen = msgbuf[1]
+    if layout is None or mlen != len(msgbuf) - 12:
+        return None
+    crc = msgbuf[-2] | msgbuf[-1] << 8
+    if crc != module.x25crc(msgbuf[1:-2] + bytes((layout.crc_extra,))).crc and not module.MAVLINK_IGNORE_CRC:
+        return None
+    unpacker = layout.unpacker
+    payload = msgbuf[10:-2]
+    if len(payload) < unpacker.size:
+        payload.extend(bytes(unpacker.size - len(payload)))  # MAVLink 2 trims trailing zeros
+    t = unpacker.unpack(payload[:unpacker.size])
+    m = msgtype(*[t[tip] if n == 1 else list(t[tip:tip + n]) for tip, n in layout.fields])
+    m._signed = False
+    m._msgbuf = msgbuf
+    m._payload = msgbuf[6:-2]  # (sic: pymavlink's offset)
+    m._crc = crc
+    m._header = module.MAVLink_header(msg_id, msgbuf[2], msgbuf[3], mlen, msgbuf[4], msgbuf[5], msgbuf[6])
     return m
 
 

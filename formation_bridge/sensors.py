@@ -20,6 +20,7 @@ Named profiles live in ``configs/sensors.yaml``; a scenario names one or gives o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -145,6 +146,37 @@ def add_noise(m: BodyMeasurement, profile: SensorProfile, rng: np.random.Generat
     return BodyMeasurement(range_m=range_m, azimuth_rad=azimuth, elevation_rad=elevation)
 
 
+def measure_body_one(p_leader, p_follower, phi_f: float, theta_f: float, psi_f: float) -> tuple[float, float, float]:
+    """:func:`measure_body` of one pair in floats: (range m, azimuth rad, elevation rad), the same
+    bits. Positions are (3,) NED; the arithmetic is the array version's, operation for operation,
+    and every transcendental function is numpy's (on a scalar: the same loop as on an array; the
+    math module's atan2 and hypot differ from numpy's in the last bit on some inputs)."""
+    n, e, d = (float(a) - float(b) for a, b in zip(p_leader, p_follower, strict=True))
+    cphi, sphi = float(np.cos(phi_f)), float(np.sin(phi_f))
+    cth, sth = float(np.cos(theta_f)), float(np.sin(theta_f))
+    cps, sps = float(np.cos(psi_f)), float(np.sin(psi_f))
+    x = cth * cps * n + cth * sps * e - sth * d
+    y = (sphi * sth * cps - cphi * sps) * n + (sphi * sth * sps + cphi * cps) * e + sphi * cth * d
+    z = (cphi * sth * cps + sphi * sps) * n + (cphi * sth * sps - sphi * cps) * e + cphi * cth * d
+    horizontal = float(np.hypot(x, y))
+    return (float(np.sqrt(horizontal * horizontal + z * z)), float(np.arctan2(y, x)),
+            float(np.arctan2(-z, horizontal)))
+
+
+def add_noise_one(m: tuple[float, float, float], profile: SensorProfile, rng: np.random.Generator
+                  ) -> tuple[float, float, float]:
+    """:func:`add_noise` of one measurement (range, azimuth, elevation) in floats: the same draws
+    in the same order and the same bits."""
+    range_m, azimuth_rad, elevation_rad = m
+    n_rho, n_range, n_az = rng.standard_normal(3).tolist()
+    n_el = float(rng.standard_normal())
+    rho = max(1.0 / range_m + profile.sigma_rho * n_rho, 1e-4)
+    range_m = max(1.0 / rho + profile.sigma_range_m * n_range, 0.1)
+    azimuth = float(np.mod(azimuth_rad + profile.sigma_eta_rad * n_az + np.pi, 2 * np.pi)) - np.pi
+    elevation = min(max(elevation_rad + profile.sigma_xi_rad * n_el, -np.pi / 2), np.pi / 2)
+    return range_m, azimuth, elevation
+
+
 class SensorTiming:
     """Sample-and-hold timing of a sensor on a fixed control grid (rate, latency, dropouts).
 
@@ -191,6 +223,21 @@ class SensorTiming:
         self.delivered_step = np.where(arrived, source, self.delivered_step)
         self.step_index = k + (1 if mask is None else mask.astype(np.int64))
         return arrived, self.delivered_step
+
+    def step_one(self, rng: np.random.Generator) -> int | None:
+        """:meth:`step` of a single world (``n_worlds`` 1, no mask) in scalars: the control step
+        whose sample arrives now, or None. The same draw and the same state afterwards."""
+        k = int(self.step_index[0])
+        samples_per_step = self.dt_s * self.profile.rate_hz
+        due = k == 0 or math.floor(k * samples_per_step + 1e-9) > math.floor((k - 1) * samples_per_step + 1e-9)
+        keep = float(rng.random()) >= self.profile.dropout_prob
+        self.taken[k % self.history, 0] = due and keep
+        source = k - self.delay_steps
+        arrived = source >= 0 and bool(self.taken[max(source, 0) % self.history, 0])
+        if arrived:
+            self.delivered_step[0] = source
+        self.step_index[0] = k + 1
+        return source if arrived else None
 
 
 class MeasuredRelative(NamedTuple):

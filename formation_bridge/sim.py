@@ -350,6 +350,11 @@ def _contact_properties(fdm: jsbsim.FGFDMExec) -> tuple[str, ...]:
     return tuple(props)
 
 
+_STATE_PROPERTIES = (ECEF_X_FT, ECEF_Y_FT, ECEF_Z_FT, V_ECEF_X_FPS, V_ECEF_Y_FPS, V_ECEF_Z_FPS, PSI_RAD, VTRUE_FPS,
+                     PHI_RAD, THETA_RAD, P_RAD_SEC, Q_RAD_SEC, R_RAD_SEC, ALPHA_RAD, BETA_RAD, GAMMA_RAD, H_SL_M)
+"""What :meth:`JSBSimAircraft.state` reads, in its order (property nodes, read once per call)."""
+
+
 class JSBSimAircraft:
     """One JSBSim aircraft in the shared NED frame.
 
@@ -371,6 +376,10 @@ class JSBSimAircraft:
         self._contact_props: tuple[str, ...] = ()
         self._cmd_setters: tuple = ()
         self._meas_getters: tuple = ()
+        self._check_getters: tuple = ()
+        self._state_getters: tuple = ()
+        self._state_memo: AircraftState | None = None
+        """The truth at the current physics step (:meth:`state` hands out copies of it)."""
         self._stall_s = 0.0
         self.ended = False
         self.end_reason = ""
@@ -417,6 +426,10 @@ class JSBSimAircraft:
         self._meas_getters = tuple(pm.get_node(name).get_double_value for name in
                                    (PHI_RAD, THETA_RAD, P_RAD_SEC, Q_RAD_SEC, R_RAD_SEC, VTRUE_FPS, H_SL_M,
                                     V_DOWN_FPS, NY_NORM))
+        self._check_getters = tuple(pm.get_node(name).get_double_value for name in
+                                    (VTRUE_FPS, ALPHA_RAD, H_AGL_FT, PHI_RAD, THETA_RAD, ECEF_X_FT))
+        self._state_getters = tuple(pm.get_node(name).get_double_value for name in _STATE_PROPERTIES)
+        self._state_memo = None
         self._stall_s = 0.0
         self.ended = False
         self.end_reason = ""
@@ -438,6 +451,7 @@ class JSBSimAircraft:
         if not self.ended:
             self.ended = True
             self.end_reason = reason
+            self._state_memo = None
 
     # -- stepping ----------------------------------------------------------------------------
 
@@ -458,6 +472,7 @@ class JSBSimAircraft:
         set_r(-1.0 if r < -1.0 else (1.0 if r > 1.0 else r))
         set_t(0.0 if t < 0.0 else (1.0 if t > 1.0 else t))
         run = self.fdm.run
+        self._state_memo = None
         for _ in range(n_steps):
             run()
             self.steps += 1
@@ -466,11 +481,11 @@ class JSBSimAircraft:
         return True
 
     def _check_state(self) -> bool:
-        fdm = self._fdm
-        vt = fdm[VTRUE_FPS] * FT_M
-        alpha = fdm[ALPHA_RAD]
-        h_agl_ft = fdm[H_AGL_FT]
-        if not math.isfinite(vt + alpha + h_agl_ft + fdm[PHI_RAD] + fdm[THETA_RAD] + fdm[ECEF_X_FT]):
+        get_vt, get_alpha, get_h_agl, get_phi, get_theta, get_ecef_x = self._check_getters
+        vt = get_vt() * FT_M
+        alpha = get_alpha()
+        h_agl_ft = get_h_agl()
+        if not math.isfinite(vt + alpha + h_agl_ft + get_phi() + get_theta() + get_ecef_x()):
             self._end("nan_state")
             return False
         if self.limits.ground and h_agl_ft < 10.0 and self._touching():
@@ -502,6 +517,7 @@ class JSBSimAircraft:
         fdm = self.fdm
         fdm[WIND_NORTH_FPS], fdm[WIND_EAST_FPS], fdm[WIND_DOWN_FPS] = (float(w) / FT_M for w in wind)
         self._wind_ned_mps = wind
+        self._state_memo = None
 
     # -- reading -----------------------------------------------------------------------------
 
@@ -518,19 +534,31 @@ class JSBSimAircraft:
         return self.origin.ned_from_ecef(ecef)
 
     def state(self) -> AircraftState:
-        """Simulator truth in the shared NED frame."""
-        fdm = self.fdm
-        pos = self.position_ned_m()
-        v_ecef = np.array([fdm[V_ECEF_X_FPS], fdm[V_ECEF_Y_FPS], fdm[V_ECEF_Z_FPS]]) * FT_M
+        """Simulator truth in the shared NED frame (arrays: fresh copies).
+
+        Read from JSBSim once per physics step: a second call before the next :meth:`step`
+        (the twin's and the FC's readers of one control period) copies the first one's result."""
+        s = self._state_memo
+        if s is None:
+            s = self._state_memo = self._read_state()
+        return s._replace(position_ned_m=s.position_ned_m.copy(), velocity_ned_mps=s.velocity_ned_mps.copy(),
+                          air_velocity_ned_mps=s.air_velocity_ned_mps.copy())
+
+    def _read_state(self) -> AircraftState:
+        if self._fdm is None:
+            raise RuntimeError("call reset() before using the aircraft")
+        (x_ft, y_ft, z_ft, vx_fps, vy_fps, vz_fps, psi, vt_fps, phi, theta, p, q, r, alpha, beta, gamma,
+         h_sl_m) = (get() for get in self._state_getters)
+        pos = self.origin.ned_from_ecef(np.array([x_ft, y_ft, z_ft]) * FT_M)
+        v_ecef = np.array([vx_fps, vy_fps, vz_fps]) * FT_M
         vel = self.origin.rotation @ v_ecef
-        psi = fdm[PSI_RAD] % (2.0 * math.pi)  # JSBSim reads 2 pi instead of 0 right after reset
+        psi = psi % (2.0 * math.pi)  # JSBSim reads 2 pi instead of 0 right after reset
         return AircraftState(
             t_s=self.t_s, position_ned_m=pos, velocity_ned_mps=vel,
-            air_velocity_ned_mps=vel - self._wind_ned_mps, airspeed_mps=fdm[VTRUE_FPS] * FT_M,
-            phi_rad=fdm[PHI_RAD], theta_rad=fdm[THETA_RAD], psi_rad=psi,
-            p_rad_s=fdm[P_RAD_SEC], q_rad_s=fdm[Q_RAD_SEC], r_rad_s=fdm[R_RAD_SEC],
-            alpha_rad=fdm[ALPHA_RAD], beta_rad=fdm[BETA_RAD], gamma_rad=fdm[GAMMA_RAD],
-            altitude_m=fdm[H_SL_M], ended=self.ended, end_reason=self.end_reason)
+            air_velocity_ned_mps=vel - self._wind_ned_mps, airspeed_mps=vt_fps * FT_M,
+            phi_rad=phi, theta_rad=theta, psi_rad=psi, p_rad_s=p, q_rad_s=q, r_rad_s=r,
+            alpha_rad=alpha, beta_rad=beta, gamma_rad=gamma, altitude_m=h_sl_m, ended=self.ended,
+            end_reason=self.end_reason)
 
     def lift_coefficient(self) -> float:
         """CL = lift / (qbar S) from JSBSim's wind-axis aerodynamic force (nan at qbar = 0)."""
