@@ -692,6 +692,7 @@ class TlogWriter:
         """Nothing is held back (unbuffered); kept for callers that flush."""
 
     def close(self) -> None:
+        self._fd = -1  # a late write fails (EBADF), never lands in a file that reused the descriptor
         self.f.close()
 
 

@@ -170,7 +170,8 @@ def add_noise_one(m: tuple[float, float, float], profile: SensorProfile, rng: np
     range_m, azimuth_rad, elevation_rad = m
     n_rho, n_range, n_az = rng.standard_normal(3).tolist()
     n_el = float(rng.standard_normal())
-    rho = max(1.0 / range_m + profile.sigma_rho * n_rho, 1e-4)
+    inv = 1.0 / range_m if range_m != 0.0 else math.inf  # numpy's 1/0 (the array version's)
+    rho = max(inv + profile.sigma_rho * n_rho, 1e-4)
     range_m = max(1.0 / rho + profile.sigma_range_m * n_range, 0.1)
     azimuth = float(np.mod(azimuth_rad + profile.sigma_eta_rad * n_az + np.pi, 2 * np.pi)) - np.pi
     elevation = min(max(elevation_rad + profile.sigma_xi_rad * n_el, -np.pi / 2), np.pi / 2)

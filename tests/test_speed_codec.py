@@ -87,3 +87,23 @@ def test_a_corrupt_frame_is_still_bad_data_with_pymavlink_s_reason():
     (m,) = mc.parse_datagram(rx, bytes(frame))
     assert m.get_type() == "BAD_DATA" and "invalid MAVLink CRC" in m.reason
     assert rx.total_receive_errors == 1
+
+
+def test_a_tlog_write_after_close_fails_and_never_reaches_another_file(tmp_path):
+    """The writer keeps its descriptor number for speed; after close() a late write must fail,
+    not land in whatever file the OS gave that number to next (review finding)."""
+    import os
+
+    from formation_bridge.bridge import TlogWriter
+
+    log = TlogWriter(tmp_path / "a.tlog")
+    log.write(b"\xfd\x01frame")
+    log.close()
+    other = open(tmp_path / "other.txt", "wb", buffering=0)  # noqa: SIM115 (likely reuses the number)
+    try:
+        with pytest.raises(OSError):
+            log.write(b"\xfd\x01late")
+    finally:
+        other.close()
+    assert os.path.getsize(tmp_path / "other.txt") == 0
+    assert os.path.getsize(tmp_path / "a.tlog") == 8 + len(b"\xfd\x01frame")

@@ -37,6 +37,19 @@ def test_one_world_sensor_model_is_the_array_model(profile):
     assert draws_array.random() == draws_one.random()  # the same number of draws
 
 
+def test_one_world_sensor_noise_at_zero_range_is_the_array_noise():
+    """Coincident aircraft (range 0): the array code's 1/0 is inf (clamped to 0.1 m), not an error."""
+    prof = sensor_profile("paper")
+    draws_array, draws_one = np.random.default_rng(4), np.random.default_rng(4)
+    p = np.array([10.0, -20.0, -300.0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = add_noise(measure_body(p[None], p[None], np.zeros(1), np.zeros(1), np.zeros(1)), prof, draws_array)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        got = add_noise_one(measure_body_one(p, p.copy(), 0.0, 0.0, 0.0), prof, draws_one)
+    assert got[0] == float(m.range_m[0]) == 0.1
+    np.testing.assert_array_equal(got[1:], (m.azimuth_rad[0], m.elevation_rad[0]))  # (NaN equals NaN here)
+
+
 @pytest.mark.parametrize("changes", [{}, {"rate_hz": 10.0, "dropout_prob": 0.3, "latency_s": 0.15},
                                      {"rate_hz": 7.0, "dropout_prob": 0.9, "latency_s": 0.5}])
 def test_one_world_sensor_timing_is_the_array_timing(changes):
