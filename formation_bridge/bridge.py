@@ -58,7 +58,7 @@ from formation_bridge import mavlink_codec as mc
 from formation_bridge.airframe import Envelope
 from formation_bridge.errors import InputError
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
-from formation_bridge.guidance import guidance_action_scalar
+from formation_bridge.guidance import GuidanceGains, guidance_action_scalar
 from formation_bridge.observations import ObsInputs, formation_altitude_setpoint, observe
 from formation_bridge.sensors import SensorProfile
 
@@ -149,14 +149,15 @@ class PolicyController(Controller):
 class BaselineController(Controller):
     """The classical virtual-point law of :mod:`formation_bridge.baseline` on the estimate."""
 
-    def __init__(self, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float, roll_deg: float = 45.0) -> None:
+    def __init__(self, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float, roll_deg: float = 45.0,
+                 gains: GuidanceGains | None = None) -> None:
         from formation_bridge.baseline import Baseline
 
         self.features = ()  # the law reads the ObsInputs directly (act)
         self.action_size = 2
         self.airspeed_range = (envelope.airspeed_min_mps, envelope.airspeed_max_mps)
         self.roll_max_rad = math.radians(roll_deg)
-        self.law = Baseline(self.airspeed_range, self.roll_max_rad, r_d, eta_l_d, xi_f_d)
+        self.law = Baseline(self.airspeed_range, self.roll_max_rad, r_d, eta_l_d, xi_f_d, gains)
         self.name = "baseline"
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
@@ -219,6 +220,9 @@ class BridgeConfig:
     """Stop after this autopilot time (sim runs)."""
     separation_guard: bool = True
     """A learned controller hands over to the guidance law close to the leader (module doc)."""
+    law_gains: GuidanceGains = field(default_factory=GuidanceGains)
+    """The guidance law's gains: the baseline controller's, and the separation guard's (recorded in
+    bridge.json, so that ``replay`` rebuilds the law that flew)."""
 
 
 # -- the decision logic -----------------------------------------------------------------------------------
@@ -283,7 +287,8 @@ class BridgeCore:
         """The law that flies inside the separation guard (None: the controller is the law, or no guard)."""
         self.guarding = False
         if cfg.separation_guard and not isinstance(controller, BaselineController):
-            self._guard = BaselineController(cfg.envelope, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad)
+            self._guard = BaselineController(cfg.envelope, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad,
+                                             gains=cfg.law_gains)
             g = self._guard.law.gains
             radius = min(g.separation_m, g.separation_fraction * cfg.r_d_m)
             self._guard_in_m, self._guard_out_m = GUARD_ENGAGE * radius, GUARD_RELEASE * radius
@@ -656,6 +661,9 @@ class BridgeCore:
             elif not (value is None or isinstance(value, (bool, int, float, str))):
                 continue
             out[f.name] = value
+        law = self.controller if isinstance(self.controller, BaselineController) else self._guard
+        if law is not None:  # the gains of the law that flies (the controller, or the guard's)
+            out["law_gains"] = dataclasses.asdict(law.law.gains)
         policy = getattr(self.controller, "policy", None)
         out["controller"] = self.controller.name
         out["controller_sha256"] = policy.manifest.get("weights_sha256") if policy is not None else None
@@ -1057,11 +1065,12 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
     return summary
 
 
-def make_controller(policy_dir: str | None, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float
-                    ) -> Controller:
-    """A loaded policy (numpy; no torch), or the classical baseline if ``policy_dir`` is None."""
+def make_controller(policy_dir: str | None, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float,
+                    gains: GuidanceGains | None = None) -> Controller:
+    """A loaded policy (numpy; no torch), or the classical baseline (with ``gains``; None: the
+    law's defaults) if ``policy_dir`` is None."""
     if policy_dir is None:
-        return BaselineController(envelope, r_d, eta_l_d, xi_f_d)
+        return BaselineController(envelope, r_d, eta_l_d, xi_f_d, gains=gains)
     from formation_bridge.policy import load_policy
 
     return PolicyController(load_policy(policy_dir))
@@ -1093,7 +1102,7 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     af = load_airframe(airframe)
     scn = load_scenario(scenario, af)
     f = scn.formation
-    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad)
+    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad, GuidanceGains())
     policy_hz = getattr(getattr(controller, "policy", None), "control_hz", None)
     rate = float(rate_hz or policy_hz or scn.control_hz)
     if not (math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):

@@ -154,7 +154,7 @@ class FlightController:
         self.forced_roll_rad = 0.0
         self.forced_roll_t_s = -math.inf
         self.stats = {"set_attitude_target": 0, "set_attitude_target_dropped": 0, "unsupported_axes": 0,
-                      "change_speed": 0, "change_altitude": 0, "denied": 0}
+                      "change_speed": 0, "change_altitude": 0, "denied": 0, "failed_not_guided": 0}
         self._enter(mode, t_s, own)
 
     # -- modes ----------------------------------------------------------------------------------
@@ -209,7 +209,9 @@ class FlightController:
 
     def _ack(self, msg, result: int):
         if result != mc.RESULT_ACCEPTED:
-            self.stats["denied"] += 1
+            self.stats["denied"] += 1  # every refusal; of them, FAILED = a GUIDED-only command outside GUIDED:
+            if result == mc.RESULT_FAILED:  # a command in flight when the mode changed (the heartbeat is 1 Hz)
+                self.stats["failed_not_guided"] += 1
         return mc.command_ack(msg.command, result, msg.get_srcSystem(), msg.get_srcComponent())
 
     def _set_mode(self, mode: int, t_s: float, own: OwnState) -> int:

@@ -12,7 +12,8 @@ Working in axes aligned with the leader's course (x along it, y to its right):
 - the virtual point moves with the leader, which turns at ``omega_l = g tan(phi_l) / V_l``
   (its broadcast roll): ``v* = (V_l, 0) + omega_l z x d* = (V_l - omega_l d*_y, omega_l d*_x)``;
 - commanded velocity ``v_c = v* - k_p sat(e)`` (the correction saturated at ``v_max``);
-- airspeed command ``|v_c|``; course command ``chi_c = atan2(v_c)``; the follower's course in
+- airspeed command ``|v_c|``, overdriven against the flight controller's airspeed lag: beyond a
+  0.5 m/s dead-band the gap ``|v_c| - V_f`` is commanded ``k_lead`` (3) times over; course command ``chi_c = atan2(v_c)``; the follower's course in
   these axes is ``eta_l - eta_f + pi`` (both azimuths measured from the airspeed vectors);
 - turn-rate command ``omega_c = omega_l + k_chi wrap(chi_c - chi_f)``, roll command
   ``atan(V_f omega_c / g)``.
@@ -94,6 +95,16 @@ class GuidanceGains:
     JSBSim figure-8 followers as clear but swung them much wider in the kinematic world
     (docs/guidance.md)."""
 
+    airspeed_lead: float = 3.0
+    """The airspeed command overdrives the speed change the law wants: ``|v_c| + (lead - 1) *
+    (gap -+ deadband)`` where the gap ``|v_c| - V_f`` exceeds the dead-band. The flight
+    controller's airspeed follows its command as a lag of ~2.1 s (docs/calibration.md); overdriven
+    by ``lead`` it closes the gap ~``lead`` times sooner, until thrust or drag limit it. 1: the
+    plain command ``|v_c|`` (docs/guidance.md, "Airspeed lead")."""
+    airspeed_lead_deadband_mps: float = 0.5
+    """No overdrive within this gap (m/s): the gap's noise (the two airspeeds' sensor noise, 0.14
+    m/s RMS under the shipped profiles) would otherwise reach the command ``lead`` times over."""
+
     brake_mps2: float = 1.15
     """The closing speed on the leader is capped at what the airframe can shed before the keep-out
     circle: ``c`` with ``c brake_lag_s + c^2 / (2 brake) = dist - R_h`` -- its airspeed slews at
@@ -105,7 +116,11 @@ class GuidanceGains:
     def __post_init__(self) -> None:
         require(self.brake_mps2 >= 0, "brake_mps2", f"must be >= 0 (got {self.brake_mps2})")
         require(self.brake_lag_s >= 0, "brake_lag_s", f"must be >= 0 (got {self.brake_lag_s})")
-        for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s"):
+        require(math.isfinite(self.airspeed_lead_deadband_mps) and self.airspeed_lead_deadband_mps >= 0,
+                "airspeed_lead_deadband_mps", f"must be finite and >= 0 (got {self.airspeed_lead_deadband_mps})")
+        require(math.isfinite(self.airspeed_lead), "airspeed_lead", f"must be finite (got {self.airspeed_lead})")
+        for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s",
+                     "airspeed_lead"):
             require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
         require(self.separation_m >= 0, "separation_m", f"must be >= 0 (got {self.separation_m})")
         require(0 < self.separation_fraction < 1, "separation_fraction",
@@ -264,6 +279,10 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
                                           goal, r_d, gains)
         v_x, v_y = np.where(conflict, u_x + f_x, v_x), np.where(conflict, u_y + f_y, v_y)
     airspeed_cmd = np.hypot(v_x, v_y)
+    if gains.airspeed_lead != 1.0:
+        gap = airspeed_cmd - airspeed_f
+        airspeed_cmd = airspeed_cmd + (gains.airspeed_lead - 1.0) * np.sign(gap) * np.maximum(
+            np.abs(gap) - gains.airspeed_lead_deadband_mps, 0.0)
     chi_c = np.arctan2(v_y, v_x)
     chi_f = eta_l - eta_f + np.pi
     omega_c = omega_l + gains.k_course_per_s * wrap_pi(chi_c - chi_f)
@@ -298,7 +317,13 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
     chi_err = math.pi - (math.pi - chi_err) % (2 * math.pi)  # wrap to (-pi, pi], as relative.wrap_pi
     roll_cmd = math.atan(airspeed_f * (omega_l + gains.k_course_per_s * chi_err) / G_MPS2)
     lo, hi = airspeed_range
-    a_v = 2.0 * (math.hypot(v_x, v_y) - lo) / (hi - lo) - 1.0
+    airspeed_cmd = math.hypot(v_x, v_y)
+    if gains.airspeed_lead != 1.0:
+        gap = airspeed_cmd - airspeed_f
+        beyond = abs(gap) - gains.airspeed_lead_deadband_mps
+        if beyond > 0.0:
+            airspeed_cmd += (gains.airspeed_lead - 1.0) * (beyond if gap > 0.0 else -beyond)
+    a_v = 2.0 * (airspeed_cmd - lo) / (hi - lo) - 1.0
     return min(max(a_v, -1.0), 1.0), min(max(roll_cmd / roll_max_rad, -1.0), 1.0)
 
 

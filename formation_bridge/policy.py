@@ -92,10 +92,14 @@ class Policy:
         self.base = base.get("base", "none")
         self.residual_scale = np.asarray(base.get("residual_scale", []), dtype=np.float64)
         self.base_gains = None
-        if self.base != "none":  # checked by _check_manifest; missing gains are the law's defaults
+        if self.base != "none":  # checked by _check_manifest; missing gains are the law's defaults...
             from formation_bridge.config import from_dict
 
-            self.base_gains = from_dict(GuidanceGains, base.get("base_gains"), source=source)
+            gains = base.get("base_gains", {})
+            if isinstance(gains, dict) and "airspeed_lead" not in gains:
+                # ...except the airspeed lead: a manifest without it was trained on the law before it
+                gains = {**gains, "airspeed_lead": 1.0}
+            self.base_gains = from_dict(GuidanceGains, gains, source=source)
         # float64 copies: the forward pass runs in double precision (torch trains in float32;
         # the difference is ~1e-7 on the outputs).
         self._params = [(weights[f"{layer.name}.weight"].astype(np.float64),

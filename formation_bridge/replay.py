@@ -58,6 +58,12 @@ from formation_bridge.bridge import (
     make_controller,
 )
 from formation_bridge.errors import InputError
+from formation_bridge.guidance import GuidanceGains
+
+PRE_LEAD_GAINS = GuidanceGains(airspeed_lead=1.0)
+"""The law of runs whose bridge.json "config" does not hold its gains: recorded before the airspeed
+lead (session 5); with it their setpoints replay bit for bit. (A run with no "config" at all is
+older than the law's later changes too: it is rebuilt from its scenario with today's law.)"""
 
 ROLL, AIRSPEED, ALTITUDE = "roll", "airspeed", "altitude"
 KINDS = (ROLL, AIRSPEED, ALTITUDE)
@@ -190,6 +196,8 @@ def config_from_record(record: dict[str, Any], source: str) -> BridgeConfig:
         kw["sensor"] = SensorProfile(**record["sensor"])
         if "streams_s" in kw:
             kw["streams_s"] = {int(k): float(v) for k, v in kw["streams_s"].items()}
+        # a record without the law's gains predates them: the law then had no airspeed lead
+        kw["law_gains"] = GuidanceGains(**record["law_gains"]) if "law_gains" in record else PRE_LEAD_GAINS
         return BridgeConfig(**kw)
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(f"unusable bridge configuration ({err.__class__.__name__}: {err})", source=source,
@@ -246,6 +254,8 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
         flown_dir = None if flown in (None, "baseline") else _find_policy(flown, log_dir)
         cfg = config_from_record(record, str(log_dir / "bridge.json"))
         config_from = "bridge.json"
+        if "law_gains" not in record:
+            notes.append("bridge.json predates the recorded law gains: the law as it flew then (airspeed_lead 1)")
     elif summary is not None:
         try:
             scenario = str(summary["scenarios"][0]["scenario"])
@@ -278,7 +288,7 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
         use_dir = Path(policy)
         same = flown_dir is not None and _same_path(use_dir, flown_dir)
     controller = make_controller(None if use_dir is None else str(use_dir), cfg.envelope, cfg.r_d_m,
-                                 cfg.eta_l_d_rad, cfg.xi_f_d_rad)
+                                 cfg.eta_l_d_rad, cfg.xi_f_d_rad, cfg.law_gains)
     loaded = getattr(controller, "policy", None)
     if loaded is not None:
         if not same and loaded.control_hz != cfg.control_hz:

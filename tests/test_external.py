@@ -408,8 +408,10 @@ def test_sim_flies_an_external_follower_into_formation(tmp_path):
     assert summary["end_reason"] is None and summary["clock"] == "realtime"
     # the bridge commanded it: the external FC took its roll (mask 198) and airspeed commands
     fc = double_done["fc"]
-    # (a speed change that crosses the final switch to LOITER is FAILED, as ArduPlane answers outside GUIDED)
-    assert fc["set_attitude_target"] > 300 and fc["change_speed"] > 0 and fc["denied"] <= 2
+    # nothing refused but the speed changes that crossed the final switch to LOITER: FAILED, as ArduPlane
+    # answers outside GUIDED (the bridge learns of the mode from the 1 Hz heartbeat: at most ~1 s of them)
+    assert fc["set_attitude_target"] > 300 and fc["change_speed"] > 0
+    assert fc["denied"] == fc["failed_not_guided"] <= 25
     assert ext["router"]["set_attitude_target"] >= fc["set_attitude_target"]
 
     # the bridge's tlog: the follower through the router, leader and sensor from the world, no GPS at all

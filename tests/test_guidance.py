@@ -148,10 +148,12 @@ def test_a_follower_still_closing_fast_side_steps_although_its_command_is_clear(
     assert not later[0]
 
 
-@pytest.mark.parametrize("r_max", [20.0, 1500.0])
-def test_the_scalar_law_equals_the_array_law_through_conflicts(r_max):
+@pytest.mark.parametrize("r_max, lead", [(20.0, {}), (1500.0, {}),
+                                         (1500.0, {"airspeed_lead": 5.0, "airspeed_lead_deadband_mps": 0.0}),
+                                         (60.0, {"airspeed_lead": 0.5, "airspeed_lead_deadband_mps": 2.0})])
+def test_the_scalar_law_equals_the_array_law_through_conflicts(r_max, lead):
     x = _random_relative(3000, 2, r_max)
-    gains = GuidanceGains()
+    gains = GuidanceGains(**lead)
     v, phi = _commands(x, gains)
     lo, hi, roll_max = 17.5, 34.0, np.radians(45.0)
     array = np.clip(np.stack([2 * (v - lo) / (hi - lo) - 1, phi / roll_max], -1), -1, 1)
@@ -161,11 +163,71 @@ def test_the_scalar_law_equals_the_array_law_through_conflicts(r_max):
     np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
 
 
+def test_the_airspeed_lead_overdrives_the_gap_beyond_its_dead_band_and_nothing_else():
+    """The command is ``|v_c| + (k - 1) sign(gap) max(|gap| - deadband, 0)``, ``gap = |v_c| - V_f``:
+    the plain law's speed inside the dead-band, continuous at its edge, the same roll everywhere."""
+    x = _random_relative(3000, 3, 1500.0)
+    plain_v, plain_phi = _commands(x, GuidanceGains(airspeed_lead=1.0))
+    gap = plain_v - x["airspeed_f"]
+    for k, band in ((3.0, 0.5), (5.0, 0.0), (0.5, 2.0)):
+        v, phi = _commands(x, GuidanceGains(airspeed_lead=k, airspeed_lead_deadband_mps=band))
+        expected = plain_v + (k - 1.0) * np.sign(gap) * np.maximum(np.abs(gap) - band, 0.0)
+        np.testing.assert_allclose(v, expected, rtol=0, atol=1e-9)
+        inside = np.abs(gap) <= band
+        if band > 0:
+            assert inside.sum() > 10 and (~inside).sum() > 10
+            np.testing.assert_array_equal(v[inside], plain_v[inside])
+        np.testing.assert_array_equal(phi, plain_phi)
+
+
+def test_the_airspeed_lead_shortens_the_lag_it_is_sized_for():
+    """The law itself, flying the kinematic world's airspeed channel (the calibrated lag tau =
+    2.12 s; the slew limit lifted so that the lag alone acts): a follower in its slot behind a
+    straight leader 4 m/s faster closes the gap as the analytic solution says. Beyond the
+    dead-band d the command is ``V + k g - (k - 1) d`` for the gap g, so g - d (k - 1) / k decays
+    at k / tau and g reaches d at ``t = (tau / k) ln((g0 - d (k - 1) / k) / (d / k))``: 2.18 s
+    at k = 3 against the plain command's ``tau ln(g0 / d)`` = 4.41 s."""
+    import dataclasses
+
+    from formation_bridge.airframe import load_airframe
+    from formation_bridge.kinematic import V_, params_for, transition
+
+    base = load_airframe("aerosonde")
+    airframe = dataclasses.replace(base, response=dataclasses.replace(base.response, accel_max_mps2=100.0))
+    dt, tau, g0, band = 0.05, airframe.response.airspeed_tau_s, 4.0, 0.5
+    params = params_for(airframe, dt)
+    eta_d = np.radians(225.0)
+
+    def time_to_band(k: float) -> float:
+        gains = GuidanceGains(airspeed_lead=k, airspeed_lead_deadband_mps=band)
+        x = np.zeros((7, 2, 1))
+        x[V_, 1] = 22.0
+        leader_v = 22.0 + g0
+        for step in range(1, 2000):
+            # in the slot, flying the leader's course (eta_f = eta_l + pi): the law wants the leader's speed
+            v_cmd, _ = guidance_commands(np.array([R_D]), np.array([eta_d]), np.array([eta_d - np.pi]), np.zeros(1),
+                                         np.array([leader_v]), x[V_, 1, :], np.zeros(1), np.array([R_D]),
+                                         np.array([eta_d]), np.zeros(1), gains)
+            cmd = np.zeros((3, 2, 1))
+            cmd[1, 1] = v_cmd
+            x = transition(x, cmd, params, np.zeros((3, 1)), dt)
+            if leader_v - x[V_, 1, 0] <= band:
+                return step * dt
+        raise AssertionError("never reached the band")
+
+    for k in (1.0, 3.0):
+        analytic = (tau / k) * np.log((g0 - band * (k - 1) / k) / (band / k))
+        assert time_to_band(k) == pytest.approx(analytic, abs=dt)
+    assert time_to_band(3.0) < 0.5 * time_to_band(1.0)
+
+
 def test_bad_separation_gains_are_refused():
     from formation_bridge.config import FieldError
 
     for kwargs in ({"separation_m": -1.0}, {"separation_fraction": 1.0}, {"lookahead_s": 0.0}, {"brake_mps2": -1.0},
-                   {"brake_lag_s": -0.5}):
+                   {"brake_lag_s": -0.5}, {"airspeed_lead": 0.0},
+                   {"airspeed_lead": float("inf")}, {"airspeed_lead_deadband_mps": -0.1},
+                   {"airspeed_lead_deadband_mps": float("nan")}):
         with pytest.raises(FieldError, match=next(iter(kwargs))):
             GuidanceGains(**kwargs)
 

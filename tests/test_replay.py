@@ -222,3 +222,19 @@ def test_replay_never_imports_torch(run_dir, tmp_path):
             "print(rc, 'torch' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["0", "False"]
+
+
+def test_the_law_gains_travel_through_bridge_json_and_older_records_get_the_law_they_flew():
+    """bridge.json records the law's gains (round trip through JSON); a record from before the
+    gains were recorded rebuilds the law as it was then, without the airspeed lead."""
+    from formation_bridge.bridge import make_bridge
+    from formation_bridge.guidance import GuidanceGains
+    from formation_bridge.replay import PRE_LEAD_GAINS, config_from_record
+
+    core = make_bridge(None, "circle_paper").core
+    record = json.loads(json.dumps(core.config_record()))
+    assert record["law_gains"]["airspeed_lead"] == GuidanceGains().airspeed_lead
+    assert config_from_record(record, "bridge.json").law_gains == GuidanceGains()
+    del record["law_gains"]
+    old = config_from_record(record, "bridge.json").law_gains
+    assert old == PRE_LEAD_GAINS and old.airspeed_lead == 1.0

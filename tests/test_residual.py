@@ -114,3 +114,23 @@ def test_bad_residual_manifest_is_refused(tmp_path, edit, phrase):
     path.write_text(yaml.safe_dump(m, sort_keys=False))
     with pytest.raises(InputError, match=phrase):
         load_policy(tmp_path / "p")
+
+
+def test_a_manifest_from_before_the_airspeed_lead_keeps_the_law_it_was_trained_on(tmp_path):
+    """A residual manifest whose base gains predate ``airspeed_lead`` flies the law without it
+    (1), not today's default; a manifest written now records the lead and gets it back."""
+    import yaml
+
+    from formation_bridge.guidance import GuidanceGains
+
+    preset, env = _env()
+    actor = Actor(env.observation_size, env.action_size, preset.train.actor_hidden, "tanh")
+    save_policy(tmp_path / "p", policy_manifest(preset, env, 0, 0, None), actor.numpy_weights())
+    assert load_policy(tmp_path / "p").base_gains == GuidanceGains()  # recorded in full today
+    path = tmp_path / "p" / "policy.yaml"
+    m = yaml.safe_load(path.read_text())
+    assert m["env"]["action"]["base_gains"]["airspeed_lead"] == GuidanceGains().airspeed_lead
+    del m["env"]["action"]["base_gains"]["airspeed_lead"]
+    path.write_text(yaml.safe_dump(m, sort_keys=False))
+    old = load_policy(tmp_path / "p").base_gains
+    assert old.airspeed_lead == 1.0 and old.k_course_per_s == GuidanceGains().k_course_per_s
