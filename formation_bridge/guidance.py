@@ -13,8 +13,9 @@ Working in axes aligned with the leader's course (x along it, y to its right):
   (its broadcast roll): ``v* = (V_l, 0) + omega_l z x d* = (V_l - omega_l d*_y, omega_l d*_x)``;
 - commanded velocity ``v_c = v* - k_p sat(e)`` (the correction saturated at ``v_max``);
 - airspeed command ``|v_c|``, overdriven against the flight controller's airspeed lag: beyond a
-  0.5 m/s dead-band the gap ``|v_c| - V_f`` is commanded ``k_lead`` (3) times over; course command ``chi_c = atan2(v_c)``; the follower's course in
-  these axes is ``eta_l - eta_f + pi`` (both azimuths measured from the airspeed vectors);
+  0.5 m/s dead-band the gap ``|v_c| - V_f`` is commanded ``k_lead`` (3) times over;
+- course command ``chi_c = atan2(v_c)``; the follower's course in these axes is
+  ``eta_l - eta_f + pi`` (both azimuths measured from the airspeed vectors);
 - turn-rate command ``omega_c = omega_l + k_chi wrap(chi_c - chi_f)``, roll command
   ``atan(V_f omega_c / g)``.
 
@@ -96,8 +97,8 @@ class GuidanceGains:
     (docs/guidance.md)."""
 
     airspeed_lead: float = 3.0
-    """The airspeed command overdrives the speed change the law wants: ``|v_c| + (lead - 1) *
-    (gap -+ deadband)`` where the gap ``|v_c| - V_f`` exceeds the dead-band. The flight
+    """The airspeed command overdrives the speed change the law wants: with the gap
+    ``g = |v_c| - V_f`` and the dead-band ``d``, ``|v_c| + (lead - 1) sign(g) max(|g| - d, 0)``. The flight
     controller's airspeed follows its command as a lag of ~2.1 s (docs/calibration.md); overdriven
     by ``lead`` it closes the gap ~``lead`` times sooner, until thrust or drag limit it. 1: the
     plain command ``|v_c|`` (docs/guidance.md, "Airspeed lead")."""
