@@ -1012,6 +1012,7 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
         read_json_line,
         read_truth,
         start_bridge,
+        start_world,
         status_text,
         stop_processes,
         summarize,
@@ -1020,13 +1021,8 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
     parse_link_url(follower_endpoint, "--follower-endpoint")  # a garbled URL: exit 2 before anything starts
     setup = prepare_run(scenario, policy, duration_s, out, signing_key)
     run_dir, duration = setup.run_dir, setup.duration
-    cmd = [sys.executable, "-m", "formation_bridge.external", "--follower-endpoint", follower_endpoint,
-           "--scenario", setup.scenario_arg, "--seed", str(seed), "--duration", repr(duration),
-           "--truth-log", str(run_dir / TRUTH_FILE)]
-    if setup.signing_key:
-        cmd += ["--signing-key", setup.signing_key]
-    world = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "world.log", "w"),  # noqa: SIM115
-                             text=True, env=setup.env)
+    world = start_world(setup, "formation_bridge.external", seed, ["--follower-endpoint", follower_endpoint],
+                        "world.log")
     bridge = None
     try:
         ready = None

@@ -140,6 +140,17 @@ def prepare_run(scenario: str, policy: str | None, duration_s: float | None, out
                     signing_key)
 
 
+def start_world(setup: RunSetup, module: str, seed: int, extra: list[str], log_name: str) -> subprocess.Popen:
+    """The world process (``python -m <module>``: fc_sim, or the external mode's world) flying the
+    run's scenario, seed and duration, writing the truth log and ``log_name`` into the run directory."""
+    cmd = [sys.executable, "-m", module, *extra, "--scenario", setup.scenario_arg, "--seed", str(seed),
+           "--duration", repr(setup.duration), "--truth-log", str(setup.run_dir / TRUTH_FILE)]
+    if setup.signing_key:
+        cmd += ["--signing-key", setup.signing_key]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(setup.run_dir / log_name, "w"),  # noqa: SIM115
+                            text=True, env=setup.env)
+
+
 def start_bridge(setup: RunSetup, autopilot_port: int, leader_port: int, sensor_port: int,
                  extra: list[str]) -> subprocess.Popen:
     """The bridge process on the three loopback ports, logging into the run directory."""
@@ -199,14 +210,7 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
     signing in both: each process reads the file itself, the key never appears on a command line."""
     setup = prepare_run(scenario, policy, duration_s, out, signing_key)
     run_dir, duration = setup.run_dir, setup.duration
-    fc_cmd = [sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", setup.scenario_arg, "--seed", str(seed),
-              "--duration", repr(duration), "--truth-log", str(run_dir / TRUTH_FILE)]
-    if realtime:
-        fc_cmd.append("--realtime")
-    if setup.signing_key:
-        fc_cmd += ["--signing-key", setup.signing_key]
-    fc = subprocess.Popen(fc_cmd, stdout=subprocess.PIPE, stderr=open(run_dir / "fc_sim.log", "w"),  # noqa: SIM115
-                          text=True, env=setup.env)
+    fc = start_world(setup, "formation_bridge.fc_sim", seed, ["--realtime"] if realtime else [], "fc_sim.log")
     bridge = None
     try:
         try:

@@ -45,9 +45,8 @@ VARIANTS = {
 }
 
 
-def variant_airframe(root: Path, name: str, response: dict) -> Path:
-    """A copy of aircraft/aerosonde with ``response`` fields replaced (a real airframe folder)."""
-    folder = root / name.replace(" ", "_").replace("/", "_").replace("²", "2").replace("+", "and")
+def variant_airframe(folder: Path, response: dict) -> Path:
+    """A copy of aircraft/aerosonde at ``folder`` with ``response`` fields replaced (a real airframe folder)."""
     shutil.copytree(paths.aircraft_dir() / "aerosonde", folder)
     doc = yaml.safe_load((folder / "airframe.yaml").read_text())
     doc["response"].update(response)
@@ -79,11 +78,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name, response in VARIANTS.items():
-            folder = variant_airframe(Path(tmp), name, response)
+        folders = []
+        for i, (name, response) in enumerate(VARIANTS.items()):
+            folders.append(folder := variant_airframe(Path(tmp) / f"variant{i}", response))
             rows.append({"airframe": name, "lead": args.lead[0], "scores": evaluate(str(folder), args.lead[0], args)})
             print(f"... {name}", file=sys.stderr, flush=True)
-        calibrated = str(Path(tmp) / "calibrated")
+        calibrated = str(folders[0])  # VARIANTS' first entry: no change
         for lead in args.lead[1:]:
             rows.append({"airframe": "calibrated", "lead": lead, "scores": evaluate(calibrated, lead, args)})
             print(f"... lead {lead}", file=sys.stderr, flush=True)

@@ -64,6 +64,16 @@ def _kinds(actions):
     return [(a.kind, a.value, a.name) for a in actions]
 
 
+def _accept(srv: socket.socket, stop: threading.Event) -> socket.socket | None:
+    """The first TCP client of ``srv`` (None if ``stop`` is set first), retrying on timeouts."""
+    while not stop.is_set():
+        try:
+            return srv.accept()[0]
+        except OSError:
+            continue
+    return None
+
+
 def test_start_from_the_ground_takes_off_then_guided():
     seq = StartSequence(takeoff_alt_m=100.0, retry_s=1.0)
     assert seq.update(0.0, None, False, None, bridge_ready=False) == []  # nothing heard yet
@@ -332,12 +342,7 @@ class TcpPort:
         self.thread.start()
 
     def _relay(self) -> None:
-        conn = None
-        while conn is None and not self.stop.is_set():
-            try:
-                conn, _ = self.srv.accept()
-            except OSError:
-                continue
+        conn = _accept(self.srv, self.stop)
         if conn is None:
             return
         parser = mc.new_mav(255, 0)
@@ -492,11 +497,7 @@ class FakePlane:
         self.srv.settimeout(0.2)
         conn = None
         try:
-            while conn is None and not self.stop.is_set():
-                try:
-                    conn, _ = self.srv.accept()
-                except OSError:
-                    continue
+            conn = _accept(self.srv, self.stop)
             if conn is None:
                 return
             conn.setblocking(False)
