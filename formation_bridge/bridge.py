@@ -21,7 +21,9 @@ the airframe envelope; NaN, inf and values beyond float32 are never sent (the ti
 and counted). The autopilot clock only goes forward: a reordered or duplicated ATTITUDE is
 dropped, and a jump of more than :data:`CLOCK_JUMP_S` is followed only once the next ATTITUDE
 confirms it (a reboot restarts the estimate; a stray packet changes nothing). A requested
-stream that does not flow is asked for again. Fixes come only from the follower's own system.
+stream that does not flow is asked for again. A speed or altitude change answered FAILED
+(ArduPlane's answer outside GUIDED) holds further ones back until the next autopilot heartbeat
+settles the mode (:meth:`BridgeCore._on_ack`). Fixes come only from the follower's own system.
 A learned controller flies only outside the separation guard: when the estimated range falls
 below 1.5 x the guidance law's keep-out radius, the law (with its collision cone,
 :mod:`formation_bridge.guidance`) flies instead until the range is back above 1.75 x (a
@@ -71,6 +73,9 @@ WATCHED_STREAMS = (mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD)
 CLOCK_JUMP_S = 1.0
 """An autopilot ATTITUDE further than this from the last one jumps the bridge's clock only if the
 next ATTITUDE confirms the new time (a reboot or an outage, not a stray packet)."""
+
+GUIDED_CHANGE_COMMANDS = (mc.mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, mc.mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE)
+"""The GUIDED-only commands the bridge sends: ArduPlane answers them FAILED outside GUIDED."""
 
 GUARD_ENGAGE, GUARD_RELEASE = 1.5, 1.75
 """The separation guard's thresholds, in units of the guidance law's keep-out radius (hysteresis)."""
@@ -268,6 +273,8 @@ class BridgeCore:
         self.sent_altitude: float | None = None
         self.sent_altitude_s = 0.0
         self.altitude_acked = False
+        self.change_hold = False
+        """A speed/altitude change was answered FAILED: no more of them until the next autopilot heartbeat."""
         self.last_command: Setpoint | None = None
         self.cmd_altitude_m: float | None = None
         self.events: list[tuple[float, str]] = []
@@ -276,7 +283,7 @@ class BridgeCore:
         self.step_us: list[float] = []
         self.stats = {"ticks": 0, "commands": 0, "nonfinite_skipped": 0, "denied": 0, "fixes": 0, "fixes_fused": 0,
                       "timesync_answered": 0, "ignored": 0, "stale_attitude": 0, "clock_jumps_held": 0,
-                      "controller_errors": 0}
+                      "controller_errors": 0, "failed_holds": 0, "acks_for_others": 0}
         self._clock_jump_s: float | None = None
         """Time of an ATTITUDE that jumped the clock, held until the next one confirms or refutes it."""
         self._streams_seen: Counter = Counter()
@@ -348,6 +355,7 @@ class BridgeCore:
         if not hb.is_autopilot:
             return []
         self.last_heartbeat_s = self.t_s if self.t_s is not None else 0.0
+        self.change_hold = False  # the heartbeat settles the mode: GUIDED resumes the changes, any other stops below
         if hb.custom_mode != self.mode:
             self._event(f"mode {mc.MODE_NAMES.get(hb.custom_mode, hb.custom_mode)}")
         self.mode, self.armed = hb.custom_mode, hb.armed
@@ -390,10 +398,28 @@ class BridgeCore:
         self._streams_seen.clear()
 
     def _on_ack(self, msg) -> None:
+        """A speed or altitude change answered FAILED (ArduPlane's answer outside GUIDED; on 4.7 also
+        to a value out of its range) holds the next ones back until the next autopilot heartbeat: the
+        heartbeat is 1 Hz, and without the hold every change of the ~1 s before it reported the new
+        mode was sent and answered FAILED. The roll setpoints go on (ArduPlane drops them silently
+        outside GUIDED, and the FAILED may be about the value). The heartbeat then settles it: in
+        GUIDED the changes resume (one not ACCEPTED is re-sent by the retry in :meth:`_changes`),
+        in any other mode commanding stops (:meth:`_on_heartbeat`)."""
+        if (msg.target_system and msg.target_system != self.cfg.sysid) or (
+                msg.target_component and msg.target_component != self.cfg.compid):
+            # An answer to another sender on a shared link (a ground station's command): not ours to
+            # count, and its FAILED must not hold our changes. 0 = unaddressed (MAVLink 1 senders).
+            self.stats["acks_for_others"] += 1
+            return
         ok = msg.result == mc.RESULT_ACCEPTED
         if not ok:
             self.stats["denied"] += 1
-            self._event(f"command {msg.command} {mc.RESULT_NAMES.get(msg.result, msg.result)}")
+            text = f"command {msg.command} {mc.RESULT_NAMES.get(msg.result, msg.result)}"
+            if msg.result == mc.RESULT_FAILED and msg.command in GUIDED_CHANGE_COMMANDS and not self.change_hold:
+                self.change_hold = True
+                self.stats["failed_holds"] += 1
+                text += ": speed/altitude changes held until the next autopilot heartbeat (out of GUIDED?)"
+            self._event(text)
         if msg.command == mc.mavlink.MAV_CMD_GUIDED_CHANGE_SPEED:
             self.airspeed_acked = ok
         elif msg.command == mc.mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE:
@@ -598,6 +624,15 @@ class BridgeCore:
         return self.controller
 
     def _commands(self, cmd: Setpoint) -> list:
+        out = [] if self.change_hold else self._changes(cmd)  # held: the roll only, until the next heartbeat
+        out.append((AUTOPILOT, mc.set_attitude_target_roll(self.t_s, self.cfg.target_sysid, cmd.roll_rad)))
+        self.stats["commands"] += 1
+        self.last_command = cmd
+        return out
+
+    def _changes(self, cmd: Setpoint) -> list:
+        """The tick's GUIDED_CHANGE_SPEED / _ALTITUDE: on a change beyond the dead-band, at (re)start, or
+        again once one not ACCEPTED is :attr:`BridgeConfig.command_retry_s` old."""
         c, t = self.cfg, self.t_s
         out = []
         if self.sent_airspeed is None or abs(cmd.airspeed_mps - self.sent_airspeed) >= c.airspeed_deadband_mps or (
@@ -611,9 +646,6 @@ class BridgeCore:
             h = round(cmd.altitude_amsl_m, 1)
             out.append((AUTOPILOT, mc.change_altitude(c.target_sysid, h)))
             self.sent_altitude, self.sent_altitude_s, self.altitude_acked = h, t, False
-        out.append((AUTOPILOT, mc.set_attitude_target_roll(t, c.target_sysid, cmd.roll_rad)))
-        self.stats["commands"] += 1
-        self.last_command = cmd
         return out
 
     def _row(self, est, cmd: Setpoint | None) -> None:
@@ -1076,6 +1108,33 @@ def make_controller(policy_dir: str | None, envelope: Envelope, r_d: float, eta_
     return PolicyController(load_policy(policy_dir))
 
 
+LAW_GAINS_FLAG = "--law-gains"
+
+
+def load_law_gains(path: str | Path) -> GuidanceGains:
+    """``--law-gains FILE``: the guidance law's gains, a YAML mapping of :class:`GuidanceGains` fields
+    merged on the defaults. Checked as every config file is (:func:`formation_bridge.config.load_yaml`:
+    unknown key, wrong type, non-finite value, unreadable file) and by GuidanceGains' own ranges: an
+    InputError naming the flag, the file, the key and the value."""
+    from formation_bridge.config import load_yaml
+
+    try:
+        return load_yaml(GuidanceGains, path)
+    except InputError as err:
+        raise InputError(err.message, source=f"{LAW_GAINS_FLAG} {err.source}", key=err.key) from None
+
+
+def check_law_gains_policy(path: str | Path, policy) -> None:
+    """``--law-gains`` is refused with a residual policy (``env.action.base: baseline``): its base law
+    flies with the gains it was trained on (its manifest's ``env.action.base_gains``), and its
+    network learned to correct that law's action, not another's. (With any other policy the gains
+    are the separation guard's law's.)"""
+    if policy is not None and policy.base != "none":
+        raise InputError(f"policy {policy.source} is residual on the guidance law (env.action.base: baseline): it "
+                         "flies the law with the gains it was trained on (env.action.base_gains in its policy.yaml)",
+                         source=f"{LAW_GAINS_FLAG} {path}")
+
+
 MAX_RATE_HZ = 1e6 / mc.MIN_MESSAGE_INTERVAL_US
 """The bridge ticks on the autopilot's ATTITUDE, which ArduPlane streams at most at 40 Hz."""
 
@@ -1092,18 +1151,27 @@ class BridgeSetup(NamedTuple):
 def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe: str | None = "aerosonde", *,
                 target_sysid: int = mc.FOLLOWER_SYSID, leader_sysid: int = mc.LEADER_SYSID,
                 sysid: int = mc.FOLLOWER_SYSID, rate_hz: float | None = None, until_s: float | None = None,
-                flag: str = "--rate") -> BridgeSetup:
+                flag: str = "--rate", law_gains: str | Path | None = None) -> BridgeSetup:
     """The BridgeCore that ``sim``'s bridge process and ``fly`` both run: set-point and sensor
     profile from the scenario, controller from the policy (or the baseline), the rate from
-    ``rate_hz``, else the policy's ``control_hz``, else the scenario's. Bad input: InputError."""
+    ``rate_hz``, else the policy's ``control_hz``, else the scenario's, the guidance law's gains
+    (the baseline's and the separation guard's) from the ``law_gains`` file (:func:`load_law_gains`),
+    else a residual policy's base law's (the guard then flies the law the policy corrects), else the
+    law's defaults. Bad input: InputError."""
     from formation_bridge.airframe import load_airframe
     from formation_bridge.scenarios import load_scenario
 
     af = load_airframe(airframe)
     scn = load_scenario(scenario, af)
     f = scn.formation
-    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad)
-    policy_hz = getattr(getattr(controller, "policy", None), "control_hz", None)
+    gains = None if law_gains is None else load_law_gains(law_gains)
+    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad, gains)
+    policy = getattr(controller, "policy", None)
+    if law_gains is not None:
+        check_law_gains_policy(law_gains, policy)
+    elif policy is not None and policy.base != "none":
+        gains = policy.base_gains  # the guard flies the very law the residual corrects
+    policy_hz = getattr(policy, "control_hz", None)
     rate = float(rate_hz or policy_hz or scn.control_hz)
     if not (math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
         raise InputError(f"{rate:g} Hz is outside (0, {MAX_RATE_HZ:g}] Hz: the bridge ticks on the autopilot's "
@@ -1113,7 +1181,7 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     cfg = BridgeConfig(envelope=af.envelope, sensor=scn.sensor_profile, r_d_m=f.range_m, eta_l_d_rad=f.eta_l_rad,
                        xi_f_d_rad=f.xi_f_rad, target_sysid=target_sysid, leader_sysid=leader_sysid, sysid=sysid,
                        control_hz=rate, altitude_gain_per_s=af.response.altitude_gain_per_s, streams_s=streams,
-                       until_s=until_s)
+                       until_s=until_s, law_gains=gains or GuidanceGains())
     return BridgeSetup(BridgeCore(cfg, controller), scn, rate, policy_hz)
 
 
@@ -1140,6 +1208,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--idle-timeout", type=float)
     p.add_argument("--log")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (docs/mavlink.md)")
+    p.add_argument(LAW_GAINS_FLAG, metavar="FILE", help="the guidance law's gains (YAML; default: the law's)")
     a = p.parse_args(argv)
     try:
         key = None
@@ -1148,7 +1217,8 @@ def main(argv: list[str] | None = None) -> int:
 
             key = load_key(a.signing_key)
         setup = make_bridge(a.policy, a.scenario, a.airframe, target_sysid=a.target_sysid,
-                            leader_sysid=a.leader_sysid, sysid=a.sysid, rate_hz=a.rate, until_s=a.until)
+                            leader_sysid=a.leader_sysid, sysid=a.sysid, rate_hz=a.rate, until_s=a.until,
+                            law_gains=a.law_gains)
         summary = run_bridge(setup.core, a.connect, a.sensor, a.leader, a.log, a.idle_timeout, signing_key=key)
     except InputError as err:
         sys.stderr.write(f"{p.prog}: error: {err.line()}\n")

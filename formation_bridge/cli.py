@@ -82,6 +82,15 @@ def _sysid(text: str) -> int:
     return value
 
 
+LAW_GAINS_HELP = ("the classical guidance law's gains: a YAML mapping of formation_bridge.guidance.GuidanceGains "
+                  "fields (e.g. airspeed_lead: 2), merged on the defaults; the law flown as the baseline and by the "
+                  "separation guard (refused for a residual policy: it keeps the gains it was trained on); size "
+                  "airspeed_lead for the autopilot's airspeed lag (docs/guidance.md, \"Airspeed lead\")")
+
+
+CONTROLLER_HELP = "baseline: fly the classical guidance law (formation_bridge.guidance) instead of a policy"
+
+
 # -- subcommands ---------------------------------------------------------------------------------
 
 
@@ -212,14 +221,16 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         from formation_bridge.external import format_external_summary, run_external_sim
 
         summary = run_external_sim(args.follower_endpoint, args.scenario, args.policy, args.duration, args.seed,
-                                   args.out, plots=not args.no_plots, signing_key=args.signing_key)
+                                   args.out, plots=not args.no_plots, signing_key=args.signing_key,
+                                   law_gains=args.law_gains, controller=args.controller)
         sys.stderr.write(format_external_summary(summary) + "\n")
         if args.json:
             _emit_json(summary)
         return 0
 
     summary = run_sim(args.scenario, args.policy, args.duration, args.seed, args.realtime, args.out,
-                      plots=not args.no_plots, signing_key=args.signing_key)
+                      plots=not args.no_plots, signing_key=args.signing_key, law_gains=args.law_gains,
+                      controller=args.controller)
     sys.stderr.write(format_summary(summary) + "\n")
     if args.json:
         _emit_json(summary)
@@ -232,7 +243,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     opts = FlyOptions(connect=args.connect, sensor=args.sensor, leader=args.leader, policy=args.policy,
                       scenario=args.scenario, sysid=args.sysid, target_sysid=args.target_sysid,
                       leader_sysid=args.leader_sysid, rate_hz=args.rate, profile=args.profile,
-                      signing_key=args.signing_key, log=args.log, idle_timeout_s=args.idle_timeout or None)
+                      signing_key=args.signing_key, log=args.log, idle_timeout_s=args.idle_timeout or None,
+                      law_gains=args.law_gains, controller=args.controller)
     summary = run_fly(opts)
     sys.stderr.write(format_fly_summary(summary) + "\n")
     if args.json:
@@ -283,7 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Leader and follower flown by JSBSim 6-DOF behind simulated flight "
                        "controllers; the bridge flies the follower through MAVLink over loopback.", epilog=epilog)
     p.add_argument("--scenario", default="circle_paper", metavar="NAME|FILE")
-    p.add_argument("--policy", metavar="DIR", help="policy directory (default: policies/default)")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--policy", metavar="DIR", help="policy directory (default: policies/default)")
+    who.add_argument("--controller", choices=["baseline"], help=CONTROLLER_HELP)
     p.add_argument("--duration", type=_positive_float, metavar="S", help="simulated seconds (default: the scenario's)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--realtime", action="store_true", help="run at wall-clock speed (default: lockstep)")
@@ -296,6 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing in both processes (they read the file; "
                    "32 raw bytes or 64 hex characters, mode 0600)")
+    p.add_argument("--law-gains", metavar="FILE", help=LAW_GAINS_HELP)
     p.set_defaults(run=_cmd_sim)
 
     p = sub.add_parser("train", help="train a policy", description="Train a policy; writes a policy directory.")
@@ -341,8 +356,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", required=True, metavar="URL", help="the link to the follower's autopilot")
     p.add_argument("--sensor", metavar="URL", help="relative sensor (LANDING_TARGET); default: --connect")
     p.add_argument("--leader", metavar="URL", help="datalink with the leader's broadcast; default: --connect")
-    p.add_argument("--policy", metavar="DIR", help="policy directory (default: policies/default, else the "
-                   "classical baseline)")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--policy", metavar="DIR", help="policy directory (default: policies/default, else the "
+                     "classical baseline)")
+    who.add_argument("--controller", choices=["baseline"], help=CONTROLLER_HELP)
     p.add_argument("--scenario", default="circle_paper", metavar="NAME|FILE",
                    help="where the formation set-point (range, eta_l, xi_f) and the sensor profile come from "
                    "(default: circle_paper)")
@@ -358,6 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing on every link: 32 raw bytes or 64 hex characters, mode 0600")
     p.add_argument("--log", metavar="DIR", help="the run directory (default: runs/<UTC timestamp>-<scenario>)")
+    p.add_argument("--law-gains", metavar="FILE", help=LAW_GAINS_HELP)
     p.add_argument("--idle-timeout", type=_seconds_or_zero, default=30.0, metavar="S",
                    help="stop after S seconds without a valid message (default 30; 0: never)")
     p.add_argument("--json", action="store_true")

@@ -999,10 +999,11 @@ def nearest_truth_row(truth: dict[str, np.ndarray], tolerance_s: float = 0.06):
 
 def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", policy: str | None = None,
                      duration_s: float | None = None, seed: int = 0, out: str | None = None, plots: bool = True,
-                     quiet: bool = False, signing_key: str | None = None) -> dict[str, Any]:
+                     quiet: bool = False, signing_key: str | None = None,
+                     law_gains: str | None = None, controller: str | None = None) -> dict[str, Any]:
     """``sim --follower-endpoint``: the world (:class:`ExternalWorld`) and the bridge as processes;
-    the run directory as ``sim`` writes it. Bad input (the URL, an autopilot that never answers):
-    InputError."""
+    the run directory as ``sim`` writes it (``law_gains``, ``controller``: as in ``sim``). Bad input
+    (the URL, an autopilot that never answers): InputError."""
     from formation_bridge.bridge import parse_link_url
     from formation_bridge.simrun import (
         TRUTH_FILE,
@@ -1019,7 +1020,7 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
     )
 
     parse_link_url(follower_endpoint, "--follower-endpoint")  # a garbled URL: exit 2 before anything starts
-    setup = prepare_run(scenario, policy, duration_s, out, signing_key)
+    setup = prepare_run(scenario, policy, duration_s, out, signing_key, law_gains, controller)
     run_dir, duration = setup.run_dir, setup.duration
     world = start_world(setup, "formation_bridge.external", seed, ["--follower-endpoint", follower_endpoint],
                         "world.log")
@@ -1102,6 +1103,7 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
     summary["run_dir"] = str(setup.final_dir)
     summary["sim_speedup"] = done.get("sim_speedup")
     summary["clock"] = "realtime"
+    summary["law_gains"] = setup.law_gains
     summary["follower_endpoint"] = follower_endpoint
     summary["external"] = {k: done.get(k) for k in ("target_sysid", "leader_sysid", "modes", "start", "router",
                                                     "follower_start", "hand_back", "autopilot_lost",

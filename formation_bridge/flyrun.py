@@ -55,6 +55,10 @@ class FlyOptions:
     log: str | None = None
     idle_timeout_s: float | None = 30.0
     """None: never stop for silence."""
+    law_gains: str | None = None
+    """A YAML file of the guidance law's gains (:func:`formation_bridge.bridge.load_law_gains`); None: the defaults."""
+    controller: str | None = None
+    """"baseline" (``--controller baseline``): fly the classical guidance law, not a policy."""
 
 
 class NoAutopilot(RuntimeError):
@@ -182,9 +186,16 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
     """Check everything, fly until stopped, write the run directory; the summary (``--json``).
     Human output goes to ``stream`` (default: stderr)."""
     from formation_bridge.airframe import load_airframe
-    from formation_bridge.bridge import make_bridge, open_links, parse_link_url, run_bridge
+    from formation_bridge.bridge import (
+        check_law_gains_policy,
+        load_law_gains,
+        make_bridge,
+        open_links,
+        parse_link_url,
+        run_bridge,
+    )
     from formation_bridge.scenarios import load_scenario
-    from formation_bridge.simrun import resolve_controller
+    from formation_bridge.simrun import no_policy_note, resolve_controller
 
     stream = stream or sys.stderr
     _check(opts)
@@ -197,33 +208,40 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
 
         key = load_key(opts.signing_key)
     scn_name = load_scenario(opts.scenario, load_airframe("aerosonde")).name  # bad: exit 2 before anything exists
-    if opts.policy is not None:
+    if opts.law_gains is not None:
+        load_law_gains(opts.law_gains)  # a bad file: exit 2, nothing created
+    # a bad policy directory: exit 2; the note (no policies/default) only once every input is good
+    policy_dir, who = resolve_controller(opts.policy, opts.controller, note=False)
+    if opts.law_gains is not None and policy_dir is not None:
         from formation_bridge.policy import load_policy
 
-        load_policy(opts.policy)  # a bad policy directory: exit 2, nothing created
+        check_law_gains_policy(opts.law_gains, load_policy(policy_dir))  # a residual policy: exit 2, nothing created
     created = opts.log is None or not Path(opts.log).exists()
     run_dir = _run_dir(opts.log, scn_name)
     links = None
     try:  # every input error before the first line of output, and no empty run directory left behind
         links = open_links(opts.connect, opts.sensor, opts.leader, sysid=opts.sysid, target_sysid=opts.target_sysid,
                            signing_key=key)
-        policy_dir, who = resolve_controller(opts.policy)
         setup = make_bridge(policy_dir, opts.scenario, target_sysid=opts.target_sysid,
-                            leader_sysid=opts.leader_sysid, sysid=opts.sysid, rate_hz=opts.rate_hz)
+                            leader_sysid=opts.leader_sysid, sysid=opts.sysid, rate_hz=opts.rate_hz,
+                            law_gains=opts.law_gains)
     except BaseException:
         for lk in {id(lk): lk for lk in (links or {}).values()}.values():
             lk.close()
         if created and run_dir.is_dir() and not any(run_dir.iterdir()):
             run_dir.rmdir()
         raise
+    if policy_dir is None and opts.controller is None:
+        stream.write(no_policy_note())
     if setup.controller_rate_hz and abs(setup.rate_hz - setup.controller_rate_hz) > 1e-9:
         stream.write(f"note: --rate {setup.rate_hz:g} Hz differs from the policy's control_hz "
                      f"{setup.controller_rate_hz:g} Hz it was trained at\n")
     core, scn = setup.core, setup.scenario
     f = scn.formation
+    law = f" (law gains {opts.law_gains})" if opts.law_gains else ""
     stream.write(f"fly: {opts.connect} (sensor {opts.sensor or 'on --connect'}, leader "
                  f"{opts.leader or 'on --connect'}), autopilot sysid {opts.target_sysid}, leader sysid "
-                 f"{opts.leader_sysid}, controller {who}, set-point {scn.name} (r {f.range_m:g} m, eta_l "
+                 f"{opts.leader_sysid}, controller {who}{law}, set-point {scn.name} (r {f.range_m:g} m, eta_l "
                  f"{math.degrees(f.eta_l_rad):g} deg, xi_f {math.degrees(f.xi_f_rad):g} deg), {setup.rate_hz:g} Hz, "
                  f"signing {'on' if key else 'off'}; logging to {run_dir}; Ctrl-C ends the flight\n")
     status = _status_printer(stream)
@@ -238,11 +256,12 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
                       "xi_f_deg": math.degrees(f.xi_f_rad)},
         "rate_hz": setup.rate_hz, "sysid": opts.sysid, "target_sysid": opts.target_sysid,
         "leader_sysid": opts.leader_sysid, "connect": opts.connect, "sensor": opts.sensor, "leader": opts.leader,
-        "signing": key is not None, "end_reason": bridge["end_reason"], "autopilot_heard": heard,
+        "signing": key is not None, "law_gains": opts.law_gains, "end_reason": bridge["end_reason"],
+        "autopilot_heard": heard,
         "wall_s": bridge["wall_s"], "autopilot_time_s": bridge.get("t_s"),
         "estimate": estimate_summary(run_dir / "telemetry.csv", f.range_m, f.eta_l_rad, f.xi_f_rad),
-        "bridge": {k: bridge.get(k) for k in ("ticks", "commands", "denied", "fixes", "fixes_fused",
-                                              "nonfinite_skipped", "ignored", "timesync_answered",
+        "bridge": {k: bridge.get(k) for k in ("ticks", "commands", "denied", "failed_holds", "fixes",
+                                              "fixes_fused", "nonfinite_skipped", "ignored", "timesync_answered",
                                               "step_us_median", "step_us_p90", "events", "tlog_packets",
                                               "estimator", "links")}})
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))

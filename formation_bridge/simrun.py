@@ -85,10 +85,22 @@ def read_json_line(proc: subprocess.Popen, timeout_s: float) -> dict | None:
     return None
 
 
-def resolve_controller(policy: str | None) -> tuple[str | None, str]:
-    """(policy directory or None for the baseline, a description). A given but bad directory: InputError."""
+def no_policy_note() -> str:
+    """What ``sim`` and ``fly`` say when they fall back on the law for want of ``policies/default``."""
+    return (f"note: no policy at {paths.project_root() / 'policies' / 'default'} yet: flying the classical baseline "
+            "controller (formation_bridge.baseline) instead\n")
+
+
+def resolve_controller(policy: str | None, controller: str | None = None, *,
+                       note: bool = True) -> tuple[str | None, str]:
+    """(policy directory or None for the baseline, a description): ``controller`` "baseline"
+    (``--controller baseline``) the classical guidance law, else ``policy``, else
+    ``policies/default``, else the law with :func:`no_policy_note` on stderr (``note`` False: the
+    caller says it later). A given but bad directory: InputError."""
     from formation_bridge.policy import load_policy
 
+    if controller == "baseline":
+        return None, "baseline"
     if policy is not None:
         load_policy(policy)  # InputError names what is wrong
         return str(policy), str(policy)
@@ -96,8 +108,8 @@ def resolve_controller(policy: str | None) -> tuple[str | None, str]:
     if (default / "policy.yaml").is_file():
         load_policy(default)
         return str(default), str(default)
-    sys.stderr.write(f"note: no policy at {default} yet: flying the classical baseline controller "
-                     "(formation_bridge.baseline) instead\n")
+    if note:
+        sys.stderr.write(no_policy_note())
     return None, "baseline"
 
 
@@ -117,12 +129,15 @@ class RunSetup:
     who: str
     signing_key: str | None
     """The key file's absolute path (each process reads it itself; the key is never on a command line)."""
+    law_gains: str | None = None
+    """The ``--law-gains`` file's absolute path (checked here; the bridge process reads it itself)."""
 
 
 def prepare_run(scenario: str, policy: str | None, duration_s: float | None, out: str | None,
-                signing_key: str | None) -> RunSetup:
+                signing_key: str | None, law_gains: str | None = None, controller: str | None = None) -> RunSetup:
     """Check the inputs (InputError, exit 2, before anything starts) and make the run directory."""
     from formation_bridge.airframe import load_airframe
+    from formation_bridge.bridge import check_law_gains_policy, load_law_gains
     from formation_bridge.scenarios import load_scenario, scenario_path
 
     scn = load_scenario(scenario, load_airframe(None))  # unknown name, bad file, unflyable: InputError
@@ -131,13 +146,23 @@ def prepare_run(scenario: str, policy: str | None, duration_s: float | None, out
 
         load_key(signing_key)  # a bad or too-open key file: exit 2 before anything starts
         signing_key = str(Path(signing_key).resolve())
-    policy_dir, who = resolve_controller(policy)
+    if law_gains is not None:
+        load_law_gains(law_gains)  # a bad file: exit 2 before anything starts
+    policy_dir, who = resolve_controller(policy, controller, note=False)  # the note once every input is good
+    if law_gains is not None:
+        if policy_dir is not None:
+            from formation_bridge.policy import load_policy
+
+            check_law_gains_policy(law_gains, load_policy(policy_dir))  # a residual policy: exit 2
+        law_gains = str(Path(law_gains).resolve())
     # written under <name>.partial (a SIGKILL leaves it there, its logs readable to the last
     # packet) and renamed to <name> once complete: a run directory is never half-written under its name
     run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name, PARTIAL)
+    if policy_dir is None and controller is None:
+        sys.stderr.write(no_policy_note())
     return RunSetup(scn, float(duration_s or scn.duration_s), run_dir, run_dir.with_name(run_dir.name[:-len(PARTIAL)]),
                     str(scenario_path(scenario).resolve()), {**os.environ, "MAVLINK20": "1"}, policy_dir, who,
-                    signing_key)
+                    signing_key, law_gains)
 
 
 def start_world(setup: RunSetup, module: str, seed: int, extra: list[str], log_name: str) -> subprocess.Popen:
@@ -162,6 +187,8 @@ def start_bridge(setup: RunSetup, autopilot_port: int, leader_port: int, sensor_
         cmd += ["--policy", setup.policy_dir]
     if setup.signing_key:
         cmd += ["--signing-key", setup.signing_key]
+    if setup.law_gains:
+        cmd += ["--law-gains", setup.law_gains]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=open(setup.run_dir / "bridge.log", "w"),  # noqa: SIM115
                             text=True, env=setup.env)
 
@@ -205,10 +232,13 @@ def finish_run(setup: RunSetup, summary: dict[str, Any], truth: dict[str, np.nda
 
 def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_s: float | None = None,
             seed: int = 0, realtime: bool = False, out: str | None = None, plots: bool = True,
-            quiet: bool = False, signing_key: str | None = None) -> dict[str, Any]:
+            quiet: bool = False, signing_key: str | None = None, law_gains: str | None = None,
+            controller: str | None = None) -> dict[str, Any]:
     """Run both processes; ``signing_key`` (a key file path, checked here first) turns on MAVLink 2
-    signing in both: each process reads the file itself, the key never appears on a command line."""
-    setup = prepare_run(scenario, policy, duration_s, out, signing_key)
+    signing in both: each process reads the file itself, the key never appears on a command line.
+    ``law_gains`` (a YAML file, checked here first) sets the guidance law's gains in the bridge;
+    ``controller`` "baseline" flies the law instead of a policy."""
+    setup = prepare_run(scenario, policy, duration_s, out, signing_key, law_gains, controller)
     run_dir, duration = setup.run_dir, setup.duration
     fc = start_world(setup, "formation_bridge.fc_sim", seed, ["--realtime"] if realtime else [], "fc_sim.log")
     bridge = None
@@ -254,6 +284,7 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
     summary["run_dir"] = str(setup.final_dir)
     summary["sim_speedup"] = done.get("sim_speedup")
     summary["clock"] = "realtime" if realtime else "lockstep"
+    summary["law_gains"] = setup.law_gains
     summary["signing"] = ({"fc": done.get("signing"),
                            "bridge": {k: v.get("signing") for k, v in (bridge_summary.get("links") or {}).items()}}
                           if setup.signing_key else None)
@@ -319,9 +350,9 @@ def summarize(scn, truth: dict[str, np.ndarray], fc_done: dict, bridge: dict, wh
                   "end_reason": fc_done.get("end_reason") or None,
                   "lockstep_timeouts": fc_done.get("lockstep_timeouts"),
                   "setpoint_latency_us": fc_done.get("setpoint_latency_us"),
-                  "bridge": {k: bridge.get(k) for k in ("ticks", "commands", "denied", "fixes", "fixes_fused",
-                                                        "step_us_median", "step_us_p90", "events", "tlog_packets",
-                                                        "estimator")},
+                  "bridge": {k: bridge.get(k) for k in ("ticks", "commands", "denied", "failed_holds", "fixes",
+                                                        "fixes_fused", "step_us_median", "step_us_p90", "events",
+                                                        "tlog_packets", "estimator")},
                   "fc": fc_done.get("fc")})
 
 
@@ -410,7 +441,8 @@ def format_summary(summary: dict) -> str:
     lines = [format_table(summary)]
     lat = summary.get("setpoint_latency_us") or {}
     b = summary.get("bridge") or {}
-    lines.append(f"controller: {summary['policy']}   "
+    law = f" (law gains {summary['law_gains']})" if summary.get("law_gains") else ""
+    lines.append(f"controller: {summary['policy']}{law}   "
                  f"sim speed-up x{summary.get('sim_speedup') or 0:.1f} ({summary.get('clock', 'lockstep')})   "
                  f"bridge step {b.get('step_us_median') or 0:.0f} µs median   setpoint latency "
                  f"{lat.get('median', float('nan')):.0f} µs median   "

@@ -197,3 +197,167 @@ def test_separation_guard_hands_a_learned_controller_over_to_the_law_near_the_le
     assert core.stats["guard_ticks"] > 100
     events = [e for _, e in core.events if "separation guard" in e]
     assert len(events) == 2 and "released" in events[1]
+
+
+# -- a FAILED speed/altitude change holds the changes until the next heartbeat -----------------------------
+
+
+SPEED, ALTITUDE = mc.mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, mc.mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE
+
+
+def _fly_against_fc(core, k1, fc_mode=lambda t: mc.MODE_GUIDED, answer=None, tlog=None):
+    """Steps of :func:`step` against a stand-in ArduPlane that answers every command: a GUIDED_CHANGE_*
+    ``answer(t, msg)`` if given (else FAILED outside GUIDED, as ArduPlane), anything else ACCEPTED;
+    its heartbeat (1 Hz) reports ``fc_mode(t)``. The leader's airspeed swings (24 +- 2 m/s) so that the
+    law changes its airspeed command every tick or two. Every message received and sent goes into
+    ``tlog`` (a TlogWriter) in the live shell's order. Returns (t, message sent) and (t, ACK result)."""
+    sent, answers = [], []
+    bridge_mav = mc.new_mav(1, 191)
+
+    def feed(link, msg):
+        if tlog is not None:
+            tlog.write(msg.get_msgbuf())
+        out = [m for _, m in core.on_message(link, msg)]
+        for m in out:
+            if tlog is not None:
+                tlog.write(mc.pack(m, bridge_mav))
+        return out
+
+    for k in range(k1):
+        t = 0.05 * k
+        v_l = 24.0 + 2.0 * math.sin(2.0 * t)
+        out = feed(LEADER, wire(mc.vfr_hud(v_l, v_l, 0.0, 0.5, 300.0, 0.0), 2, 1))
+        out += feed(LEADER, wire(mc.attitude(t, 0.0, 0.0, 0.0), 2, 1))
+        out += feed(SENSOR, wire(mc.landing_target_body_frd(t, 30.0, math.radians(45.0), 0.0), 1, 100))
+        if k % 20 == 0:
+            out += feed(AUTOPILOT, wire(mc.heartbeat_autopilot(fc_mode(t), True), 1, 1))
+        out += feed(AUTOPILOT, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 1, 1))
+        out += feed(AUTOPILOT, wire(mc.attitude(t, 0.0, 0.0, 0.0), 1, 1))
+        for m in out:
+            sent.append((t, m))
+            if m.get_type() not in ("COMMAND_INT", "COMMAND_LONG"):
+                continue
+            if m.command not in (SPEED, ALTITUDE):
+                result = mc.RESULT_ACCEPTED
+            elif answer is not None:
+                result = answer(t, m)
+            else:
+                result = mc.RESULT_ACCEPTED if fc_mode(t) == mc.MODE_GUIDED else mc.RESULT_FAILED
+            answers.append((t, result))
+            feed(AUTOPILOT, wire(mc.command_ack(m.command, result, 1, 191), 1, 1))
+    return sent, answers
+
+
+def _changes(sent, t0=-1.0, t1=math.inf):
+    return [t for t, m in sent if m.get_type() == "COMMAND_INT" and m.command in (SPEED, ALTITUDE) and t0 <= t < t1]
+
+
+def _rolls(sent, t0, t1):
+    return [t for t, m in sent if m.get_type() == "SET_ATTITUDE_TARGET" and t0 <= t < t1]
+
+
+def _leaves_guided(t):
+    """GUIDED until 2.12 s, then LOITER (a pilot's switch): the 1 Hz heartbeat reports it at 3.0 s."""
+    return mc.MODE_GUIDED if t < 2.12 else mc.MODE_LOITER
+
+
+def test_a_failed_change_holds_speed_and_altitude_until_the_heartbeat_reports_the_mode():
+    core = make_core()
+    sent, answers = _fly_against_fc(core, 80, fc_mode=_leaves_guided)
+    failed = [t for t, r in answers if r == mc.RESULT_FAILED]
+    assert failed == [pytest.approx(2.15)]  # the first change after the switch, and none after it
+    assert len(_changes(sent, 0.5, 2.12)) >= 10  # (the law changes its airspeed every tick or two)
+    assert _changes(sent, 2.16) == []  # held, then (LOITER) no commanding at all
+    # the roll setpoints went on until the heartbeat told the mode: the FAILED may be about the value
+    assert len(_rolls(sent, 2.15, 3.0)) == 17 and _rolls(sent, 3.0, 4.0) == []
+    assert not core.commanding and core.reason == "mode LOITER"
+    assert core.stats["failed_holds"] == 1 and core.stats["denied"] == 1
+    assert any("FAILED: speed/altitude changes held until the next autopilot heartbeat" in e for _, e in core.events)
+
+
+def test_without_the_hold_every_change_before_the_heartbeat_was_answered_failed(monkeypatch):
+    """The same flight as above with the hold switched off: what it saves."""
+    from formation_bridge import bridge
+
+    monkeypatch.setattr(bridge, "GUIDED_CHANGE_COMMANDS", ())
+    core = make_core()
+    _, answers = _fly_against_fc(core, 80, fc_mode=_leaves_guided)
+    assert len([r for _, r in answers if r == mc.RESULT_FAILED]) >= 8 and core.stats["failed_holds"] == 0
+
+
+@pytest.mark.parametrize("result", [mc.RESULT_FAILED, mc.RESULT_DENIED])
+def test_a_refused_value_in_guided_holds_only_if_failed_and_the_heartbeat_resumes(result):
+    """ArduPlane 4.7 answers an out-of-range value FAILED (4.4-4.6: DENIED) while in GUIDED: FAILED holds
+    the changes (not the roll) until the next heartbeat, which reports GUIDED: they resume, the refused
+    one among them (re-sent). DENIED says nothing about the mode: no hold."""
+    core = make_core()
+    refused = []
+
+    def answer(t, msg):
+        if t > 1.5 and not refused:
+            refused.append(t)
+            return result
+        return mc.RESULT_ACCEPTED
+
+    sent, _ = _fly_against_fc(core, 60, answer=answer)
+    (t_refused,) = refused
+    assert len(_rolls(sent, 0.5, 3.0)) == 50 and core.commanding  # the roll never stopped
+    held = _changes(sent, t_refused + 0.01, 2.0)
+    if result == mc.RESULT_DENIED:
+        assert held and core.stats["failed_holds"] == 0
+        return
+    assert held == [] and core.stats["failed_holds"] == 1
+    assert _changes(sent, 2.0)[0] == pytest.approx(2.0)  # from the tick of the GUIDED heartbeat on: resumed
+    assert core.airspeed_acked and not core.change_hold
+
+
+def test_a_hold_replays_exactly_through_the_logged_acks(tmp_path):
+    """replay feeds the logged COMMAND_ACKs to the core like the live bridge: the hold and its
+    release recompute bit for bit; without the FAILED ACK in the log they would not."""
+    import json
+
+    from formation_bridge.bridge import TlogWriter
+    from formation_bridge.replay import replay
+
+    core = make_core()
+    tlog = TlogWriter(tmp_path / "mavlink.tlog")
+    try:
+        _fly_against_fc(core, 100, fc_mode=lambda t: mc.MODE_LOITER if 2.12 <= t < 3.5 else mc.MODE_GUIDED,
+                        tlog=tlog)
+    finally:
+        tlog.close()
+    assert core.stats["failed_holds"] == 1
+    (tmp_path / "bridge.json").write_text(json.dumps({"config": core.config_record()}))
+    rep = replay(tmp_path / "mavlink.tlog")
+    assert rep["exact"] is True and rep["ticks"] == core.stats["ticks"]
+    assert rep["commands"]["airspeed"]["identical"] == rep["commands"]["airspeed"]["logged"] > 20
+
+    # the same log without the FAILED ACK: the recomputed bridge keeps sending changes after 2.15 s
+    parser = mc.new_mav(255, 0)
+    data = (tmp_path / "mavlink.tlog").read_bytes()
+    kept, i = bytearray(), 0
+    while i < len(data):
+        n = 8 + 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
+        msg = mc.parse(parser, data[i + 8:i + n])[0]
+        if not (msg.get_type() == "COMMAND_ACK" and msg.result == mc.RESULT_FAILED):
+            kept += data[i:i + n]
+        i += n
+    (tmp_path / "cut").mkdir()
+    (tmp_path / "cut" / "mavlink.tlog").write_bytes(bytes(kept))
+    (tmp_path / "cut" / "bridge.json").write_text((tmp_path / "bridge.json").read_text())
+    cut = replay(tmp_path / "cut" / "mavlink.tlog")
+    assert cut["exact"] is False and cut["first_difference"]["t_s"] > 2.15
+
+
+def test_an_answer_addressed_to_another_sender_is_neither_counted_nor_held():
+    """On a link shared with a ground station (sysid 255), its commands' answers reach the bridge
+    too: a FAILED addressed to it must not hold the bridge's own changes. An unaddressed answer
+    (target 0, a MAVLink 1 sender) still counts as the bridge's."""
+    core = make_core()
+    _fly_against_fc(core, 30)
+    feed = lambda ack: core.on_message(AUTOPILOT, wire(ack, 1, 1))  # noqa: E731
+    feed(mc.command_ack(SPEED, mc.RESULT_FAILED, 255, 190))
+    feed(mc.command_ack(SPEED, mc.RESULT_FAILED, 1, 190))  # our system, another component
+    assert not core.change_hold and core.stats["denied"] == 0 and core.stats["acks_for_others"] == 2
+    feed(mc.command_ack(SPEED, mc.RESULT_FAILED, 0, 0))
+    assert core.change_hold and core.stats["denied"] == 1 and core.stats["failed_holds"] == 1

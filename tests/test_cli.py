@@ -36,6 +36,9 @@ def test_eval_help_lists_the_scenarios(capsys):
     ["eval", "--episodes", "0", "--controller", "baseline"],
     ["fly", "--connect", "udp:127.0.0.1:14550", "--sysid", "300"],
     ["fly"],
+    ["sim", "--policy", "policies/paper", "--controller", "baseline"],
+    ["fly", "--connect", "udp:127.0.0.1:14550", "--policy", "policies/paper", "--controller", "baseline"],
+    ["sim", "--controller", "pid"],
     ["train", "--preset", "fastest"],
     ["nonsense"],
 ])
@@ -52,3 +55,11 @@ def test_no_command_prints_help_and_exits_2():
     proc = _run()
     assert proc.returncode == 2
     assert "sim" in proc.stderr
+
+
+def test_controller_baseline_flies_the_law_whatever_policies_default_holds(capsys):
+    """--controller baseline (sim, fly) is the law, named so, with no note about policies/default."""
+    from formation_bridge.simrun import resolve_controller
+
+    assert resolve_controller(None, "baseline") == (None, "baseline")
+    assert capsys.readouterr().err == ""

@@ -388,8 +388,11 @@ def test_sim_flies_an_external_follower_into_formation(tmp_path):
         assert select.select([double.stdout], [], [], 60)[0], "the simulated FC did not start"
         ready = json.loads(double.stdout.readline())
         relay = TcpPort(ready["ports"]["follower"])
+        gains = tmp_path / "gains.yaml"  # a dead-band a little wider than the default: passed on to the bridge
+        gains.write_text("airspeed_lead_deadband_mps: 0.6\n")
         proc = _sim(["--follower-endpoint", f"tcp:127.0.0.1:{relay.port}", "--scenario", str(scenario),
-                     "--duration", "25", "--seed", "0", "--json", "--no-plots"], tmp_path, timeout=120)
+                     "--duration", "25", "--seed", "0", "--json", "--no-plots", "--law-gains", str(gains)],
+                    tmp_path, timeout=120)
         double.send_signal(signal.SIGTERM)
         double_out = double.communicate(timeout=30)[0]
     finally:
@@ -411,12 +414,18 @@ def test_sim_flies_an_external_follower_into_formation(tmp_path):
     first_guided = modes.index("GUIDED")
     assert set(modes[:first_guided]) == {"LOITER"} and modes[-1] == "LOITER"
     assert summary["end_reason"] is None and summary["clock"] == "realtime"
+    assert summary["law_gains"] == str(gains)
+    assert json.loads((run_dir / "bridge.json").read_text())["config"]["law_gains"]["airspeed_lead_deadband_mps"] == 0.6
     # the bridge commanded it: the external FC took its roll (mask 198) and airspeed commands
     fc = double_done["fc"]
     # nothing refused but the speed changes that crossed the final switch to LOITER: FAILED, as ArduPlane
-    # answers outside GUIDED (the bridge learns of the mode from the 1 Hz heartbeat: at most ~1 s of them)
+    # answers outside GUIDED. The bridge learns of the mode from the 1 Hz heartbeat, but the first FAILED
+    # holds its further changes until then: the changes of that tick (a speed, maybe an altitude), and of
+    # one more if the ACK's trip through the router took longer than a tick (1 in each of 3 runs; up to 7
+    # of ~1 s of changes without the hold)
     assert fc["set_attitude_target"] > 300 and fc["change_speed"] > 0
-    assert fc["denied"] == fc["failed_not_guided"] <= 25
+    assert fc["denied"] == fc["failed_not_guided"] <= 3
+    assert summary["bridge"]["failed_holds"] == min(fc["failed_not_guided"], 1)
     assert ext["router"]["set_attitude_target"] >= fc["set_attitude_target"]
 
     # the bridge's tlog: the follower through the router, leader and sensor from the world, no GPS at all
