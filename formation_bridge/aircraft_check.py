@@ -14,6 +14,13 @@ SPEC's ``aircraft --json`` object (plus extra keys):
   held (altitude within 2 m, airspeed within 1 m/s, alpha below stall, throttle unsaturated);
 - ``roll_step``: 0 -> 30 deg roll step at the reference airspeed: 10-90 % rise time, time to
   stay within +-1 deg, overshoot in % of the step;
+- ``speed_steps``: airspeed steps up and back down around the reference airspeed (+5 and
+  +9 m/s, the upper speed kept 2 m/s below the full-throttle level speed), each from 15 s of
+  settled level flight: 10-90 % rise, t63 and t90 (first crossing of 63 / 90 % of the step),
+  settle (last exit from the commanded airspeed +- 0.3 m/s), overshoot in % of the step, the
+  largest |dV/dt| in the step's direction (0.5 s difference), the largest altitude deviation
+  from the autopilot's altitude reference, and the fractions of the speed change (0 -> t90)
+  flown at idle and at full throttle (the evidence that a rate is thrust- or drag-limited);
 - ``turns``: steady coordinated turns at 20, 30 and 45 deg at two airspeeds: radius of a
   least-squares circle through one revolution of the ground track against V^2 / (g tan phi)
   with the measured mean airspeed and bank, the largest altitude deviation over that
@@ -51,6 +58,14 @@ OPEN_ENVELOPE = Envelope(stall_mps=1.0, airspeed_min_mps=1.5, airspeed_max_mps=2
 NO_STALL_END = EndLimits(alpha_stall_rad=None, stall_mps=None)
 TURN_BANKS_DEG = (20.0, 30.0, 45.0)
 ROLL_STEP_DEG = 30.0
+SPEED_STEPS_MPS = (5.0, 9.0)
+"""Airspeed steps: reference -> reference + d -> reference (two independent flights each)."""
+SPEED_STEP_HOLD_S = 15.0
+"""Level flight at the start airspeed before a step (the throttle integrator settles)."""
+SPEED_STEP_RECORD_S = 20.0
+SPEED_SETTLE_BAND_MPS = 0.3
+SPEED_RATE_WINDOW_S = 0.5
+"""Difference window of the reported largest |dV/dt|."""
 
 
 def _pilot(model: str | Path | None, gains: Gains) -> PilotedAircraft:
@@ -75,16 +90,30 @@ def fit_circle(xy: np.ndarray) -> tuple[float, float, float]:
     return float(cx), float(cy), float(math.sqrt(c + cx * cx + cy * cy))
 
 
-def step_metrics(t_s: np.ndarray, y: np.ndarray, target: float, band: float) -> dict[str, float]:
-    """Rise (10-90 %), settle (last exit from target +- band) and overshoot (%) of a step 0 -> target."""
+def _first_crossing_s(t_s: np.ndarray, frac: np.ndarray, level: float) -> float:
+    """Time of the first sample with frac >= level; inf if never."""
+    hit = np.nonzero(frac >= level)[0]
+    return float(t_s[hit[0]]) if len(hit) else math.inf
+
+
+def step_metrics(t_s: np.ndarray, y: np.ndarray, target: float, band: float,
+                 crossings: tuple[float, ...] = ()) -> dict[str, float]:
+    """Rise (10-90 %), settle (last exit from target +- band) and overshoot (%) of a step 0 -> target.
+
+    ``target`` may be negative (a step down). ``crossings``: fractions of the step whose first
+    crossing times are added as ``t<percent>_s`` (e.g. 0.63 -> ``t63_s``). A fraction never
+    reached gives inf.
+    """
     frac = y / target
-    i10 = int(np.argmax(frac >= 0.1))
-    i90 = int(np.argmax(frac >= 0.9))
+    rise = _first_crossing_s(t_s, frac, 0.9) - _first_crossing_s(t_s, frac, 0.1)
     outside = np.nonzero(np.abs(y - target) > band)[0]
     settle = float(t_s[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t_s) else (
         math.inf if len(outside) else 0.0)
-    return {"rise_s": round(float(t_s[i90] - t_s[i10]), 3), "settle_s": round(settle, 3),
-            "overshoot_pct": round(max(0.0, float((np.max(frac) - 1.0) * 100.0)), 2)}
+    out = {"rise_s": round(rise, 3) if math.isfinite(rise) else math.inf, "settle_s": round(settle, 3),
+           "overshoot_pct": round(max(0.0, float((np.max(frac) - 1.0) * 100.0)), 2)}
+    for level in crossings:
+        out[f"t{round(level * 100)}_s"] = round(_first_crossing_s(t_s, frac, level), 3)
+    return out
 
 
 def trim_point(model: str | Path | None, gains: Gains, airspeed_mps: float,
@@ -177,6 +206,57 @@ def roll_step(model: str | Path | None, gains: Gains, airspeed_mps: float) -> di
     return step_metrics(t, phi, ROLL_STEP_DEG, 1.0)
 
 
+def speed_step(model: str | Path | None, gains: Gains, from_mps: float, to_mps: float,
+               hold_s: float = SPEED_STEP_HOLD_S, record_s: float = SPEED_STEP_RECORD_S) -> dict[str, Any]:
+    """Airspeed step from_mps -> to_mps in level, wings-level flight (altitude held by pitch).
+
+    Rise / t63 / t90 / settle / overshoot from :func:`step_metrics` on V - from_mps; the
+    largest |dV/dt| in the step's direction over :data:`SPEED_RATE_WINDOW_S`; the largest
+    altitude deviation from the autopilot's altitude reference; the fractions of 0 -> t90
+    (the whole record if t90 is never reached) at idle and at full throttle. A time never
+    reached within ``record_s`` is None.
+    """
+    pa = _pilot(model, gains)
+    _start(pa, from_mps)
+    pa.fly(Setpoints(0.0, from_mps, None), _steps(hold_s))
+    h_ref = pa.ap_state.altitude_ref_m if pa.ap_state else 0.0
+    n = _steps(record_s)
+    v, h, thr = np.empty(n), np.empty(n), np.empty(n)
+    sp = Setpoints(0.0, to_mps, None)
+    for i in range(n):
+        pa.fly(sp)
+        m = pa.aircraft.measure()
+        v[i], h[i], thr[i] = m.airspeed_mps, m.altitude_m, pa.last_cmds.throttle
+    out: dict[str, Any] = {"from_mps": from_mps, "to_mps": to_mps}
+    if pa.ended:
+        return out | {"ended": pa.aircraft.end_reason}
+    t = np.arange(1, n + 1) / PHYSICS_HZ
+    step = to_mps - from_mps
+    out |= step_metrics(t, v - from_mps, step, SPEED_SETTLE_BAND_MPS, crossings=(0.63, 0.9))
+    w = _steps(SPEED_RATE_WINDOW_S)
+    rate = (v[w:] - v[:-w]) / (w / PHYSICS_HZ) * math.copysign(1.0, step)
+    k = n if not math.isfinite(out["t90_s"]) else int(np.searchsorted(t, out["t90_s"])) + 1
+    out |= {"max_rate_mps2": round(float(np.max(rate)), 3),
+            "altitude_dev_m": round(float(np.max(np.abs(h - h_ref))), 3),
+            "idle_throttle_frac": round(float(np.mean(thr[:k] <= 1e-9)), 3),
+            "full_throttle_frac": round(float(np.mean(thr[:k] >= 1.0 - 1e-9)), 3)}
+    # never reached / never settled -> None (JSON null: the CLI writes JSON with allow_nan=False)
+    return {key: None if isinstance(x, float) and not math.isfinite(x) else x for key, x in out.items()}
+
+
+def speed_steps(model: str | Path | None, gains: Gains, reference_mps: float,
+                level_max_mps: float) -> list[dict[str, Any]]:
+    """Steps reference -> reference + d -> reference for d in :data:`SPEED_STEPS_MPS` (the upper
+    speed at most ``level_max_mps`` - 2; a pair is dropped if that leaves less than 1 m/s)."""
+    out = []
+    for d in SPEED_STEPS_MPS:
+        upper = min(reference_mps + d, math.floor(level_max_mps) - 2.0)
+        if upper - reference_mps < 1.0 or (out and upper <= out[-1]["from_mps"]):
+            continue
+        out += [speed_step(model, gains, reference_mps, upper), speed_step(model, gains, upper, reference_mps)]
+    return out
+
+
 def steady_turn(model: str | Path | None, gains: Gains, airspeed_mps: float, bank_deg: float) -> dict[str, float]:
     """One revolution of a steady level turn, after 15 s of level flight, roll-in and 6 s to settle."""
     pa = _pilot(model, gains)
@@ -252,9 +332,10 @@ def check_aircraft(name_or_dir: str | Path | None = None, *, turn_airspeeds_mps:
     model: str | Path = spec.model_dir
     gains = autopilot.load_gains(spec.model_dir) if (spec.model_dir / "autopilot.yaml").is_file() else Gains()
     try:
-        declared = load_airframe(spec.model_dir).envelope if (spec.model_dir / "airframe.yaml").is_file() else None
+        frame = load_airframe(spec.model_dir) if (spec.model_dir / "airframe.yaml").is_file() else None
     except InputError:
-        declared = None
+        frame = None
+    declared = frame.envelope if frame is not None else None
 
     stall = measure_stall(model, gains)
     alpha_stall = math.radians(stall["alpha_stall_deg"])
@@ -289,6 +370,7 @@ def check_aircraft(name_or_dir: str | Path | None = None, *, turn_airspeeds_mps:
         "level_min_mps": level_min,
         "level_max_mps": round(level_max, 3),
         "roll_step": roll_step(model, gains, reference_airspeed_mps),
+        "speed_steps": speed_steps(model, gains, reference_airspeed_mps, level_max),
         "turns": turns,
         "cl_max": round(stall["cl_max"], 4),
         "alpha_stall_deg": round(stall["alpha_stall_deg"], 2),
@@ -298,6 +380,8 @@ def check_aircraft(name_or_dir: str | Path | None = None, *, turn_airspeeds_mps:
     }
     if declared is not None:
         result["declared_envelope"] = dataclasses.asdict(declared)
+    if frame is not None:
+        result["declared_response"] = dataclasses.asdict(frame.response)
     return result
 
 
@@ -310,6 +394,7 @@ def format_report(report: dict[str, Any]) -> str:
         f"{report['level_max_mps']:.1f} m/s",
         f"roll step at {report['reference_airspeed_mps']:.0f} m/s: rise {rs['rise_s']:.2f} s, settle (+-1 deg) "
         f"{rs['settle_s']:.2f} s, overshoot {rs['overshoot_pct']:.1f} %   [target: settle <= 2 s, overshoot <= 15 %]",
+        *_speed_step_lines(report),
         "bank limit per airspeed: " + ", ".join(f"{b['airspeed_mps']:.0f} m/s {b['bank_limit_deg']:.0f} deg"
                                                 for b in report["bank_limit_deg"]),
         "steady turns            airspeed  bank   radius err  altitude dev  sideslip   [targets: 2 %, 1 m]",
@@ -319,3 +404,30 @@ def format_report(report: dict[str, Any]) -> str:
                      f"{t['radius_error_pct']:+6.2f} %    {t['altitude_dev_m']:6.2f} m     "
                      f"{t['sideslip_deg']:5.2f} deg")
     return "\n".join(lines)
+
+
+def _secs(x: float | None) -> str:
+    return "  --   " if x is None else f"{x:5.2f} s"
+
+
+def _speed_step_lines(report: dict[str, Any]) -> list[str]:
+    steps = report.get("speed_steps", [])
+    if not steps:
+        return []
+    lines = [f"airspeed steps         rise 10-90  t63      t90      settle +-{SPEED_SETTLE_BAND_MPS:g}  overshoot  "
+             "|dV/dt| max   alt dev   at idle/full throttle (0-t90)"]
+    for s in steps:
+        head = f"  {s['from_mps']:4.1f} -> {s['to_mps']:4.1f} m/s   "
+        if "ended" in s:
+            lines.append(head + f"ended: {s['ended']}")
+            continue
+        up = s["to_mps"] > s["from_mps"]
+        sat = f"full {s['full_throttle_frac'] * 100:3.0f} %" if up else f"idle {s['idle_throttle_frac'] * 100:3.0f} %"
+        lines.append(head + f"{_secs(s['rise_s'])}     {_secs(s['t63_s'])}  {_secs(s['t90_s'])}  "
+                     f"{_secs(s['settle_s'])}       {s['overshoot_pct']:5.1f} %    "
+                     f"{'+' if up else '-'}{s['max_rate_mps2']:.2f} m/s^2  {s['altitude_dev_m']:5.2f} m    {sat}")
+    resp = report.get("declared_response")
+    if resp:
+        lines.append("  [kinematic model (airframe.yaml response): one symmetric lag, "
+                     f"tau {resp['airspeed_tau_s']:.2f} s, |dV/dt| <= {resp['accel_max_mps2']:.2f} m/s^2]")
+    return lines
