@@ -5,7 +5,7 @@ the relative sensor (LANDING_TARGET, BODY_FRD) and the datalink with the leader'
 (its HEARTBEAT / ATTITUDE / VFR_HUD under its own sysid). A measurement goes:
 
     LANDING_TARGET --codec--> BodyFix --RelativeEstimator--> EstimatedRelative
-        --observations.observe(policy features)--> Policy.act (numpy) --scale, clamp-->
+        --observations.observe_one(policy features)--> Policy.act (numpy) --scale, clamp-->
         SET_ATTITUDE_TARGET (mask 198, roll) + GUIDED_CHANGE_SPEED (on change)
         + GUIDED_CHANGE_ALTITUDE (on change)
 
@@ -61,7 +61,7 @@ from formation_bridge.airframe import Envelope
 from formation_bridge.errors import InputError
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
 from formation_bridge.guidance import GuidanceGains, guidance_action_scalar
-from formation_bridge.observations import ObsInputs, formation_altitude_setpoint, observe
+from formation_bridge.observations import ObsInputs, formation_altitude_setpoint, observe_one
 from formation_bridge.sensors import SensorProfile
 
 AUTOPILOT, SENSOR, LEADER = "autopilot", "sensor", "leader"
@@ -135,6 +135,10 @@ class PolicyController(Controller):
         self.name = policy.source
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
+        """The policy's applied action; ``inputs`` of one world as floats (the bridge's tick: the
+        residual's base law in scalar math) or as one-element arrays."""
+        if isinstance(inputs.r, float):
+            return self.policy.applied_action_one(obs, inputs)
         return self.policy.applied_action(obs, inputs)[0]
 
     def command(self, action: np.ndarray) -> Command:
@@ -273,8 +277,8 @@ class BridgeCore:
         self.sent_altitude: float | None = None
         self.sent_altitude_s = 0.0
         self.altitude_acked = False
-        self.change_hold = False
-        """A speed/altitude change was answered FAILED: no more of them until the next autopilot heartbeat."""
+        self.change_hold: set[int] = set()
+        """The GUIDED_CHANGE_* commands answered FAILED: no more of each until the next autopilot heartbeat."""
         self.last_command: Setpoint | None = None
         self.cmd_altitude_m: float | None = None
         self.events: list[tuple[float, str]] = []
@@ -355,7 +359,13 @@ class BridgeCore:
         if not hb.is_autopilot:
             return []
         self.last_heartbeat_s = self.t_s if self.t_s is not None else 0.0
-        self.change_hold = False  # the heartbeat settles the mode: GUIDED resumes the changes, any other stops below
+        if self.change_hold:  # the heartbeat settles the mode: GUIDED resumes the changes, any other stops below
+            self.change_hold.clear()
+            if hb.custom_mode == mc.MODE_GUIDED:
+                # The FAILED said the mode may have changed, and a GUIDED -> other -> GUIDED switch between
+                # two heartbeats would not show here: ArduPlane then reset both targets (AIRSPEED_CRUISE, the
+                # entry altitude), so both are sent again, as on a new GUIDED entry.
+                self.sent_airspeed = self.sent_altitude = None
         if hb.custom_mode != self.mode:
             self._event(f"mode {mc.MODE_NAMES.get(hb.custom_mode, hb.custom_mode)}")
         self.mode, self.armed = hb.custom_mode, hb.armed
@@ -399,12 +409,13 @@ class BridgeCore:
 
     def _on_ack(self, msg) -> None:
         """A speed or altitude change answered FAILED (ArduPlane's answer outside GUIDED; on 4.7 also
-        to a value out of its range) holds the next ones back until the next autopilot heartbeat: the
-        heartbeat is 1 Hz, and without the hold every change of the ~1 s before it reported the new
-        mode was sent and answered FAILED. The roll setpoints go on (ArduPlane drops them silently
-        outside GUIDED, and the FAILED may be about the value). The heartbeat then settles it: in
-        GUIDED the changes resume (one not ACCEPTED is re-sent by the retry in :meth:`_changes`),
-        in any other mode commanding stops (:meth:`_on_heartbeat`)."""
+        to a value out of its range) holds the next ones *of that command* back until the next
+        autopilot heartbeat: the heartbeat is 1 Hz, and without the hold every change of the ~1 s
+        before it reported the new mode was sent and answered FAILED. Per command, because a FAILED
+        about the value (an AIRSPEED_MAX narrower than our envelope) must not hold the altitude too.
+        The roll setpoints go on (ArduPlane drops them silently outside GUIDED). The heartbeat then
+        settles it: in GUIDED both changes are sent again, in any other mode commanding stops
+        (:meth:`_on_heartbeat`)."""
         if (msg.target_system and msg.target_system != self.cfg.sysid) or (
                 msg.target_component and msg.target_component != self.cfg.compid):
             # An answer to another sender on a shared link (a ground station's command): not ours to
@@ -415,10 +426,11 @@ class BridgeCore:
         if not ok:
             self.stats["denied"] += 1
             text = f"command {msg.command} {mc.RESULT_NAMES.get(msg.result, msg.result)}"
-            if msg.result == mc.RESULT_FAILED and msg.command in GUIDED_CHANGE_COMMANDS and not self.change_hold:
-                self.change_hold = True
+            if msg.result == mc.RESULT_FAILED and msg.command in GUIDED_CHANGE_COMMANDS and \
+                    msg.command not in self.change_hold:
+                self.change_hold.add(msg.command)
                 self.stats["failed_holds"] += 1
-                text += ": speed/altitude changes held until the next autopilot heartbeat (out of GUIDED?)"
+                text += ": held until the next autopilot heartbeat (out of GUIDED?)"
             self._event(text)
         if msg.command == mc.mavlink.MAV_CMD_GUIDED_CHANGE_SPEED:
             self.airspeed_acked = ok
@@ -554,21 +566,17 @@ class BridgeCore:
     def _decide(self, est) -> Setpoint | None:
         c, o, ld = self.cfg, self.own, self.leader
         # ObsInputs' fields in order (r, eta_l, eta_f, xi_f, V_l, V_f, phi_l, phi_f, climb_l, climb_f,
-        # r_d, eta_l_d, xi_f_d); checked as floats (a controller may read the inputs directly: the
-        # baseline does, with no features), then handed to a policy as one-element arrays
+        # r_d, eta_l_d, xi_f_d), as floats: the baseline reads them directly (no features), a policy
+        # gets its features from them (observe_one) and a residual's base law reads them in scalar math
         values = (est.r, est.eta_l, est.eta_f, est.xi_f, ld["airspeed"], o["airspeed"], ld.get("roll", 0.0), o["roll"],
                   ld.get("climb", 0.0), o.get("climb", 0.0), c.r_d_m, c.eta_l_d_rad, c.xi_f_d_rad)
         if not (all(map(math.isfinite, values)) and all(map(math.isfinite, self.prev_action.tolist()))):
             self.stats["nonfinite_skipped"] += 1
             return None
-        if isinstance(self.controller, BaselineController):
-            # the law reads the inputs as they are: floats, not one-element arrays (no numpy in its tick)
-            inputs = ObsInputs(*values, prev_action=self.prev_action[None, :])
-            obs = _NO_OBSERVATION
-        else:
-            one = np.ones(1)
-            inputs = ObsInputs(*(one * v for v in values), prev_action=self.prev_action[None, :])
-            obs = observe(self.controller.features, inputs) if self.controller.features else np.zeros((1, 0))
+        inputs = ObsInputs(*values, prev_action=self.prev_action[None, :])
+        obs = _NO_OBSERVATION
+        if self.controller.features:
+            obs = observe_one(self.controller.features, inputs)
             if not np.all(np.isfinite(obs)):
                 self.stats["nonfinite_skipped"] += 1
                 return None
@@ -624,7 +632,7 @@ class BridgeCore:
         return self.controller
 
     def _commands(self, cmd: Setpoint) -> list:
-        out = [] if self.change_hold else self._changes(cmd)  # held: the roll only, until the next heartbeat
+        out = self._changes(cmd)  # (none of a command held since a FAILED: the roll goes on)
         out.append((AUTOPILOT, mc.set_attitude_target_roll(self.t_s, self.cfg.target_sysid, cmd.roll_rad)))
         self.stats["commands"] += 1
         self.last_command = cmd
@@ -632,15 +640,17 @@ class BridgeCore:
 
     def _changes(self, cmd: Setpoint) -> list:
         """The tick's GUIDED_CHANGE_SPEED / _ALTITUDE: on a change beyond the dead-band, at (re)start, or
-        again once one not ACCEPTED is :attr:`BridgeConfig.command_retry_s` old."""
-        c, t = self.cfg, self.t_s
+        again once one not ACCEPTED is :attr:`BridgeConfig.command_retry_s` old; none of a command held
+        since a FAILED (:meth:`_on_ack`)."""
+        c, t, held = self.cfg, self.t_s, self.change_hold
         out = []
-        if self.sent_airspeed is None or abs(cmd.airspeed_mps - self.sent_airspeed) >= c.airspeed_deadband_mps or (
-                not self.airspeed_acked and t - self.sent_airspeed_s >= c.command_retry_s):
+        if mc.mavlink.MAV_CMD_GUIDED_CHANGE_SPEED not in held and (
+                self.sent_airspeed is None or abs(cmd.airspeed_mps - self.sent_airspeed) >= c.airspeed_deadband_mps
+                or (not self.airspeed_acked and t - self.sent_airspeed_s >= c.command_retry_s)):
             v = round(cmd.airspeed_mps, 2)
             out.append((AUTOPILOT, mc.change_speed(c.target_sysid, v)))
             self.sent_airspeed, self.sent_airspeed_s, self.airspeed_acked = v, t, False
-        if cmd.altitude_amsl_m is not None and (
+        if cmd.altitude_amsl_m is not None and mc.mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE not in held and (
                 self.sent_altitude is None or abs(cmd.altitude_amsl_m - self.sent_altitude) >= c.altitude_deadband_m
                 or (not self.altitude_acked and t - self.sent_altitude_s >= c.command_retry_s)):
             h = round(cmd.altitude_amsl_m, 1)
@@ -1131,7 +1141,8 @@ def check_law_gains_policy(path: str | Path, policy) -> None:
     are the separation guard's law's.)"""
     if policy is not None and policy.base != "none":
         raise InputError(f"policy {policy.source} is residual on the guidance law (env.action.base: baseline): it "
-                         "flies the law with the gains it was trained on (env.action.base_gains in its policy.yaml)",
+                         "flies the law with the gains it was trained on (env.action.base_gains in its policy.yaml); "
+                         "--controller baseline flies the law itself, with these gains",
                          source=f"{LAW_GAINS_FLAG} {path}")
 
 

@@ -57,6 +57,12 @@ class TrainConfig:
     actor_zero_output: bool = False
     """Start the actor's last layer at zero, so a tanh actor outputs exactly 0 at first: a residual
     policy (env.action.base) then starts as its base law (Silver et al. 2018, residual policy learning)."""
+    actor_anchor: bool = False
+    """Anchor the actor at zero set-point error: it outputs squash(f(o) - f(o0)), o0 = o with every
+    set-point error feature (``e_*``) at 0, so it is exactly 0 there whatever it learns. A residual
+    policy then leaves its base law's steady state alone (the law is exact on a steady leader) and
+    corrects only away from the set-point; without it a learned residual's small standing output
+    became a standing azimuth error (0.40 vs the law's 0.25 deg in 6-DOF, docs/learning.md)."""
     critic: Literal["paper", "mlp"] = "mlp"
     """paper: obs FC256-ReLU-FC400 + action FC400, added, ReLU, Q. mlp: concat(obs, action) MLP."""
     critic_hidden: tuple[int, ...] = (256, 256)
@@ -159,21 +165,42 @@ def load_preset(name_or_file: str | Path, config_file: str | Path | None = None,
 # -- networks ---------------------------------------------------------------------------------
 
 
-class Actor(nn.Module):
-    """MLP actor: observation -> action in [-1, 1] (ReLU hidden layers, sigmoid or tanh output)."""
+def anchor_indices(features: tuple[str, ...] | list[str], action_size: int) -> list[int]:
+    """Observation indices of the set-point error features (``e_*``): what an anchored actor zeroes."""
+    out, i = [], 0
+    for name in features:
+        width = action_size if name == "prev_action" else 1
+        if name.startswith("e_"):
+            out.extend(range(i, i + width))
+        i += width
+    return out
 
-    def __init__(self, obs_size: int, action_size: int, hidden: tuple[int, ...], output: str) -> None:
+
+class Actor(nn.Module):
+    """MLP actor: observation -> action in [-1, 1] (ReLU hidden layers, sigmoid or tanh output);
+    with ``anchor_zero`` (observation indices) anchored there (:attr:`TrainConfig.actor_anchor`)."""
+
+    def __init__(self, obs_size: int, action_size: int, hidden: tuple[int, ...], output: str,
+                 anchor_zero: list[int] | None = None) -> None:
         super().__init__()
         sizes = [obs_size, *hidden, action_size]
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
         self.output = output
+        self.anchor_zero = list(anchor_zero) if anchor_zero else None
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = obs
+    def _pre(self, x: torch.Tensor) -> torch.Tensor:
         for i, layer in enumerate(self.layers):
             x = layer(x)
             if i < len(self.layers) - 1:
                 x = torch.relu(x)
+        return x
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self._pre(obs)
+        if self.anchor_zero:
+            obs0 = obs.clone()
+            obs0[..., self.anchor_zero] = 0.0
+            x = x - self._pre(obs0)
         return torch.tanh(x) if self.output == "tanh" else 2.0 * torch.sigmoid(x) - 1.0
 
     def numpy_weights(self) -> dict[str, np.ndarray]:
@@ -365,7 +392,8 @@ def policy_manifest(preset: Preset, env: FormationVecEnv, seed: int, step: int,
         "preset": preset.name,
         "description": preset.description,
         "architecture": {"layers": mlp_manifest_layers("actor", [obs_size, *cfg.actor_hidden, act_size]),
-                         "output": cfg.actor_output},
+                         "output": cfg.actor_output,
+                         **({"anchor_zero": anchor_indices(features, act_size)} if cfg.actor_anchor else {})},
         "observation": {"features": features, "units": units, "offset": [0.0] * obs_size,
                         "scale": [1.0] * obs_size},
         "action": {"names": names, "low": low, "high": high},
@@ -425,7 +453,11 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
     noise = ExplorationNoise(cfg, cfg.n_envs, act_size, np.random.default_rng(int(noise_seed)))
 
     # Algorithm 1 (DDPG, Lillicrap et al.) / TD3 (Fujimoto et al.): networks, targets, optimisers
-    actor = Actor(obs_size, act_size, cfg.actor_hidden, cfg.actor_output)
+    anchor = anchor_indices(preset.env.observation, act_size) if cfg.actor_anchor else None
+    if cfg.actor_anchor and not anchor:
+        raise InputError("the observation has no set-point error feature (e_*) to anchor at",
+                         source=preset.name, key="train.actor_anchor")
+    actor = Actor(obs_size, act_size, cfg.actor_hidden, cfg.actor_output, anchor)
     if cfg.actor_zero_output:
         with torch.no_grad():
             actor.layers[-1].weight.zero_()

@@ -139,6 +139,19 @@ def observe(names: tuple[str, ...], o: ObsInputs) -> np.ndarray:
     return np.stack(cols, axis=-1).astype(np.float32)
 
 
+def observe_one(names: tuple[str, ...], o: ObsInputs) -> np.ndarray:
+    """:func:`observe` for one world whose inputs are floats (the bridge's tick): (1, F) float32.
+    The same feature functions on scalars, without building one-element arrays (several times
+    faster on one world); equal to :func:`observe`'s row to float32 rounding (tests/test_env.py)."""
+    values: list[float] = []
+    for name in names:
+        if name == "prev_action":
+            values.extend(np.asarray(o.prev_action, dtype=float).reshape(-1).tolist())
+        else:
+            values.append(float(FEATURES[name].fn(o)))
+    return np.array([values], dtype=np.float32)
+
+
 def observation_size(names: tuple[str, ...], action_size: int) -> int:
     return sum(action_size if n == "prev_action" else FEATURES[n].width for n in names)
 

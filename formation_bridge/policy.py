@@ -36,7 +36,7 @@ import yaml
 
 from formation_bridge.errors import InputError
 from formation_bridge.files import write_directory_atomically
-from formation_bridge.guidance import GuidanceGains, compose_residual, guidance_action
+from formation_bridge.guidance import GuidanceGains, compose_residual, guidance_action, guidance_action_scalar
 from formation_bridge.observations import FEATURES, observation_size
 
 FORMAT = "formation_bridge.policy/1"
@@ -78,6 +78,9 @@ class Policy:
         self.source = source
         self.layers = [Layer(**layer) for layer in manifest["architecture"]["layers"]]
         self.output = manifest["architecture"]["output"]
+        anchor = manifest["architecture"].get("anchor_zero")
+        self.anchor_zero = None if not anchor else np.asarray(anchor, dtype=np.intp)
+        """Observation entries set to 0 for the anchor (:meth:`act`); None: no anchor."""
         obs = manifest["observation"]
         self.features = tuple(obs["features"])
         self.obs_offset = np.asarray(obs["offset"], dtype=np.float64)
@@ -114,14 +117,29 @@ class Policy:
         return self.layers[-1].outputs
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Observations (N, F) or (F,) -> actions in [-1, 1]. Non-finite observations are refused."""
+        """Observations (N, F) or (F,) -> actions in [-1, 1]. Non-finite observations are refused.
+
+        An anchored network (``architecture.anchor_zero``: observation indices, the set-point
+        errors) outputs ``squash(f(o) - f(o0))``, ``o0`` = ``o`` with those entries at 0: exactly 0
+        wherever the errors are 0, so a residual leaves its base law's steady state alone."""
         x = np.asarray(obs, dtype=np.float64)
         if not np.all(np.isfinite(x)):
             raise ValueError("Policy.act: observation contains NaN or inf")
-        x = (x - self.obs_offset) / self.obs_scale
+        if self.anchor_zero is None:
+            return squash(self.output, self._pre(x))
+        rows = x.reshape(-1, x.shape[-1])
+        anchored = rows.copy()
+        anchored[:, self.anchor_zero] = 0.0
+        both = self._pre(np.concatenate([rows, anchored]))  # one pass for the two
+        n = len(rows)
+        return squash(self.output, both[:n] - both[n:]).reshape(*x.shape[:-1], -1)
+
+    def _pre(self, obs: np.ndarray) -> np.ndarray:
+        """The network before its output squashing."""
+        x = (obs - self.obs_offset) / self.obs_scale
         for w, b, activation in self._params:
             x = _activation(activation, x @ w.T + b)
-        return squash(self.output, x)
+        return x
 
     def applied_action(self, obs: np.ndarray, inputs) -> np.ndarray:
         """The action the flight controller gets, in [-1, 1] (N, A): the network's, or for a
@@ -134,6 +152,20 @@ class Policy:
         base = guidance_action(inputs, (self.action_low[i_v], self.action_high[i_v]), self.action_high[i_phi],
                                self.base_gains)
         return compose_residual(base, a, self.residual_scale)
+
+    def applied_action_one(self, obs: np.ndarray, inputs) -> np.ndarray:
+        """:meth:`applied_action` for one world whose ``inputs`` are floats (the bridge's tick): the
+        base law in scalar math (:func:`guidance_action_scalar`, equal to the array law to rounding).
+        Returns (A,)."""
+        a = self.act(obs)[0]
+        if self.base == "none":
+            return a
+        names = self.action_names
+        i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
+        base = guidance_action_scalar(*inputs[:7], inputs.r_d, inputs.eta_l_d, inputs.xi_f_d, self.base_gains,
+                                      (float(self.action_low[i_v]), float(self.action_high[i_v])),
+                                      float(self.action_high[i_phi]))
+        return compose_residual(np.array(base), a, self.residual_scale)
 
     def scale(self, action: np.ndarray) -> np.ndarray:
         """Actions in [-1, 1] -> physical commands in [low, high] (units in ``action_names``)."""
@@ -182,6 +214,11 @@ def _check_manifest(m: Any, source: str) -> None:
             bad(f"{key}.inputs", f"{layer['inputs']} does not match the previous layer's {prev} outputs")
         prev = layer["outputs"]
     n_in, n_out = arch["layers"][0]["inputs"], arch["layers"][-1]["outputs"]
+    anchor = arch.get("anchor_zero")
+    if anchor is not None and not (isinstance(anchor, list) and all(
+            isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n_in for i in anchor)
+            and len(set(anchor)) == len(anchor)):
+        bad("architecture.anchor_zero", f"must be a list of distinct observation indices in [0, {n_in})")
 
     def numbers(values: list) -> bool:
         return all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values)

@@ -272,7 +272,7 @@ def test_a_failed_change_holds_speed_and_altitude_until_the_heartbeat_reports_th
     assert len(_rolls(sent, 2.15, 3.0)) == 17 and _rolls(sent, 3.0, 4.0) == []
     assert not core.commanding and core.reason == "mode LOITER"
     assert core.stats["failed_holds"] == 1 and core.stats["denied"] == 1
-    assert any("FAILED: speed/altitude changes held until the next autopilot heartbeat" in e for _, e in core.events)
+    assert any("43000 FAILED: held until the next autopilot heartbeat" in e for _, e in core.events)
 
 
 def test_without_the_hold_every_change_before_the_heartbeat_was_answered_failed(monkeypatch):
@@ -361,3 +361,22 @@ def test_an_answer_addressed_to_another_sender_is_neither_counted_nor_held():
     assert not core.change_hold and core.stats["denied"] == 0 and core.stats["acks_for_others"] == 2
     feed(mc.command_ack(SPEED, mc.RESULT_FAILED, 0, 0))
     assert core.change_hold and core.stats["denied"] == 1 and core.stats["failed_holds"] == 1
+
+
+def test_the_hold_is_per_command_and_a_guided_heartbeat_sends_both_again():
+    """A FAILED speed change (4.7: also an airspeed outside the autopilot's AIRSPEED_MIN/MAX, in
+    GUIDED) holds the speed changes only: the altitude ones go on. The next GUIDED heartbeat sends
+    both again: a GUIDED -> other -> GUIDED switch between two heartbeats reset ArduPlane's targets."""
+    from formation_bridge.bridge import Setpoint
+
+    core = make_core()
+    _fly_against_fc(core, 30)
+    kinds = lambda out: sorted(m.command for _, m in out if m.get_type() == "COMMAND_INT")  # noqa: E731
+    core.on_message(AUTOPILOT, wire(mc.command_ack(SPEED, mc.RESULT_FAILED, 1, 191), 1, 1))
+    assert core.change_hold == {SPEED} and core.stats["failed_holds"] == 1
+    assert kinds(core._changes(Setpoint(30.0, 0.0, 350.0))) == [ALTITUDE]  # a new speed and a new altitude
+    core.on_message(AUTOPILOT, wire(mc.command_ack(SPEED, mc.RESULT_FAILED, 1, 191), 1, 1))
+    assert core.stats["failed_holds"] == 1  # one hold per command until the heartbeat
+    core.on_message(AUTOPILOT, wire(mc.heartbeat_autopilot(mc.MODE_GUIDED, True), 1, 1))
+    assert not core.change_hold and core.sent_airspeed is None and core.sent_altitude is None
+    assert kinds(core._changes(Setpoint(30.0, 0.0, 350.0))) == [SPEED, ALTITUDE]  # both, though 350 m was sent

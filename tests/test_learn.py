@@ -214,3 +214,75 @@ def test_critic_warmup_moves_the_critic_targets_but_not_the_actor(tmp_path):
     assert actor and all(np.array_equal(a[k], b[k]) for k in actor)  # the actor waited
     target = [k for k in a if k.startswith("qf1_target.")]
     assert any(not np.array_equal(a[k], b[k]) for k in target)  # the critic's targets tracked the critic
+
+
+# -- the anchored actor (TrainConfig.actor_anchor) -----------------------------------------------------
+
+
+def test_anchor_indices_are_the_set_point_error_features():
+    from formation_bridge.learn import anchor_indices
+
+    features = load_preset("default").env.observation
+    idx = anchor_indices(features, 2)
+    layout = [n for name in features for n in ([name] * 2 if name == "prev_action" else [name])]
+    assert [layout[i] for i in idx] == [n for n in layout if n.startswith("e_")]
+    assert {layout[i] for i in idx} == {"e_along_5m", "e_cross_5m", "e_along_m", "e_cross_m", "e_xi"}
+    assert anchor_indices(("rho", "eta_l", "prev_action"), 3) == []
+
+
+@pytest.mark.parametrize("output", ["sigmoid", "tanh"])
+def test_an_anchored_actor_is_exactly_zero_at_zero_error_and_numpy_matches_torch(tmp_path, output):
+    """Random (not zero) weights: the anchored output is 0 to the last bit wherever the anchored
+    entries are 0, whatever the other entries; elsewhere it is a genuine function of them, and the
+    numpy policy computes the same as torch."""
+    torch.manual_seed(1)
+    anchor = [0, 2]
+    actor = Actor(5, 2, (32, 32), output, anchor)
+    manifest = _manifest(actor, output)
+    manifest["architecture"]["anchor_zero"] = anchor
+    save_policy(tmp_path / "p", manifest, actor.numpy_weights())
+    policy = load_policy(tmp_path / "p")
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(400, 5)).astype(np.float32)
+    at_zero = obs.copy()
+    at_zero[:, anchor] = 0.0
+    with torch.no_grad():
+        assert torch.equal(actor(torch.from_numpy(at_zero)), torch.zeros(400, 2))
+        expected = actor(torch.from_numpy(obs)).numpy()
+    assert np.array_equal(policy.act(at_zero), np.zeros((400, 2)))
+    np.testing.assert_allclose(policy.act(obs), expected, atol=1e-5)
+    assert np.abs(expected).min(axis=0).max() > 0 and np.abs(expected).mean() > 1e-3  # not zero everywhere
+    plain = Actor(5, 2, (32, 32), output)
+    plain.load_state_dict(actor.state_dict())
+    with torch.no_grad():
+        assert torch.abs(plain(torch.from_numpy(at_zero))).mean() > 1e-3  # the anchor is what zeroes it
+
+
+@pytest.mark.parametrize("bad", [[5], [-1], [0, 0], ["e_xi"], [True], "0"])
+def test_a_bad_anchor_in_a_manifest_is_refused(bad):
+    from formation_bridge.policy import FORMAT, _check_manifest
+
+    actor = Actor(5, 2, (8,), "tanh")
+    manifest = {**_manifest(actor, "tanh"), "format": FORMAT}
+    _check_manifest(manifest, "test")  # (the manifest is good without it)
+    manifest["architecture"]["anchor_zero"] = bad
+    with pytest.raises(InputError, match="anchor_zero"):
+        _check_manifest(manifest, "test")
+
+
+def test_an_anchored_residual_trains_into_a_policy_that_is_its_law_at_the_set_point(tmp_path):
+    """A short training run with actor_anchor: the artefact records the anchor, and the trained
+    policy's correction is exactly 0 wherever the set-point errors are (the applied action is the
+    law's), while it is not 0 elsewhere."""
+    from formation_bridge.learn import anchor_indices
+
+    preset = load_preset("default", overrides={"train": {**TINY["train"], "actor_anchor": True, "n_envs": 2,
+                                                         "critic_warmup_updates": 20}, "env": TINY["env"]})
+    train(preset, tmp_path / "p", seed=0, progress=False)
+    policy = load_policy(tmp_path / "p")
+    idx = anchor_indices(preset.env.observation, 2)
+    assert policy.anchor_zero.tolist() == idx
+    obs = np.random.default_rng(2).normal(size=(64, policy.observation_size))
+    assert np.abs(policy.act(obs)).max() > 0
+    obs[:, idx] = 0.0
+    assert np.array_equal(policy.act(obs), np.zeros((64, 2)))

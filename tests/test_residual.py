@@ -134,3 +134,38 @@ def test_a_manifest_from_before_the_airspeed_lead_keeps_the_law_it_was_trained_o
     path.write_text(yaml.safe_dump(m, sort_keys=False))
     old = load_policy(tmp_path / "p").base_gains
     assert old.airspeed_lead == 1.0 and old.k_course_per_s == GuidanceGains().k_course_per_s
+
+
+@pytest.mark.parametrize("anchor", [False, True])
+def test_the_bridges_one_world_path_equals_the_env_path(tmp_path, anchor):
+    """The bridge's tick (float inputs: observe_one, the base law in scalar math, the anchored
+    network in one pass) flies what the env's array path computes, to float32 rounding of the
+    features, on states along real episodes (every world, every step)."""
+    from formation_bridge.learn import anchor_indices
+    from formation_bridge.observations import FEATURES as ALL
+    from formation_bridge.observations import ObsInputs, observe_one
+
+    preset, env = _env(seed=5, n=4)
+    env.reset(seed=5)
+    torch.manual_seed(1)
+    names = tuple(env.config.observation)
+    idx = anchor_indices(names, env.action_size) if anchor else None
+    actor = Actor(env.observation_size, env.action_size, preset.train.actor_hidden, "tanh", idx)
+    manifest = policy_manifest(preset, env, 0, 0, None)
+    if anchor:
+        manifest["architecture"]["anchor_zero"] = idx
+    policy = Policy(manifest, actor.numpy_weights())
+    controller = PolicyController(policy)
+    every = tuple(n for n in ALL)  # every feature, not only the preset's
+    for _ in range(60):
+        inputs = env._last_inputs
+        obs = observe(names, inputs)
+        full = observe(every, inputs)
+        expected = policy.applied_action(obs, inputs)
+        for i in range(env.n):
+            one = ObsInputs(*(float(v[i]) for v in inputs[:13]), prev_action=inputs.prev_action[i:i + 1])
+            np.testing.assert_allclose(observe_one(every, one)[0], full[i], rtol=1e-6, atol=1e-6)
+            obs_one = observe_one(names, one)
+            np.testing.assert_allclose(obs_one[0], obs[i], rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(controller.act(obs_one, one), expected[i], atol=1e-5)
+        env.step(policy.act(env._observe()))

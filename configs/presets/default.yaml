@@ -27,6 +27,7 @@ train:
   actor_hidden: [128, 128]
   actor_output: tanh
   actor_zero_output: true                # start as the base law
+  actor_anchor: true                     # and stay it at zero set-point error: the law is exact on a steady leader
   critic: mlp
   critic_hidden: [128, 128]
   actor_lr: 3.0e-5
