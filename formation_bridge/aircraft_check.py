@@ -13,7 +13,7 @@ SPEC's ``aircraft --json`` object (plus extra keys):
 - ``bank_limit_deg``: per airspeed, the largest bank (5 deg steps) at which a level turn is
   held (altitude within 2 m, airspeed within 1 m/s, alpha below stall, throttle unsaturated);
 - ``roll_step``: 0 -> 30 deg roll step at the reference airspeed: 10-90 % rise time, time to
-  stay within +-1 deg, overshoot in % of the step;
+  stay within +-1 deg, overshoot in % of the step (a time never reached in the 4 s record: None);
 - ``speed_steps``: airspeed steps up and back down around the reference airspeed (+5 and
   +9 m/s, the upper speed kept 2 m/s below the full-throttle level speed), each from 15 s of
   settled level flight: 10-90 % rise, t63 and t90 (first crossing of 63 / 90 % of the step),
@@ -192,7 +192,7 @@ def level_turn_holds(model: str | Path | None, gains: Gains, airspeed_mps: float
     return True
 
 
-def roll_step(model: str | Path | None, gains: Gains, airspeed_mps: float) -> dict[str, float]:
+def roll_step(model: str | Path | None, gains: Gains, airspeed_mps: float) -> dict[str, float | None]:
     pa = _pilot(model, gains)
     _start(pa, airspeed_mps)
     pa.fly(Setpoints(0.0, airspeed_mps, None), _steps(8.0))
@@ -203,7 +203,7 @@ def roll_step(model: str | Path | None, gains: Gains, airspeed_mps: float) -> di
         pa.fly(sp)
         phi[i] = math.degrees(pa.aircraft.measure().phi_rad)
     t = np.arange(1, n + 1) / PHYSICS_HZ
-    return step_metrics(t, phi, ROLL_STEP_DEG, 1.0)
+    return finite_or_none(step_metrics(t, phi, ROLL_STEP_DEG, 1.0))
 
 
 def speed_step(model: str | Path | None, gains: Gains, from_mps: float, to_mps: float,
@@ -240,8 +240,13 @@ def speed_step(model: str | Path | None, gains: Gains, from_mps: float, to_mps: 
             "altitude_dev_m": round(float(np.max(np.abs(h - h_ref))), 3),
             "idle_throttle_frac": round(float(np.mean(thr[:k] <= 1e-9)), 3),
             "full_throttle_frac": round(float(np.mean(thr[:k] >= 1.0 - 1e-9)), 3)}
-    # never reached / never settled -> None (JSON null: the CLI writes JSON with allow_nan=False)
-    return {key: None if isinstance(x, float) and not math.isfinite(x) else x for key, x in out.items()}
+    return finite_or_none(out)
+
+
+def finite_or_none(record: dict[str, Any]) -> dict[str, Any]:
+    """A step record with its never-reached / never-settled times (inf) as None: JSON null, since
+    the CLI writes ``aircraft --json`` with allow_nan=False."""
+    return {key: None if isinstance(x, float) and not math.isfinite(x) else x for key, x in record.items()}
 
 
 def speed_steps(model: str | Path | None, gains: Gains, reference_mps: float,
@@ -367,7 +372,7 @@ def check_aircraft(name_or_dir: str | Path | None = None, *, turn_airspeeds_mps:
     result: dict[str, Any] = {
         "aircraft": spec.name,
         "stall_mps": round(v_stall, 3),
-        "level_min_mps": level_min,
+        "level_min_mps": level_min if math.isfinite(level_min) else None,  # None: no level trim found
         "level_max_mps": round(level_max, 3),
         "roll_step": roll_step(model, gains, reference_airspeed_mps),
         "speed_steps": speed_steps(model, gains, reference_airspeed_mps, level_max),
@@ -390,10 +395,10 @@ def format_report(report: dict[str, Any]) -> str:
     rs = report["roll_step"]
     lines = [
         f"aircraft {report['aircraft']}: stall {report['stall_mps']:.1f} m/s (CL_max {report['cl_max']:.2f} at "
-        f"alpha {report['alpha_stall_deg']:.1f} deg), level flight {report['level_min_mps']:.1f}-"
-        f"{report['level_max_mps']:.1f} m/s",
-        f"roll step at {report['reference_airspeed_mps']:.0f} m/s: rise {rs['rise_s']:.2f} s, settle (+-1 deg) "
-        f"{rs['settle_s']:.2f} s, overshoot {rs['overshoot_pct']:.1f} %   [target: settle <= 2 s, overshoot <= 15 %]",
+        f"alpha {report['alpha_stall_deg']:.1f} deg), level flight {_level_range(report)}",
+        f"roll step at {report['reference_airspeed_mps']:.0f} m/s: rise {_secs(rs['rise_s']).strip()}, settle "
+        f"(+-1 deg) {_secs(rs['settle_s']).strip()}, overshoot {rs['overshoot_pct']:.1f} %   "
+        "[target: settle <= 2 s, overshoot <= 15 %]",
         *_speed_step_lines(report),
         "bank limit per airspeed: " + ", ".join(f"{b['airspeed_mps']:.0f} m/s {b['bank_limit_deg']:.0f} deg"
                                                 for b in report["bank_limit_deg"]),
@@ -407,7 +412,15 @@ def format_report(report: dict[str, Any]) -> str:
 
 
 def _secs(x: float | None) -> str:
+    """A time of the report, "--" where it is None (never reached, never settled)."""
     return "  --   " if x is None else f"{x:5.2f} s"
+
+
+def _level_range(report: dict[str, Any]) -> str:
+    """The level-flight speeds; no slowest one where no trim held (``level_min_mps`` None)."""
+    top = f"{report['level_max_mps']:.1f} m/s"
+    low = report["level_min_mps"]
+    return f"up to {top} (no steady level trim found)" if low is None else f"{low:.1f}-{top}"
 
 
 def _speed_step_lines(report: dict[str, Any]) -> list[str]:

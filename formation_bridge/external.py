@@ -1009,6 +1009,7 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
         TRUTH_FILE,
         bridge_failed,
         finish_run,
+        no_policy_note,
         prepare_run,
         read_json_line,
         read_truth,
@@ -1043,6 +1044,8 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
             raise RuntimeError(f"the world process failed: {ready['message']}")
         if not ready or ready.get("event") != "ready":
             raise RuntimeError(f"the world process did not start (see {run_dir}/world.log)")
+        if setup.note_due:  # an ArduPlane answered: no input error (exit 2) can follow
+            sys.stderr.write(no_policy_note())
         ports = ready["ports"]
         bridge = start_bridge(setup, ports["autopilot"], ports["leader"], ports["sensor"],
                               ["--target-sysid", str(ready["target_sysid"]), "--leader-sysid",

@@ -186,16 +186,9 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
     """Check everything, fly until stopped, write the run directory; the summary (``--json``).
     Human output goes to ``stream`` (default: stderr)."""
     from formation_bridge.airframe import load_airframe
-    from formation_bridge.bridge import (
-        check_law_gains_policy,
-        load_law_gains,
-        make_bridge,
-        open_links,
-        parse_link_url,
-        run_bridge,
-    )
+    from formation_bridge.bridge import make_bridge, open_links, parse_link_url, run_bridge
     from formation_bridge.scenarios import load_scenario
-    from formation_bridge.simrun import no_policy_note, resolve_controller
+    from formation_bridge.simrun import check_controller, no_policy_note
 
     stream = stream or sys.stderr
     _check(opts)
@@ -208,14 +201,9 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
 
         key = load_key(opts.signing_key)
     scn_name = load_scenario(opts.scenario, load_airframe("aerosonde")).name  # bad: exit 2 before anything exists
-    if opts.law_gains is not None:
-        load_law_gains(opts.law_gains)  # a bad file: exit 2, nothing created
-    # a bad policy directory: exit 2; the note (no policies/default) only once every input is good
-    policy_dir, who = resolve_controller(opts.policy, opts.controller, note=False)
-    if opts.law_gains is not None and policy_dir is not None:
-        from formation_bridge.policy import load_policy
-
-        check_law_gains_policy(opts.law_gains, load_policy(policy_dir))  # a residual policy: exit 2, nothing created
+    # a bad gains file or policy, or both together: exit 2, nothing created; the note (no
+    # policies/default) only once every input is good (the links open)
+    policy_dir, who, note_due, law_gains = check_controller(opts.policy, opts.controller, opts.law_gains)
     created = opts.log is None or not Path(opts.log).exists()
     run_dir = _run_dir(opts.log, scn_name)
     links = None
@@ -224,21 +212,21 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
                            signing_key=key)
         setup = make_bridge(policy_dir, opts.scenario, target_sysid=opts.target_sysid,
                             leader_sysid=opts.leader_sysid, sysid=opts.sysid, rate_hz=opts.rate_hz,
-                            law_gains=opts.law_gains)
+                            law_gains=law_gains)
     except BaseException:
         for lk in {id(lk): lk for lk in (links or {}).values()}.values():
             lk.close()
         if created and run_dir.is_dir() and not any(run_dir.iterdir()):
             run_dir.rmdir()
         raise
-    if policy_dir is None and opts.controller is None:
+    if note_due:
         stream.write(no_policy_note())
     if setup.controller_rate_hz and abs(setup.rate_hz - setup.controller_rate_hz) > 1e-9:
         stream.write(f"note: --rate {setup.rate_hz:g} Hz differs from the policy's control_hz "
                      f"{setup.controller_rate_hz:g} Hz it was trained at\n")
     core, scn = setup.core, setup.scenario
     f = scn.formation
-    law = f" (law gains {opts.law_gains})" if opts.law_gains else ""
+    law = f" (law gains {law_gains})" if law_gains else ""
     stream.write(f"fly: {opts.connect} (sensor {opts.sensor or 'on --connect'}, leader "
                  f"{opts.leader or 'on --connect'}), autopilot sysid {opts.target_sysid}, leader sysid "
                  f"{opts.leader_sysid}, controller {who}{law}, set-point {scn.name} (r {f.range_m:g} m, eta_l "
@@ -256,7 +244,7 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
                       "xi_f_deg": math.degrees(f.xi_f_rad)},
         "rate_hz": setup.rate_hz, "sysid": opts.sysid, "target_sysid": opts.target_sysid,
         "leader_sysid": opts.leader_sysid, "connect": opts.connect, "sensor": opts.sensor, "leader": opts.leader,
-        "signing": key is not None, "law_gains": opts.law_gains, "end_reason": bridge["end_reason"],
+        "signing": key is not None, "law_gains": law_gains, "end_reason": bridge["end_reason"],
         "autopilot_heard": heard,
         "wall_s": bridge["wall_s"], "autopilot_time_s": bridge.get("t_s"),
         "estimate": estimate_summary(run_dir / "telemetry.csv", f.range_m, f.eta_l_rad, f.xi_f_rad),

@@ -240,7 +240,9 @@ def _same_path(a: str | Path | None, b: str | Path | None) -> bool:
 
 
 def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
-    """Configuration and controller for replaying ``log`` (see the module docstring)."""
+    """Configuration and controller for replaying ``log`` (see the module docstring). The same
+    controller as flew replays with the recorded configuration, gains included (exact); another
+    one with the law's gains :func:`what_if_gains` chooses for it."""
     notes: list[str] = []
     log_dir = log.parent
     bridge = _read_json(log_dir / "bridge.json", notes)
@@ -290,6 +292,15 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
     controller = make_controller(None if use_dir is None else str(use_dir), cfg.envelope, cfg.r_d_m,
                                  cfg.eta_l_d_rad, cfg.xi_f_d_rad, cfg.law_gains)
     loaded = getattr(controller, "policy", None)
+    if not same:  # another controller than flew: the law's gains as the bridge would choose them for it
+        gains = what_if_gains(loaded, _flown_residual(flown, flown_dir), cfg.law_gains)
+        if gains != cfg.law_gains:
+            residual = loaded is not None and loaded.base != "none"
+            whose = "the replayed policy's base law's" if residual else "the code defaults"
+            notes.append(f"law gains: {whose}, not the recorded ones (see replay.what_if_gains)")
+            cfg = replace(cfg, law_gains=gains)
+            if loaded is None:
+                controller = make_controller(None, cfg.envelope, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad, gains)
     if loaded is not None:
         if not same and loaded.control_hz != cfg.control_hz:
             notes.append(f"control rate {loaded.control_hz:g} Hz (the policy's) instead of the logged "
@@ -300,6 +311,36 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
                          "exact replay is not expected")
     return ReplaySetup(cfg, controller, "baseline" if use_dir is None else str(use_dir), flown, same,
                        config_from, notes)
+
+
+def what_if_gains(replayed, flown_residual: bool | None, recorded: GuidanceGains) -> GuidanceGains:
+    """The guidance law's gains of a what-if replay (``--policy``, not the controller that flew),
+    as :func:`~formation_bridge.bridge.make_bridge` chooses them for that controller with the
+    flight's options: a residual policy (``replayed.base != "none"``) flies its own base law
+    (``base_gains``; it refuses ``--law-gains``). The baseline and a non-residual policy (the law
+    that flies, or its separation guard's) keep the recorded gains if the flight's controller was
+    not residual (``flown_residual`` False): those are then the flight's ``--law-gains`` file or
+    the defaults, what the same command line gives any such controller. Otherwise -- the recorded
+    gains were a residual's base law, no choice of the command line, or it is unknown whether the
+    flown controller was residual (None) -- the code defaults, :class:`GuidanceGains`."""
+    if replayed is not None and replayed.base != "none":
+        return replayed.base_gains
+    return recorded if flown_residual is False else GuidanceGains()
+
+
+def _flown_residual(flown: str | None, flown_dir: Path | None) -> bool | None:
+    """Whether the controller that flew was a residual policy; None: unknown (not recorded, or its
+    directory is not found or no longer loads)."""
+    if flown == "baseline":
+        return False
+    if flown_dir is None:
+        return None
+    from formation_bridge.policy import load_policy
+
+    try:
+        return load_policy(flown_dir).base != "none"
+    except InputError:
+        return None
 
 
 # -- setpoints on the wire --------------------------------------------------------------------------

@@ -87,7 +87,7 @@ def read_json_line(proc: subprocess.Popen, timeout_s: float) -> dict | None:
 
 def no_policy_note() -> str:
     """What ``sim`` and ``fly`` say when they fall back on the law for want of ``policies/default``."""
-    return (f"note: no policy at {paths.project_root() / 'policies' / 'default'} yet: flying the classical baseline "
+    return (f"note: no policy at {paths.policies_dir() / 'default'} yet: flying the classical baseline "
             "controller (formation_bridge.baseline) instead\n")
 
 
@@ -97,20 +97,46 @@ def resolve_controller(policy: str | None, controller: str | None = None, *,
     (``--controller baseline``) the classical guidance law, else ``policy``, else
     ``policies/default``, else the law with :func:`no_policy_note` on stderr (``note`` False: the
     caller says it later). A given but bad directory: InputError."""
+    _, policy_dir, who = _resolve(policy, controller)
+    if policy_dir is None and controller is None and note:
+        sys.stderr.write(no_policy_note())
+    return policy_dir, who
+
+
+def _resolve(policy: str | None, controller: str | None) -> tuple[Any, str | None, str]:
+    """:func:`resolve_controller`'s choice with the loaded policy (None for the baseline), no note."""
     from formation_bridge.policy import load_policy
 
     if controller == "baseline":
-        return None, "baseline"
+        return None, None, "baseline"
     if policy is not None:
-        load_policy(policy)  # InputError names what is wrong
-        return str(policy), str(policy)
-    default = paths.project_root() / "policies" / "default"
+        return load_policy(policy), str(policy), str(policy)  # InputError names what is wrong
+    default = paths.policies_dir() / "default"
     if (default / "policy.yaml").is_file():
-        load_policy(default)
-        return str(default), str(default)
-    if note:
-        sys.stderr.write(no_policy_note())
-    return None, "baseline"
+        return load_policy(default), str(default), str(default)
+    return None, None, "baseline"
+
+
+def check_controller(policy: str | None, controller: str | None,
+                     law_gains: str | None) -> tuple[str | None, str, bool, str | None]:
+    """The controller inputs of ``sim``, ``sim --follower-endpoint`` and ``fly`` checked, each file
+    read once: the ``--law-gains`` file (:func:`~formation_bridge.bridge.load_law_gains`), the
+    policy (:func:`resolve_controller`) and the two together (a residual policy refuses other
+    gains: :func:`~formation_bridge.bridge.check_law_gains_policy`). Bad input: InputError (exit 2,
+    before anything starts).
+
+    Returns (policy directory or None, description, whether :func:`no_policy_note` is due, the
+    gains file's absolute path or None). The note is the caller's to write, once nothing but a
+    runtime failure (exit 1) can follow: a note before an exit-2 error line would make two lines."""
+    from formation_bridge.bridge import check_law_gains_policy, load_law_gains
+
+    if law_gains is not None:
+        load_law_gains(law_gains)  # a bad file: exit 2 before anything starts
+    loaded, policy_dir, who = _resolve(policy, controller)
+    if law_gains is not None:
+        check_law_gains_policy(law_gains, loaded)  # a residual policy: exit 2
+        law_gains = str(Path(law_gains).resolve())
+    return policy_dir, who, policy_dir is None and controller is None, law_gains
 
 
 @dataclass
@@ -131,13 +157,16 @@ class RunSetup:
     """The key file's absolute path (each process reads it itself; the key is never on a command line)."""
     law_gains: str | None = None
     """The ``--law-gains`` file's absolute path (checked here; the bridge process reads it itself)."""
+    note_due: bool = False
+    """:func:`no_policy_note` is to be written, by the caller, once no input error can follow."""
 
 
 def prepare_run(scenario: str, policy: str | None, duration_s: float | None, out: str | None,
                 signing_key: str | None, law_gains: str | None = None, controller: str | None = None) -> RunSetup:
-    """Check the inputs (InputError, exit 2, before anything starts) and make the run directory."""
+    """Check the inputs (InputError, exit 2, before anything starts) and make the run directory.
+    The no-policy note is left to the caller (``note_due``): the external mode still has an
+    input to check once its world process runs (is the endpoint an ArduPlane?)."""
     from formation_bridge.airframe import load_airframe
-    from formation_bridge.bridge import check_law_gains_policy, load_law_gains
     from formation_bridge.scenarios import load_scenario, scenario_path
 
     scn = load_scenario(scenario, load_airframe(None))  # unknown name, bad file, unflyable: InputError
@@ -146,23 +175,13 @@ def prepare_run(scenario: str, policy: str | None, duration_s: float | None, out
 
         load_key(signing_key)  # a bad or too-open key file: exit 2 before anything starts
         signing_key = str(Path(signing_key).resolve())
-    if law_gains is not None:
-        load_law_gains(law_gains)  # a bad file: exit 2 before anything starts
-    policy_dir, who = resolve_controller(policy, controller, note=False)  # the note once every input is good
-    if law_gains is not None:
-        if policy_dir is not None:
-            from formation_bridge.policy import load_policy
-
-            check_law_gains_policy(law_gains, load_policy(policy_dir))  # a residual policy: exit 2
-        law_gains = str(Path(law_gains).resolve())
+    policy_dir, who, note_due, law_gains = check_controller(policy, controller, law_gains)
     # written under <name>.partial (a SIGKILL leaves it there, its logs readable to the last
     # packet) and renamed to <name> once complete: a run directory is never half-written under its name
     run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name, PARTIAL)
-    if policy_dir is None and controller is None:
-        sys.stderr.write(no_policy_note())
     return RunSetup(scn, float(duration_s or scn.duration_s), run_dir, run_dir.with_name(run_dir.name[:-len(PARTIAL)]),
                     str(scenario_path(scenario).resolve()), {**os.environ, "MAVLINK20": "1"}, policy_dir, who,
-                    signing_key, law_gains)
+                    signing_key, law_gains, note_due)
 
 
 def start_world(setup: RunSetup, module: str, seed: int, extra: list[str], log_name: str) -> subprocess.Popen:
@@ -239,6 +258,8 @@ def run_sim(scenario: str = "circle_paper", policy: str | None = None, duration_
     ``law_gains`` (a YAML file, checked here first) sets the guidance law's gains in the bridge;
     ``controller`` "baseline" flies the law instead of a policy."""
     setup = prepare_run(scenario, policy, duration_s, out, signing_key, law_gains, controller)
+    if setup.note_due:  # every input is good: only runtime failures (exit 1) from here on
+        sys.stderr.write(no_policy_note())
     run_dir, duration = setup.run_dir, setup.duration
     fc = start_world(setup, "formation_bridge.fc_sim", seed, ["--realtime"] if realtime else [], "fc_sim.log")
     bridge = None

@@ -315,7 +315,7 @@ def test_an_unreachable_autopilot_is_one_line_and_exit_2(tmp_path):
     url = f"tcp:127.0.0.1:{_closed_port()}"
     proc = _sim(["--follower-endpoint", url, "--duration", "5"], tmp_path)
     assert proc.returncode == 2, proc.stderr
-    lines = [ln for ln in proc.stderr.strip().splitlines() if not ln.startswith("note: no policy")]
+    lines = proc.stderr.strip().splitlines()  # no "no policy" note before the error: one line
     assert len(lines) == 1 and url in lines[0] and "cannot open" in lines[0], lines
     assert "Traceback" not in proc.stderr
     assert not list((tmp_path / "runs").glob("*"))  # nothing ran: no run directory left
@@ -400,6 +400,10 @@ def test_sim_flies_an_external_follower_into_formation(tmp_path):
         if relay is not None:
             relay.close()
     assert proc.returncode == 0, proc.stderr
+    from formation_bridge import paths
+
+    no_default = not (paths.policies_dir() / "default" / "policy.yaml").is_file()
+    assert proc.stderr.count("note: no policy") == no_default  # once the world was ready (an ArduPlane answered)
     summary = json.loads(proc.stdout)
     run_dir = Path(summary["run_dir"])
     double_done = json.loads(double_out.strip().splitlines()[-1])
@@ -418,14 +422,16 @@ def test_sim_flies_an_external_follower_into_formation(tmp_path):
     assert json.loads((run_dir / "bridge.json").read_text())["config"]["law_gains"]["airspeed_lead_deadband_mps"] == 0.6
     # the bridge commanded it: the external FC took its roll (mask 198) and airspeed commands
     fc = double_done["fc"]
-    # nothing refused but the speed changes that crossed the final switch to LOITER: FAILED, as ArduPlane
-    # answers outside GUIDED. The bridge learns of the mode from the 1 Hz heartbeat, but the first FAILED
-    # holds its further changes until then: the changes of that tick (a speed, maybe an altitude), and of
-    # one more if the ACK's trip through the router took longer than a tick (1 in each of 3 runs; up to 7
-    # of ~1 s of changes without the hold)
+    # nothing refused but the speed and altitude changes that crossed the final switch to LOITER: FAILED,
+    # as ArduPlane answers outside GUIDED. The bridge learns of the mode from the 1 Hz heartbeat, but a
+    # FAILED holds further changes of its command until then: at worst the speed and the altitude change
+    # of the tick that drew the first FAILED, and those of one more tick if the ACK's trip through the
+    # router took longer than a tick: 4 (1 in each of 3 runs; up to 7 of ~1 s of changes without the hold).
+    # A hold per command (speed, altitude): one or two holds once anything was refused
     assert fc["set_attitude_target"] > 300 and fc["change_speed"] > 0
-    assert fc["denied"] == fc["failed_not_guided"] <= 3
-    assert summary["bridge"]["failed_holds"] == min(fc["failed_not_guided"], 1)
+    assert fc["denied"] == fc["failed_not_guided"] <= 4
+    holds = summary["bridge"]["failed_holds"]
+    assert (1 <= holds <= min(fc["failed_not_guided"], 2)) if fc["failed_not_guided"] else holds == 0, (holds, fc)
     assert ext["router"]["set_attitude_target"] >= fc["set_attitude_target"]
 
     # the bridge's tlog: the follower through the router, leader and sensor from the world, no GPS at all
@@ -760,7 +766,7 @@ def test_not_an_arduplane_is_refused_with_exit_2(tmp_path):
     finally:
         plane.close()
     assert proc.returncode == 2, proc.stderr
-    lines = [ln for ln in proc.stderr.strip().splitlines() if not ln.startswith("note: no policy")]
+    lines = proc.stderr.strip().splitlines()  # the no-policy note only once the world is ready: never here
     assert len(lines) == 1 and lines[0].startswith("formation-bridge sim: error: --follower-endpoint tcp:"), lines
     assert "not an ArduPlane (type MAV_TYPE_QUADROTOR = 2, autopilot MAV_AUTOPILOT_ARDUPILOTMEGA = 3)" in lines[0]
     assert not plane.commands and not list((tmp_path / "runs").glob("*"))
@@ -768,7 +774,7 @@ def test_not_an_arduplane_is_refused_with_exit_2(tmp_path):
 
 def test_an_empty_endpoint_is_refused(tmp_path):
     proc = _sim(["--follower-endpoint", ""], tmp_path, timeout=60)
-    lines = [ln for ln in proc.stderr.strip().splitlines() if not ln.startswith("note: no policy")]
+    lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "--follower-endpoint" in lines[0], proc.stderr
 
 

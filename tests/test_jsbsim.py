@@ -207,6 +207,26 @@ def test_roll_step_targets(airspeed):
     assert 0.05 < m["rise_s"] < 1.0, m
 
 
+def test_an_unfinished_roll_step_is_null_in_json_and_dashes_in_the_table(monkeypatch):
+    """A roll that never reaches 90 % / never settles (here: the record cut to its first 20 samples)
+    is None in the report: ``aircraft --json`` writes it as null (allow_nan=False), the table as --."""
+    import json
+
+    from formation_bridge import aircraft_check
+
+    real = aircraft_check.step_metrics
+    monkeypatch.setattr(aircraft_check, "step_metrics", lambda t, y, *a, **kw: real(t[:20], y[:20], *a, **kw))
+    m = roll_step(None, load_gains(None), 22.0)
+    assert m["rise_s"] is None and m["settle_s"] is None and math.isfinite(m["overshoot_pct"]), m
+    report = {"aircraft": "x", "stall_mps": 15.0, "cl_max": 1.7, "alpha_stall_deg": 15.0, "level_min_mps": None,
+              "level_max_mps": 36.0, "reference_airspeed_mps": 22.0, "roll_step": m, "bank_limit_deg": [],
+              "turns": []}
+    assert json.loads(json.dumps(report, allow_nan=False))["roll_step"]["rise_s"] is None
+    text = aircraft_check.format_report(report)
+    assert "rise --, settle (+-1 deg) --" in text, text
+    assert "level flight up to 36.0 m/s (no steady level trim found)" in text, text
+
+
 @pytest.mark.slow
 def test_check_aircraft_output_format_and_envelope():
     r = check_aircraft()

@@ -6,32 +6,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
+from policy_helpers import tiny_policy
 
 from formation_bridge.cli import main
 from formation_bridge.errors import InputError
 from formation_bridge.guidance import GuidanceGains
-
-
-def _policy(path: Path, residual: bool) -> Path:
-    """A tiny numpy-made policy; ``residual``: a correction to the guidance law (env.action.base: baseline)."""
-    from formation_bridge.policy import mlp_manifest_layers, save_policy
-
-    rng = np.random.default_rng(0)
-    layers = mlp_manifest_layers("actor", [5, 8, 2], "tanh")
-    weights = {}
-    for layer in layers:
-        weights[f"{layer['name']}.weight"] = rng.normal(0, 0.5, (layer["outputs"], layer["inputs"])).astype(np.float32)
-        weights[f"{layer['name']}.bias"] = np.zeros(layer["outputs"], np.float32)
-    manifest = {"architecture": {"layers": layers, "output": "tanh"},
-                "observation": {"features": ["rho", "eta_l", "eta_f", "V_l", "V_f"], "offset": [0.0] * 5,
-                                "scale": [0.03, 3.0, 3.0, 20.0, 20.0]},
-                "action": {"names": ["airspeed_mps", "roll_rad"], "low": [17.5, -0.785], "high": [34.0, 0.785]},
-                "control_hz": 20.0}
-    if residual:
-        manifest["env"] = {"action": {"base": "baseline", "residual_scale": [0.3, 0.3]}}
-    return save_policy(path, manifest, weights)
 
 
 def _gains(tmp_path: Path, text: str, name: str = "gains.yaml") -> Path:
@@ -95,7 +75,7 @@ def test_a_partial_file_merges_on_the_defaults_into_the_law_and_the_record(tmp_p
 def test_with_a_learned_policy_the_gains_are_the_separation_guards(tmp_path):
     from formation_bridge.bridge import make_bridge
 
-    core = make_bridge(str(_policy(tmp_path / "p", residual=False)), "circle_paper",
+    core = make_bridge(str(tiny_policy(tmp_path / "p", residual=False)), "circle_paper",
                        law_gains=_gains(tmp_path, "separation_m: 8\n")).core
     assert core._guard.law.gains == GuidanceGains(separation_m=8.0) == core.cfg.law_gains
     assert core._guard_in_m == pytest.approx(1.5 * 8.0)
@@ -107,10 +87,10 @@ def test_a_residual_policys_guard_flies_its_base_law(tmp_path):
     the code's defaults; bridge.json records those gains for replay."""
     from formation_bridge.bridge import make_bridge
 
-    core = make_bridge(str(_policy(tmp_path / "r", residual=True)), "circle_paper").core
+    core = make_bridge(str(tiny_policy(tmp_path / "r", residual=True)), "circle_paper").core
     assert core._guard.law.gains == GuidanceGains(airspeed_lead=1.0) == core.cfg.law_gains
     assert core.config_record()["law_gains"]["airspeed_lead"] == 1.0
-    plain = make_bridge(str(_policy(tmp_path / "p", residual=False)), "circle_paper").core
+    plain = make_bridge(str(tiny_policy(tmp_path / "p", residual=False)), "circle_paper").core
     assert plain._guard.law.gains == GuidanceGains()
 
 
@@ -120,7 +100,7 @@ def test_a_residual_policy_refuses_law_gains(tmp_path, capsys):
     sim and fly before anything starts, and by the bridge itself (the default policy's path)."""
     from formation_bridge.bridge import make_bridge
 
-    policy = _policy(tmp_path / "residual", residual=True)
+    policy = tiny_policy(tmp_path / "residual", residual=True)
     gains = _gains(tmp_path, "airspeed_lead: 2\n")
     for argv in (["sim", "--out", str(tmp_path / "runs")],
                  ["fly", "--connect", "udpin:127.0.0.1:14550", "--log", str(tmp_path / "runs")]):
@@ -182,3 +162,45 @@ def test_the_bridge_process_takes_the_file_too(tmp_path):
                            "--law-gains", str(_gains(tmp_path, "brake_mps2: -1\n"))],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "brake_mps2" in proc.stderr, proc.stderr
+
+
+def test_fly_records_the_gains_files_absolute_path_and_notes_once(tmp_path, capsys, monkeypatch):
+    """fly's summary names the file as sim's does (resolved), whatever the working directory was;
+    with no policies/default, the note comes once, after every input check."""
+    import socket
+
+    from formation_bridge import paths
+
+    monkeypatch.setattr(paths, "policies_dir", lambda: tmp_path / "policies")  # no policies/default there
+    monkeypatch.chdir(tmp_path)
+    _gains(tmp_path, "airspeed_lead: 1.5\n")
+    quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    quiet.bind(("127.0.0.1", 0))  # a peer that never answers
+    try:
+        rc = main(["fly", "--connect", f"udpout:127.0.0.1:{quiet.getsockname()[1]}", "--idle-timeout", "0.5",
+                   "--log", str(tmp_path / "run"), "--law-gains", "gains.yaml"])
+    finally:
+        quiet.close()
+    err = capsys.readouterr().err
+    assert rc == 1 and err.count("note: no policy") == 1, err
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["law_gains"] == str(tmp_path / "gains.yaml") and summary["policy"] == "baseline"
+    assert f"(law gains {tmp_path / 'gains.yaml'})" in err
+
+
+def test_check_controller_reads_each_input_once(tmp_path, monkeypatch):
+    """sim, the external mode and fly check the controller through one helper: the policy loaded
+    once, the gains file's absolute path returned, the note due only for the fallback on the law."""
+    from formation_bridge import policy as policy_module
+    from formation_bridge.simrun import check_controller
+
+    loads = []
+    real = policy_module.load_policy
+    monkeypatch.setattr(policy_module, "load_policy", lambda p: loads.append(p) or real(p))
+    plain = tiny_policy(tmp_path / "plain")
+    gains = _gains(tmp_path, "separation_m: 8\n")
+    assert check_controller(str(plain), None, str(gains)) == (str(plain), str(plain), False, str(gains.resolve()))
+    assert len(loads) == 1
+    assert check_controller(None, "baseline", None) == (None, "baseline", False, None)
+    with pytest.raises(InputError, match="residual"):
+        check_controller(str(tiny_policy(tmp_path / "r", residual=True)), None, str(gains))

@@ -9,8 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
+from policy_helpers import tiny_policy
 
 from formation_bridge import mavlink_codec as mc
 from formation_bridge.cli import main
@@ -178,26 +178,9 @@ def test_non_mavlink_file_is_refused_with_one_line(tmp_path, capsys, content):
     assert "no such file" in capsys.readouterr().err
 
 
-def _tiny_policy(path):
-    from formation_bridge.policy import mlp_manifest_layers, save_policy
-
-    rng = np.random.default_rng(0)
-    layers = mlp_manifest_layers("actor", [5, 8, 2], "tanh")
-    weights = {}
-    for layer in layers:
-        weights[f"{layer['name']}.weight"] = rng.normal(0, 0.5, (layer["outputs"], layer["inputs"])).astype(np.float32)
-        weights[f"{layer['name']}.bias"] = np.zeros(layer["outputs"], np.float32)
-    manifest = {"architecture": {"layers": layers, "output": "tanh"},
-                "observation": {"features": ["rho", "eta_l", "eta_f", "V_l", "V_f"], "offset": [0.0] * 5,
-                                "scale": [0.03, 3.0, 3.0, 20.0, 20.0]},
-                "action": {"names": ["airspeed_mps", "roll_rad"], "low": [17.5, -0.785], "high": [34.0, 0.785]},
-                "control_hz": 20.0}
-    return save_policy(path, manifest, weights)
-
-
 @pytest.mark.slow  # the shared run_dir fixture flies a 20 s `sim` (JSBSim + the bridge)
 def test_another_policy_reports_differences_and_plots(run_dir, tmp_path, capsys):
-    policy = _tiny_policy(tmp_path / "tiny")
+    policy = tiny_policy(tmp_path / "tiny")
     plots = tmp_path / "plots"
     rep, err = replay_json(capsys, run_dir / "mavlink.tlog", "--policy", policy, "--plots", plots)
     assert rep["policy"] == str(policy) and not rep["same_controller"] and rep["exact"] is False
@@ -215,7 +198,7 @@ def test_another_policy_reports_differences_and_plots(run_dir, tmp_path, capsys)
 @pytest.mark.slow  # the shared run_dir fixture flies a 20 s `sim` (JSBSim + the bridge)
 def test_replay_never_imports_torch(run_dir, tmp_path):
     """SPEC: replay runs on numpy and pymavlink alone (a policy, plots and all)."""
-    policy = _tiny_policy(tmp_path / "tiny")
+    policy = tiny_policy(tmp_path / "tiny")
     code = ("import sys\nfrom formation_bridge.cli import main\n"
             f"rc = main(['replay', {str(run_dir / 'mavlink.tlog')!r}, '--policy', {str(policy)!r}, "
             f"'--plots', {str(tmp_path / 'plots')!r}])\n"
@@ -238,3 +221,44 @@ def test_the_law_gains_travel_through_bridge_json_and_older_records_get_the_law_
     del record["law_gains"]
     old = config_from_record(record, "bridge.json").law_gains
     assert old == PRE_LEAD_GAINS and old.airspeed_lead == 1.0
+
+
+def _recorded_run(tmp_path, name: str, policy_dir, law_gains=None) -> Path:
+    """A run directory holding only bridge.json (what load_setup reads), as make_bridge records it."""
+    from formation_bridge.bridge import make_bridge
+
+    core = make_bridge(None if policy_dir is None else str(policy_dir), "circle_paper", law_gains=law_gains).core
+    run = tmp_path / name
+    run.mkdir()
+    (run / "bridge.json").write_text(json.dumps({"config": core.config_record()}))
+    return run / "mavlink.tlog"
+
+
+def test_a_what_if_replay_flies_the_law_gains_the_bridge_would_choose(tmp_path):
+    """--policy replays with the gains make_bridge gives that controller: a residual policy its base
+    law's; the baseline or a plain policy the recorded ones if the flight's controller was not
+    residual (its --law-gains file), else the defaults. The controller that flew: the record's."""
+    from formation_bridge.guidance import GuidanceGains
+    from formation_bridge.replay import load_setup
+
+    residual, plain = tiny_policy(tmp_path / "residual", residual=True), tiny_policy(tmp_path / "plain")
+    base_gains = GuidanceGains(airspeed_lead=1.0)  # the tiny residual's (a manifest without base_gains)
+    tuned = GuidanceGains(airspeed_lead=1.7, k_position_per_s=0.3)
+    gains_file = tmp_path / "gains.yaml"
+    gains_file.write_text("airspeed_lead: 1.7\nk_position_per_s: 0.3\n")
+
+    by_baseline = _recorded_run(tmp_path, "baseline", None, gains_file)
+    exact = load_setup(by_baseline)
+    assert exact.same_controller and exact.cfg.law_gains == exact.controller.law.gains == tuned
+    assert load_setup(by_baseline, "baseline").cfg.law_gains == tuned  # the same controller: as recorded
+    what_if = load_setup(by_baseline, str(residual))
+    assert not what_if.same_controller and what_if.cfg.law_gains == base_gains
+    assert any("base law" in n for n in what_if.notes), what_if.notes
+    assert load_setup(by_baseline, str(plain)).cfg.law_gains == tuned  # the guard: the flight's file
+
+    by_residual = _recorded_run(tmp_path, "residual_run", residual)
+    assert load_setup(by_residual).cfg.law_gains == base_gains  # exact: unchanged
+    law = load_setup(by_residual, "baseline")
+    assert law.cfg.law_gains == law.controller.law.gains == GuidanceGains()
+    assert any("code defaults" in n for n in law.notes), law.notes
+    assert load_setup(by_residual, str(plain)).cfg.law_gains == GuidanceGains()
