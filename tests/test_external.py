@@ -391,7 +391,8 @@ def test_sim_flies_an_external_follower_into_formation(tmp_path):
         gains = tmp_path / "gains.yaml"  # a dead-band a little wider than the default: passed on to the bridge
         gains.write_text("airspeed_lead_deadband_mps: 0.6\n")
         proc = _sim(["--follower-endpoint", f"tcp:127.0.0.1:{relay.port}", "--scenario", str(scenario),
-                     "--duration", "25", "--seed", "0", "--json", "--no-plots", "--law-gains", str(gains)],
+                     "--duration", "25", "--seed", "0", "--json", "--no-plots", "--law-gains", str(gains),
+                     "--controller", "baseline"],
                     tmp_path, timeout=120)
         double.send_signal(signal.SIGTERM)
         double_out = double.communicate(timeout=30)[0]
@@ -400,10 +401,7 @@ def test_sim_flies_an_external_follower_into_formation(tmp_path):
         if relay is not None:
             relay.close()
     assert proc.returncode == 0, proc.stderr
-    from formation_bridge import paths
-
-    no_default = not (paths.policies_dir() / "default" / "policy.yaml").is_file()
-    assert proc.stderr.count("note: no policy") == no_default  # once the world was ready (an ArduPlane answered)
+    assert "note: no policy" not in proc.stderr  # --controller baseline asked for the law: nothing to note
     summary = json.loads(proc.stdout)
     run_dir = Path(summary["run_dir"])
     double_done = json.loads(double_out.strip().splitlines()[-1])

@@ -136,7 +136,8 @@ def test_a_sim_flown_with_other_gains_records_them_and_replays_exactly(tmp_path,
     from formation_bridge.simrun import run_sim
 
     gains = _gains(tmp_path, "airspeed_lead: 1.7\nk_position_per_s: 0.3\n")
-    summary = run_sim(duration_s=10.0, out=str(tmp_path / "runs"), plots=False, quiet=True, law_gains=str(gains))
+    summary = run_sim(duration_s=10.0, out=str(tmp_path / "runs"), plots=False, quiet=True, law_gains=str(gains),
+                      controller="baseline")
     run = Path(summary["run_dir"])
     assert summary["law_gains"] == str(gains.resolve())
     bridge = json.loads((run / "bridge.json").read_text())
