@@ -574,14 +574,14 @@ class BridgeCore:
             self.stats["nonfinite_skipped"] += 1
             return None
         inputs = ObsInputs(*values, prev_action=self.prev_action[None, :])
-        obs = _NO_OBSERVATION
-        if self.controller.features:
-            obs = observe_one(self.controller.features, inputs)
-            if not np.all(np.isfinite(obs)):
-                self.stats["nonfinite_skipped"] += 1
-                return None
         controller = self._guarded(est.r)
         try:
+            obs = _NO_OBSERVATION
+            if self.controller.features:  # (the policy's, also while the guard flies: its prev_action goes on)
+                obs = observe_one(self.controller.features, inputs)
+                if not np.all(np.isfinite(obs)):
+                    self.stats["nonfinite_skipped"] += 1
+                    return None
             action = np.asarray(controller.act(obs, inputs), dtype=float)
         except (ArithmeticError, ValueError) as err:  # scalar math on a finite but absurd input (airspeed 0)
             self.stats["controller_errors"] += 1

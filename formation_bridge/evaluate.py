@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from formation_bridge.env import EnvConfig, FormationVecEnv
+from formation_bridge.env import RANDOM, EnvConfig, FormationVecEnv
 from formation_bridge.metrics import EpisodeMetrics, aggregate, episode_metrics
 
 Controller = Callable[[np.ndarray], np.ndarray]
@@ -71,7 +71,9 @@ def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, 
         metrics.append(episode_metrics(t[:m, i], e_r[:m, i], e_eta[:m, i], e_xi[:m, i], roll[:m, i], airspeed[:m, i],
                                        settle_by_s=scenario.settle_by_s, steady_window_s=scenario.steady_window_s,
                                        failed=bool(failed[i]), range_m=e_r[:m, i] + scenario.formation.range_m))
-    extra = {"airspeed_clamp_fraction": clamps / max(1, int(length.sum())), "name": scenario.name}
+    # (random manoeuvres are named so, not after the env's base scenario, whose set-point they share)
+    name = RANDOM if cfg.scenarios == (RANDOM,) else scenario.name
+    extra = {"airspeed_clamp_fraction": clamps / max(1, int(length.sum())), "name": name}
     return metrics, returns.tolist(), extra
 
 

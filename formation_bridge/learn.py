@@ -154,6 +154,9 @@ def load_preset(name_or_file: str | Path, config_file: str | Path | None = None,
     if overrides:
         data = merge_dicts(data or {}, overrides)
     preset = from_dict(Preset, data, source=source)
+    if preset.train.actor_anchor and not anchor_indices(preset.env.observation, 1):
+        raise InputError("the observation has no set-point error feature (e_*) to anchor the actor at", source=source,
+                         key="train.actor_anchor")
     # the env's scenarios must be loadable and flyable: fail here, before training starts
     try:
         FormationVecEnv(preset.env, 1, seed=0)
@@ -453,10 +456,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
     noise = ExplorationNoise(cfg, cfg.n_envs, act_size, np.random.default_rng(int(noise_seed)))
 
     # Algorithm 1 (DDPG, Lillicrap et al.) / TD3 (Fujimoto et al.): networks, targets, optimisers
-    anchor = anchor_indices(preset.env.observation, act_size) if cfg.actor_anchor else None
-    if cfg.actor_anchor and not anchor:
-        raise InputError("the observation has no set-point error feature (e_*) to anchor at",
-                         source=preset.name, key="train.actor_anchor")
+    anchor = anchor_indices(preset.env.observation, act_size) if cfg.actor_anchor else None  # (load_preset checked)
     actor = Actor(obs_size, act_size, cfg.actor_hidden, cfg.actor_output, anchor)
     if cfg.actor_zero_output:
         with torch.no_grad():

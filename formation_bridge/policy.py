@@ -132,7 +132,11 @@ class Policy:
         anchored[:, self.anchor_zero] = 0.0
         both = self._pre(np.concatenate([rows, anchored]))  # one pass for the two
         n = len(rows)
-        return squash(self.output, both[:n] - both[n:]).reshape(*x.shape[:-1], -1)
+        diff = both[:n] - both[n:]
+        # A row already at zero error is its own anchor: 0 by definition. (The one pass puts a row
+        # and its anchored copy in different BLAS tiles, whose rounding can differ by ~1e-17.)
+        diff[~rows[:, self.anchor_zero].any(axis=1)] = 0.0
+        return squash(self.output, diff).reshape(*x.shape[:-1], self.action_size)
 
     def _pre(self, obs: np.ndarray) -> np.ndarray:
         """The network before its output squashing."""

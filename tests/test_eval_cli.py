@@ -85,3 +85,16 @@ def test_baseline_holds_the_paper_circle():
     # a steady circle with exact sensing: the virtual-point law settles and holds the band
     assert e["success_rate"] == 1.0
     assert e["range_rms_m"] < 0.1 and e["azimuth_rms_deg"] < 0.2
+
+
+def test_random_manoeuvres_are_named_random_not_after_the_base_scenario():
+    """A training preset's evaluation lists "random" among its scenarios: its entries say so (they
+    were named after the env's base scenario, circle_paper, whose set-point they share)."""
+    import numpy as np
+
+    from formation_bridge.env import EnvConfig
+    from formation_bridge.evaluate import evaluate_controller
+
+    result = evaluate_controller(lambda obs: np.zeros((len(obs), 2)), EnvConfig(observation=("e_r",)),
+                                 scenarios=("circle_paper", "random"), episodes=1, episode_steps=20)
+    assert [e["scenario"] for e in result["scenarios"]] == ["circle_paper", "random"]

@@ -250,6 +250,9 @@ def test_an_anchored_actor_is_exactly_zero_at_zero_error_and_numpy_matches_torch
         assert torch.equal(actor(torch.from_numpy(at_zero)), torch.zeros(400, 2))
         expected = actor(torch.from_numpy(obs)).numpy()
     assert np.array_equal(policy.act(at_zero), np.zeros((400, 2)))
+    for n in range(1, 40):  # every batch size (BLAS tiles rows by position), and one row as 1-D
+        assert np.array_equal(policy.act(at_zero[:n]), np.zeros((n, 2))), n
+    assert np.array_equal(policy.act(at_zero[0]), np.zeros(2)) and policy.act(obs[:0]).shape == (0, 2)
     np.testing.assert_allclose(policy.act(obs), expected, atol=1e-5)
     assert np.abs(expected).min(axis=0).max() > 0 and np.abs(expected).mean() > 1e-3  # not zero everywhere
     plain = Actor(5, 2, (32, 32), output)
@@ -286,3 +289,16 @@ def test_an_anchored_residual_trains_into_a_policy_that_is_its_law_at_the_set_po
     assert np.abs(policy.act(obs)).max() > 0
     obs[:, idx] = 0.0
     assert np.array_equal(policy.act(obs), np.zeros((64, 2)))
+
+
+def test_an_anchor_without_set_point_error_features_is_refused_before_anything_is_written(tmp_path, capsys):
+    from formation_bridge.cli import main
+
+    config = tmp_path / "anchor.yaml"
+    config.write_text("train: {actor_anchor: true}\n")  # the paper's observation has no e_* feature
+    with pytest.raises(InputError, match="actor_anchor"):
+        load_preset("paper", config)
+    assert main(["train", "--preset", "paper", "--config", str(config), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "train.actor_anchor" in err[0], err
+    assert not (tmp_path / "out").exists()
