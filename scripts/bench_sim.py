@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Speed of ``formation-bridge sim`` (lockstep) and the bridge's per-tick cost, over several runs.
 
-    python scripts/bench_sim.py [--runs 3] [--duration 120] [--scenario circle_paper] [--seed 0] [--json]
+    python scripts/bench_sim.py [--runs 3] [--duration 120] [--scenario circle_paper] [--seed 0]
+                                [--policy DIR | --controller baseline] [--json]
 
 Each run is ``formation-bridge sim --json --no-plots`` in a new interpreter (fc_sim and the
 bridge as separate processes over loopback UDP), into a temporary directory. Printed: per run
@@ -28,9 +29,11 @@ class RunFailed(Exception):
     """A ``sim`` run that did not finish (its last stderr line says why)."""
 
 
-def run_once(duration_s: float, scenario: str, seed: int, out: str) -> dict:
+def run_once(duration_s: float, scenario: str, seed: int, out: str, who: list[str] | None = None) -> dict:
+    """One ``sim`` run; ``who``: its controller options (``["--controller", "baseline"]``, ``["--policy", DIR]``;
+    none: ``policies/default``)."""
     cmd = [sys.executable, "-m", "formation_bridge", "sim", "--scenario", scenario, "--duration", repr(duration_s),
-           "--seed", str(seed), "--out", out, "--no-plots", "--json"]
+           "--seed", str(seed), "--out", out, "--no-plots", "--json", *(who or [])]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
@@ -51,7 +54,11 @@ def main() -> int:
     p.add_argument("--scenario", default="circle_paper")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--policy", metavar="DIR", help="the policy sim flies (default: policies/default)")
+    who.add_argument("--controller", choices=["baseline"], help="fly the classical guidance law")
     a = p.parse_args()
+    flags = ["--policy", a.policy] if a.policy else ["--controller", a.controller] if a.controller else []
     if a.runs < 1 or not a.duration > 0:
         print(f"bench_sim: --runs must be >= 1 and --duration > 0 (got {a.runs}, {a.duration})", file=sys.stderr)
         return 2
@@ -59,7 +66,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench_sim_") as tmp:
         for k in range(a.runs):
             try:
-                r = run_once(a.duration, a.scenario, a.seed, os.path.join(tmp, str(k)))
+                r = run_once(a.duration, a.scenario, a.seed, os.path.join(tmp, str(k)), flags)
             except RunFailed as err:
                 print(err, file=sys.stderr)
                 return 2 if "exited 2" in str(err) else 1
