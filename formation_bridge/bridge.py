@@ -1134,6 +1134,15 @@ def load_law_gains(path: str | Path) -> GuidanceGains:
         raise InputError(err.message, source=f"{LAW_GAINS_FLAG} {err.source}", key=err.key) from None
 
 
+def law_gains_for(policy, chosen: GuidanceGains | None) -> GuidanceGains:
+    """The gains of the law that flies as or beside a controller: a residual policy's own base law's
+    (it refuses ``--law-gains``: :func:`check_law_gains_policy`), else ``chosen`` (the
+    ``--law-gains`` file's), else the law's defaults. ``policy``: a loaded Policy or None (the law)."""
+    if policy is not None and policy.base != "none":
+        return policy.base_gains
+    return chosen or GuidanceGains()
+
+
 def check_law_gains_policy(path: str | Path, policy) -> None:
     """``--law-gains`` is refused with a residual policy (``env.action.base: baseline``): its base law
     flies with the gains it was trained on (its manifest's ``env.action.base_gains``), and its
@@ -1180,8 +1189,6 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     policy = getattr(controller, "policy", None)
     if law_gains is not None:
         check_law_gains_policy(law_gains, policy)
-    elif policy is not None and policy.base != "none":
-        gains = policy.base_gains  # the guard flies the very law the residual corrects
     policy_hz = getattr(policy, "control_hz", None)
     rate = float(rate_hz or policy_hz or scn.control_hz)
     if not (math.isfinite(rate) and 0 < rate <= MAX_RATE_HZ):
@@ -1192,7 +1199,7 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     cfg = BridgeConfig(envelope=af.envelope, sensor=scn.sensor_profile, r_d_m=f.range_m, eta_l_d_rad=f.eta_l_rad,
                        xi_f_d_rad=f.xi_f_rad, target_sysid=target_sysid, leader_sysid=leader_sysid, sysid=sysid,
                        control_hz=rate, altitude_gain_per_s=af.response.altitude_gain_per_s, streams_s=streams,
-                       until_s=until_s, law_gains=gains or GuidanceGains())
+                       until_s=until_s, law_gains=law_gains_for(policy, gains))  # a residual's guard: its base law
     return BridgeSetup(BridgeCore(cfg, controller), scn, rate, policy_hz)
 
 

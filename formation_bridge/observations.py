@@ -142,7 +142,7 @@ def observe(names: tuple[str, ...], o: ObsInputs) -> np.ndarray:
 def observe_one(names: tuple[str, ...], o: ObsInputs) -> np.ndarray:
     """:func:`observe` for one world whose inputs are floats (the bridge's tick): (1, F) float32.
     The same feature functions on scalars, without building one-element arrays (several times
-    faster on one world); equal to :func:`observe`'s row to float32 rounding (tests/test_env.py)."""
+    faster on one world); equal to :func:`observe`'s row to float32 rounding (tests/test_residual.py)."""
     values: list[float] = []
     for name in names:
         if name == "prev_action":

@@ -103,6 +103,11 @@ class Policy:
                 # ...except the airspeed lead: a manifest without it was trained on the law before it
                 gains = {**gains, "airspeed_lead": 1.0}
             self.base_gains = from_dict(GuidanceGains, gains, source=source)
+            names = self.action_names
+            i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
+            self._base_limits = ((float(self.action_low[i_v]), float(self.action_high[i_v])),
+                                 float(self.action_high[i_phi]))
+            """The base law's airspeed range and roll limit: the action's scaling."""
         # float64 copies: the forward pass runs in double precision (torch trains in float32;
         # the difference is ~1e-7 on the outputs).
         self._params = [(weights[f"{layer.name}.weight"].astype(np.float64),
@@ -151,11 +156,7 @@ class Policy:
         a = self.act(obs)
         if self.base == "none":
             return a
-        names = self.action_names
-        i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
-        base = guidance_action(inputs, (self.action_low[i_v], self.action_high[i_v]), self.action_high[i_phi],
-                               self.base_gains)
-        return compose_residual(base, a, self.residual_scale)
+        return compose_residual(guidance_action(inputs, *self._base_limits, self.base_gains), a, self.residual_scale)
 
     def applied_action_one(self, obs: np.ndarray, inputs) -> np.ndarray:
         """:meth:`applied_action` for one world whose ``inputs`` are floats (the bridge's tick): the
@@ -164,11 +165,8 @@ class Policy:
         a = self.act(obs)[0]
         if self.base == "none":
             return a
-        names = self.action_names
-        i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
         base = guidance_action_scalar(*inputs[:7], inputs.r_d, inputs.eta_l_d, inputs.xi_f_d, self.base_gains,
-                                      (float(self.action_low[i_v]), float(self.action_high[i_v])),
-                                      float(self.action_high[i_phi]))
+                                      *self._base_limits)
         return compose_residual(np.array(base), a, self.residual_scale)
 
     def scale(self, action: np.ndarray) -> np.ndarray:

@@ -53,6 +53,7 @@ from formation_bridge.bridge import (
     BridgeConfig,
     BridgeCore,
     Controller,
+    law_gains_for,
     link_role,
     make_bridge,
     make_controller,
@@ -323,9 +324,7 @@ def what_if_gains(replayed, flown_residual: bool | None, recorded: GuidanceGains
     the defaults, what the same command line gives any such controller. Otherwise -- the recorded
     gains were a residual's base law, no choice of the command line, or it is unknown whether the
     flown controller was residual (None) -- the code defaults, :class:`GuidanceGains`."""
-    if replayed is not None and replayed.base != "none":
-        return replayed.base_gains
-    return recorded if flown_residual is False else GuidanceGains()
+    return law_gains_for(replayed, recorded if flown_residual is False else None)
 
 
 def _flown_residual(flown: str | None, flown_dir: Path | None) -> bool | None:

@@ -91,20 +91,11 @@ def no_policy_note() -> str:
             "controller (formation_bridge.baseline) instead\n")
 
 
-def resolve_controller(policy: str | None, controller: str | None = None, *,
-                       note: bool = True) -> tuple[str | None, str]:
-    """(policy directory or None for the baseline, a description): ``controller`` "baseline"
-    (``--controller baseline``) the classical guidance law, else ``policy``, else
-    ``policies/default``, else the law with :func:`no_policy_note` on stderr (``note`` False: the
-    caller says it later). A given but bad directory: InputError."""
-    _, policy_dir, who = _resolve(policy, controller)
-    if policy_dir is None and controller is None and note:
-        sys.stderr.write(no_policy_note())
-    return policy_dir, who
-
-
-def _resolve(policy: str | None, controller: str | None) -> tuple[Any, str | None, str]:
-    """:func:`resolve_controller`'s choice with the loaded policy (None for the baseline), no note."""
+def resolve_controller(policy: str | None, controller: str | None = None) -> tuple[Any, str | None, str]:
+    """(the loaded policy or None, its directory or None, a description): ``controller``
+    "baseline" (``--controller baseline``) the classical guidance law, else ``policy``, else
+    ``policies/default``, else the law (the caller writes :func:`no_policy_note`). A given but bad
+    directory: InputError."""
     from formation_bridge.policy import load_policy
 
     if controller == "baseline":
@@ -132,7 +123,7 @@ def check_controller(policy: str | None, controller: str | None,
 
     if law_gains is not None:
         load_law_gains(law_gains)  # a bad file: exit 2 before anything starts
-    loaded, policy_dir, who = _resolve(policy, controller)
+    loaded, policy_dir, who = resolve_controller(policy, controller)
     if law_gains is not None:
         check_law_gains_policy(law_gains, loaded)  # a residual policy: exit 2
         law_gains = str(Path(law_gains).resolve())

@@ -58,8 +58,14 @@ def test_no_command_prints_help_and_exits_2():
 
 
 def test_controller_baseline_flies_the_law_whatever_policies_default_holds(capsys):
-    """--controller baseline (sim, fly) is the law, named so, with no note about policies/default."""
-    from formation_bridge.simrun import resolve_controller
+    """--controller baseline (sim, fly) is the law, named so, with no note about policies/default,
+    though the shipped policies/default is there and is what no flag resolves to."""
+    from formation_bridge import paths
+    from formation_bridge.simrun import check_controller, resolve_controller
 
-    assert resolve_controller(None, "baseline") == (None, "baseline")
+    default = paths.policies_dir() / "default"
+    assert (default / "policy.yaml").is_file()
+    assert resolve_controller(None)[1:] == (str(default), str(default))
+    assert resolve_controller(None, "baseline") == (None, None, "baseline")
+    assert check_controller(None, "baseline", None) == (None, "baseline", False, None)
     assert capsys.readouterr().err == ""
