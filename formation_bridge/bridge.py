@@ -133,6 +133,13 @@ class PolicyController(Controller):
         self.action_size = policy.action_size
         self.altitude_mode = str(policy.manifest.get("env", {}).get("altitude_mode", "formation"))
         self.name = policy.source
+        names = policy.action_names
+        low, high = policy.action_low.tolist(), policy.action_high.tolist()
+        self._scales = [(low[names.index(n)], high[names.index(n)]) if n in names else None
+                        for n in ("airspeed_mps", "roll_rad", "altitude_offset_m")]
+        """(low, high) of each command's action entry, in :class:`Command`'s order (None: not an output)."""
+        self._entries = [names.index(n) if n in names else None for n in ("airspeed_mps", "roll_rad",
+                                                                             "altitude_offset_m")]
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
         """The policy's applied action; ``inputs`` of one world as floats (the bridge's tick: the
@@ -142,10 +149,16 @@ class PolicyController(Controller):
         return self.policy.applied_action(obs, inputs)[0]
 
     def command(self, action: np.ndarray) -> Command:
-        phys = self.policy.scale(action)
-        names = self.policy.action_names
-        return Command(float(phys[names.index("airspeed_mps")]), float(phys[names.index("roll_rad")]),
-                       float(phys[names.index("altitude_offset_m")]) if "altitude_offset_m" in names else None)
+        """:meth:`Policy.scale` of the action in floats (the same roundings), one value per command."""
+        a = action.tolist()
+        phys = []
+        for i, lim in zip(self._entries, self._scales, strict=True):
+            if i is None:
+                phys.append(None)
+                continue
+            lo, hi = lim
+            phys.append(lo + 0.5 * (min(max(a[i], -1.0), 1.0) + 1.0) * (hi - lo))
+        return Command(*phys)
 
     def normalise(self, cmd: Command) -> np.ndarray:
         p = self.policy

@@ -9,6 +9,7 @@ the formation set-point and its previous action. The paper's five features are r
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -51,6 +52,14 @@ AIRSPEED_SCALE_MPS = 6.0
 ROLL_SCALE_RAD = np.pi / 4
 CLIMB_SCALE_MPS = 4.0
 
+def _clip4(x):
+    """``np.clip(x, -4, 4)``; on a float (one world, the bridge's tick) in plain Python, ~20x faster
+    and the same value (NaN stays NaN)."""
+    if isinstance(x, float):
+        return min(max(x, -4.0), 4.0)
+    return np.clip(x, -4.0, 4.0)
+
+
 FEATURES: dict[str, Feature] = {
     # The paper's observation (raw values).
     "rho": Feature("1/m", "inverse range 1/r", lambda o: 1.0 / o.r),
@@ -60,7 +69,7 @@ FEATURES: dict[str, Feature] = {
     "V_f": Feature("m/s", "follower airspeed (own)", lambda o: o.airspeed_f),
     # Normalised features.
     "e_r": Feature(f"{RANGE_SCALE_M} m", "range error (r - r_d) / 50 m, clipped to +-4",
-                   lambda o: np.clip((o.r - o.r_d) / RANGE_SCALE_M, -4.0, 4.0)),
+                   lambda o: _clip4((o.r - o.r_d) / RANGE_SCALE_M)),
     "sin_e_eta": Feature("1", "sin(eta_l - eta_l_d)", lambda o: np.sin(o.eta_l - o.eta_l_d)),
     "cos_e_eta": Feature("1", "cos(eta_l - eta_l_d)", lambda o: np.cos(o.eta_l - o.eta_l_d)),
     "sin_eta_f": Feature("1", "sin(eta_f)", lambda o: np.sin(o.eta_f)),
@@ -68,21 +77,21 @@ FEATURES: dict[str, Feature] = {
     "e_xi": Feature("rad", "elevation error xi_f - xi_f_d", lambda o: o.xi_f - o.xi_f_d),
     "xi_f": Feature("rad", "elevation of the leader from the follower", lambda o: o.xi_f),
     "e_along_m": Feature(f"{RANGE_SCALE_M} m", "set-point error along the leader's course, /50 m, clipped",
-                         lambda o: np.clip(_offset(o)[0] / RANGE_SCALE_M, -4.0, 4.0)),
+                         lambda o: _clip4(_offset(o)[0] / RANGE_SCALE_M)),
     "e_cross_m": Feature(f"{RANGE_SCALE_M} m", "set-point error across the leader's course (+ right), /50 m",
-                         lambda o: np.clip(_offset(o)[1] / RANGE_SCALE_M, -4.0, 4.0)),
+                         lambda o: _clip4(_offset(o)[1] / RANGE_SCALE_M)),
     "e_along_5m": Feature(f"{FINE_SCALE_M} m", "set-point error along the leader's course, /5 m, clipped to +-4",
-                          lambda o: np.clip(_offset(o)[0] / FINE_SCALE_M, -4.0, 4.0)),
+                          lambda o: _clip4(_offset(o)[0] / FINE_SCALE_M)),
     "e_cross_5m": Feature(f"{FINE_SCALE_M} m", "set-point error across the leader's course, /5 m, clipped to +-4",
-                          lambda o: np.clip(_offset(o)[1] / FINE_SCALE_M, -4.0, 4.0)),
+                          lambda o: _clip4(_offset(o)[1] / FINE_SCALE_M)),
     "sin_dchi": Feature("1", "sin of the follower's course relative to the leader's, eta_l - eta_f + pi",
                         lambda o: np.sin(o.eta_l - o.eta_f + np.pi)),
     "cos_dchi": Feature("1", "cos of the follower's course relative to the leader's",
                         lambda o: np.cos(o.eta_l - o.eta_f + np.pi)),
     "sp_fwd_m": Feature(f"{RANGE_SCALE_M} m", "set-point ahead of the follower's nose (+) or behind, /50 m, clipped",
-                        lambda o: np.clip(_setpoint_in_follower_axes(o)[0] / RANGE_SCALE_M, -4.0, 4.0)),
+                        lambda o: _clip4(_setpoint_in_follower_axes(o)[0] / RANGE_SCALE_M)),
     "sp_right_m": Feature(f"{RANGE_SCALE_M} m", "set-point right (+) or left of the follower's track, /50 m, clipped",
-                          lambda o: np.clip(_setpoint_in_follower_axes(o)[1] / RANGE_SCALE_M, -4.0, 4.0)),
+                          lambda o: _clip4(_setpoint_in_follower_axes(o)[1] / RANGE_SCALE_M)),
     "dV": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_l - V_f) / 6 m/s",
                   lambda o: (o.airspeed_l - o.airspeed_f) / AIRSPEED_SCALE_MPS),
     "V_f_n": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_f - 22) / 6 m/s",
@@ -105,9 +114,10 @@ def _offset(o: ObsInputs) -> tuple[np.ndarray, np.ndarray]:
     Position of the follower relative to the leader minus the desired one, from (r, eta_l)
     and (r_d, eta_l_d) projected on the horizontal plane.
     """
-    h = o.r * np.cos(o.xi_f)
-    h_d = o.r_d * np.cos(o.xi_f_d)
-    return h * np.cos(o.eta_l) - h_d * np.cos(o.eta_l_d), h * np.sin(o.eta_l) - h_d * np.sin(o.eta_l_d)
+    cos, sin = (math.cos, math.sin) if isinstance(o.r, float) else (np.cos, np.sin)  # one world: floats
+    h = o.r * cos(o.xi_f)
+    h_d = o.r_d * cos(o.xi_f_d)
+    return h * cos(o.eta_l) - h_d * cos(o.eta_l_d), h * sin(o.eta_l) - h_d * sin(o.eta_l_d)
 
 
 def _setpoint_in_follower_axes(o: ObsInputs) -> tuple[np.ndarray, np.ndarray]:

@@ -112,6 +112,8 @@ class Policy:
         # the difference is ~1e-7 on the outputs).
         self._params = [(weights[f"{layer.name}.weight"].astype(np.float64),
                          weights[f"{layer.name}.bias"].astype(np.float64), layer.activation) for layer in self.layers]
+        self._identity_norm = bool(np.all(self.obs_offset == 0.0) and np.all(self.obs_scale == 1.0))
+        """(obs - 0) / 1 is obs exactly: the one-world pass (:meth:`act_one`) skips it."""
 
     @property
     def observation_size(self) -> int:
@@ -143,6 +145,28 @@ class Policy:
         diff[~rows[:, self.anchor_zero].any(axis=1)] = 0.0
         return squash(self.output, diff).reshape(*x.shape[:-1], self.action_size)
 
+    def act_one(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`act` for one observation (F,) or (1, F) -> (A,), bit for bit the same, with a
+        third of the numpy calls (the bridge's tick, where each call's fixed cost dominates)."""
+        row = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if not np.isfinite(row).all():
+            raise ValueError("Policy.act: observation contains NaN or inf")
+        anchor = self.anchor_zero
+        if anchor is None:
+            x = row[None, :]
+        else:
+            x = np.array([row, row])  # the observation and its anchor, as act's one pass stacks them
+            x[1, anchor] = 0.0
+        if not self._identity_norm:
+            x = (x - self.obs_offset) / self.obs_scale
+        for w, b, activation in self._params:
+            x = _activation(activation, x @ w.T + b)
+        if anchor is None:
+            return squash(self.output, x[0])
+        if not row[anchor].any():  # at zero error the observation is its own anchor: exactly 0
+            return np.zeros(self.action_size)
+        return squash(self.output, x[0] - x[1])
+
     def _pre(self, obs: np.ndarray) -> np.ndarray:
         """The network before its output squashing."""
         x = (obs - self.obs_offset) / self.obs_scale
@@ -162,12 +186,14 @@ class Policy:
         """:meth:`applied_action` for one world whose ``inputs`` are floats (the bridge's tick): the
         base law in scalar math (:func:`guidance_action_scalar`, equal to the array law to rounding).
         Returns (A,)."""
-        a = self.act(obs)[0]
+        a = self.act_one(obs)
         if self.base == "none":
             return a
         base = guidance_action_scalar(*inputs[:7], inputs.r_d, inputs.eta_l_d, inputs.xi_f_d, self.base_gains,
                                       *self._base_limits)
-        return compose_residual(np.array(base), a, self.residual_scale)
+        # compose_residual in floats: the same two roundings per entry as its numpy version
+        return np.array([min(max(b + s * min(max(r, -1.0), 1.0), -1.0), 1.0)
+                         for b, s, r in zip(base, self.residual_scale.tolist(), a.tolist(), strict=True)])
 
     def scale(self, action: np.ndarray) -> np.ndarray:
         """Actions in [-1, 1] -> physical commands in [low, high] (units in ``action_names``)."""

@@ -573,6 +573,7 @@ def replay(log: str | Path, policy: str | None = None, plots: str | Path | None 
         "ticks": core.stats["ticks"],
         "estimated": estimated_metrics(rows, cfg),
         "replay_wall_s": wall_s,
+        "bridge_step_us": _step_stats(core.step_us),
         "speedup": duration_s / wall_s if wall_s > 0 else None,
         "plots": None,
         "notes": notes,
@@ -580,6 +581,14 @@ def replay(log: str | Path, policy: str | None = None, plots: str | Path | None 
     if plots is not None:
         report["plots"] = [str(p) for p in write_plots(Path(plots), ticks, logged, recomputed, rows, cfg)]
     return _clean(report)
+
+
+def _step_stats(step_us: list[float]) -> dict[str, float] | None:
+    """The replayed bridge tick's cost (estimate + controller + encoding; the same span as ``sim``'s
+    ``bridge.step_us_*``) in this process, between the log's messages: µs median / p90."""
+    if not step_us:
+        return None
+    return {"median": float(np.median(step_us)), "p90": float(np.percentile(step_us, 90))}
 
 
 def per_tick(logged: list[WireCommand], recomputed: list[WireCommand], rows: list[list[str]],
@@ -746,6 +755,9 @@ def format_report(rep: dict[str, Any]) -> str:
                      f"{e['elevation_rms_deg']:.2f} deg; settled {f(e['settling_time_s'], '.1f', ' s')}")
     if rep.get("speedup"):
         lines.append(f"  replay {rep['replay_wall_s']:.2f} s wall: x{rep['speedup']:.0f} real time")
+    if rep.get("bridge_step_us"):
+        lines.append(f"  bridge step in this process {rep['bridge_step_us']['median']:.0f} / "
+                     f"{rep['bridge_step_us']['p90']:.0f} µs (median / p90)")
     for p in rep.get("plots") or []:
         lines.append(f"  wrote {p}")
     for note in rep["notes"]:

@@ -169,3 +169,44 @@ def test_the_bridges_one_world_path_equals_the_env_path(tmp_path, anchor):
             np.testing.assert_allclose(obs_one[0], obs[i], rtol=1e-6, atol=1e-6)
             np.testing.assert_allclose(controller.act(obs_one, one), expected[i], atol=1e-5)
         env.step(policy.act(env._observe()))
+
+
+@pytest.mark.parametrize("anchor", [None, [0, 2, 4]])
+@pytest.mark.parametrize("identity_norm", [True, False])
+def test_the_one_world_network_pass_is_bit_for_bit_the_batch_pass(anchor, identity_norm):
+    """Policy.act_one (the bridge's tick) against Policy.act on the same row: equal to the last bit,
+    at zero error (the anchor's exact 0) as elsewhere; PolicyController.command in floats equals
+    Policy.scale."""
+    from formation_bridge.policy import mlp_manifest_layers
+
+    rng = np.random.default_rng(3)
+    layers = mlp_manifest_layers("actor", [6, 16, 16, 2])
+    weights = {}
+    for layer in layers:
+        weights[f"{layer['name']}.weight"] = rng.normal(0, 0.5, (layer["outputs"], layer["inputs"])).astype(np.float32)
+        weights[f"{layer['name']}.bias"] = rng.normal(0, 0.1, layer["outputs"]).astype(np.float32)
+    manifest = {"architecture": {"layers": layers, "output": "tanh"},
+                "observation": {"features": ["e_along_5m", "e_cross_5m", "e_xi", "dV", "phi_l", "phi_f"],
+                                "offset": [0.0] * 6 if identity_norm else [0.1, -0.2, 0.0, 0.3, 0.0, 0.05],
+                                "scale": [1.0] * 6 if identity_norm else [2.0, 0.5, 1.0, 3.0, 1.5, 1.0]},
+                "action": {"names": ["airspeed_mps", "roll_rad"], "low": [17.5, -0.785], "high": [34.0, 0.785]},
+                "control_hz": 20.0}
+    if anchor is not None:
+        manifest["architecture"]["anchor_zero"] = anchor
+    policy = Policy(manifest, weights)
+    assert policy._identity_norm is identity_norm
+    controller = PolicyController(policy)
+    rows = rng.normal(0, 1.5, (200, 6)).astype(np.float32)
+    if anchor is not None:
+        rows[::4, anchor] = 0.0  # zero error: exactly 0 by the anchor
+    for row in rows:
+        one = policy.act_one(row[None, :])
+        batch = policy.act(row[None, :])[0]
+        assert one.tobytes() == batch.tobytes()
+        if anchor is not None and not row[anchor].any():
+            assert not one.any()
+        cmd = controller.command(one * 1.3)  # beyond +-1 too: scale clips
+        phys = policy.scale(one * 1.3)
+        assert (cmd.airspeed_mps, cmd.roll_rad, cmd.altitude_offset_m) == (phys[0], phys[1], None)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        policy.act_one(np.array([np.nan, 0, 0, 0, 0, 0], np.float32))
