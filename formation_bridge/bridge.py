@@ -70,6 +70,9 @@ STREAM_CHECK_HEARTBEATS = 3
 """Autopilot heartbeats between two checks that the requested streams flow (:meth:`BridgeCore._check_streams`)."""
 WATCHED_STREAMS = (mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD)
 """The streams the core reads (ATTITUDE is its clock): re-requested when they do not flow."""
+MAX_LEADER_AIRSPEED_ERROR_MPS = 30.0
+"""A leader's broadcast airspeed error beyond this (m/s) is not used: no airframe of this size
+has such a range, so it is a corrupt field or a wrong unit."""
 CLOCK_JUMP_S = 1.0
 """An autopilot ATTITUDE further than this from the last one jumps the bridge's clock only if the
 next ATTITUDE confirms the new time (a reboot or an outage, not a stray packet)."""
@@ -187,9 +190,11 @@ class BaselineController(Controller):
         version's speed. ``inputs`` of one world: one-element arrays, or the floats themselves
         (what the bridge's tick passes)."""
         law = self.law
-        values = inputs[:7] if isinstance(inputs.r, float) else [float(v[0]) for v in inputs[:7]]
+        one = isinstance(inputs.r, float)
+        values = inputs[:7] if one else [float(v[0]) for v in inputs[:7]]
+        v_err_l = float(inputs.airspeed_error_l if one else np.reshape(inputs.airspeed_error_l, -1)[0])
         return np.array(guidance_action_scalar(*values, law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
-                                               self.airspeed_range, self.roll_max_rad))
+                                               self.airspeed_range, self.roll_max_rad, v_err_l))
 
     def command(self, action: np.ndarray) -> Command:
         a_airspeed, a_roll = float(action[0]), float(action[1])
@@ -280,6 +285,10 @@ class BridgeCore:
         self._held: list[tuple[str, Any]] = []
         self.own: dict[str, float] = {}
         self.leader: dict[str, float] = {}
+        self.leader_flies_airspeed_target = False
+        """The leader autopilot's last heartbeat names ArduPilot in a mode whose throttle flies its
+        airspeed target (:data:`~formation_bridge.mavlink_codec.AIRSPEED_TARGET_MODES`): only then is
+        its NAV_CONTROLLER_OUTPUT airspeed error fed forward."""
         self.fix: mc.BodyFix | None = None
         self.prev_action = np.zeros(controller.action_size)
         self.commanding = False
@@ -326,7 +335,7 @@ class BridgeCore:
         if kind == "BAD_DATA":
             return []
         if src == self.cfg.leader_sysid:
-            if link == LEADER or kind in ("HEARTBEAT", "ATTITUDE", "VFR_HUD"):
+            if link == LEADER or kind in ("HEARTBEAT", "ATTITUDE", "VFR_HUD", "NAV_CONTROLLER_OUTPUT"):
                 self._held.append(("leader", msg))
             return []
         if kind == "LANDING_TARGET" and link == SENSOR:
@@ -496,6 +505,8 @@ class BridgeCore:
         self._estimator_past = [a + b for a, b in zip(self._estimator_past, self.estimator.stats, strict=True)]
         self.estimator = RelativeEstimator(self.estimator.params)
         self._held.clear()
+        for key in ("airspeed_error", "airspeed_error_s"):  # stamped on the old clock
+            self.leader.pop(key, None)
         self.last_heartbeat_s = self.last_leader_s = self.last_fix_s = None
         self.sent_airspeed = self.sent_altitude = None
         self._streams_seen.clear()
@@ -518,6 +529,19 @@ class BridgeCore:
                     hud = mc.decode_vfr_hud(msg)
                     self.leader.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps)
                     self.estimator.on_leader_vfr_hud(t, hud.airspeed_mps, hud.climb_mps)
+                elif msg.get_srcComponent() != mc.AUTOPILOT_COMPONENT:
+                    pass  # the leader's companion, camera, gimbal...: not its autopilot
+                elif kind == "HEARTBEAT":
+                    hb = mc.decode_heartbeat(msg)
+                    if hb.is_autopilot:  # an ArduPlane flying an airspeed target (docs/mavlink.md)
+                        self.leader_flies_airspeed_target = (hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+                                                             and hb.custom_mode in mc.AIRSPEED_TARGET_MODES)
+                elif kind == "NAV_CONTROLLER_OUTPUT":
+                    # the leader autopilot's airspeed target, as an error against its airspeed (ArduPlane's
+                    # cm/s); an absurd value is not used
+                    e = mc.decode_aspd_error(msg)
+                    if math.isfinite(e) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
+                        self.leader.update(airspeed_error=e, airspeed_error_s=t)
                 continue
             fix = mc.decode_landing_target(msg)
             if fix is None:
@@ -586,7 +610,10 @@ class BridgeCore:
         if not (all(map(math.isfinite, values)) and all(map(math.isfinite, self.prev_action.tolist()))):
             self.stats["nonfinite_skipped"] += 1
             return None
-        inputs = ObsInputs(*values, prev_action=self.prev_action[None, :])
+        # the leader's airspeed error while fresh and flown (0: none, stale, a leader that does not send it)
+        e_v = (ld.get("airspeed_error", 0.0) if self.leader_flies_airspeed_target
+               and t_fresh(ld.get("airspeed_error_s"), self.t_s, c.leader_timeout_s) else 0.0)
+        inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v)
         controller = self._guarded(est.r)
         try:
             obs = _NO_OBSERVATION
@@ -845,6 +872,11 @@ def open_connection(addr: LinkAddress, source_system: int, source_component: int
     except (OSError, ValueError) as err:
         reason = getattr(err, "strerror", None) or str(err) or err.__class__.__name__
         raise InputError(f"cannot open ({reason})", source=where) from None
+
+
+def t_fresh(stamp_s: float | None, now_s: float, timeout_s: float) -> bool:
+    """A value stamped at ``stamp_s`` (None: never) is still current at ``now_s`` (not from its future)."""
+    return stamp_s is not None and 0.0 <= now_s - stamp_s <= timeout_s
 
 
 def link_role(roles: frozenset[str] | set[str], msg, leader_sysid: int) -> str:

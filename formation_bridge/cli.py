@@ -168,7 +168,6 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from formation_bridge.airframe import load_airframe
-    from formation_bridge.config import from_dict
     from formation_bridge.env import EnvConfig
     from formation_bridge.evaluate import evaluate_controller, format_table
     from formation_bridge.scenarios import load_scenario
@@ -183,7 +182,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         from formation_bridge.policy import load_policy
 
         policy = load_policy(args.policy)
-        config = from_dict(EnvConfig, policy.manifest.get("env", {}), source=f"{args.policy}/policy.yaml: env")
+        config = policy.env_config(source=f"{args.policy}/policy.yaml: env")
         controller, factory, who = policy.act, False, str(args.policy)
         if tuple(config.observation) != policy.features:
             raise InputError(f"manifest env.observation {list(config.observation)} differs from observation.features "

@@ -416,10 +416,14 @@ class FormationVecEnv:
         else:
             self._rel = self._estimate(v_l, v_f, np.ones(self.n, dtype=bool) if feed is None else feed)
         r, eta_l, eta_f, xi_f = self._rel
+        # the leader's autopilot broadcasts its airspeed target as an error against the airspeed it
+        # broadcasts (fc_sim: NAV_CONTROLLER_OUTPUT beside VFR_HUD); its target is the programme's
+        target_l = self.world.program.commands(self.world.t_s).airspeed_mps
         self._last_inputs = ObsInputs(
             r=r, eta_l=eta_l, eta_f=eta_f, xi_f=xi_f, airspeed_l=v_l, airspeed_f=v_f,
             phi_l=leader.phi_rad, phi_f=follower.phi_rad, climb_l=leader.climb_mps, climb_f=follower.climb_mps,
             r_d=self.r_d, eta_l_d=self.eta_l_d, xi_f_d=self.xi_f_d, prev_action=self.prev_action,
+            airspeed_error_l=target_l - v_l,
         )
         return observe(self.config.observation, self._last_inputs)
 

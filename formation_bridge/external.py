@@ -722,7 +722,7 @@ class ExternalWorld:
             if t_us >= self._leader_hb_next_us:
                 self._leader_hb_next_us = t_us + 1_000_000
                 self.leader_ep.send(mc.heartbeat_autopilot(mc.MODE_AUTO, True))
-            for msg in leader_streams(t_s, s, self.sensor, self.rng):
+            for msg in leader_streams(t_s, s, self.sensor, self.rng, self.program.commands(np.array([t_s]))):
                 self.leader_ep.send(msg)
         # sensor: a sample now enters the latency ring, what arrives now goes out, stamped on the autopilot clock
         m = add_noise(measure_body(s.position_ned_m[None], p_f[None], np.array([phi_f]), np.array([theta_f]),

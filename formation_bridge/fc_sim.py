@@ -332,15 +332,22 @@ def _slew(value: float, target: float, rate: float, dt_s: float) -> float:
     return value + max(-step, min(step, target - value))
 
 
-def leader_streams(t_s: float, s, sensor, rng: np.random.Generator) -> list:
+def leader_streams(t_s: float, s, sensor, rng: np.random.Generator, target=None) -> list:
     """The leader autopilot's VFR_HUD and ATTITUDE at ``t_s`` for its state ``s`` (AircraftState),
     the heading and airspeed with the sensor profile's broadcast noise drawn from ``rng`` (yaw
-    first, then airspeed). Shared by this FC and the external world (:mod:`formation_bridge.external`)."""
+    first, then airspeed); with ``target`` (its programme's :class:`~formation_bridge.scenarios.
+    LeaderCommands` now, one world) also NAV_CONTROLLER_OUTPUT: the commanded roll and the airspeed
+    error, target minus the airspeed it broadcasts (no draw of its own; in ArduPlane's cm/s on the
+    wire). Shared by this FC and the external world (:mod:`formation_bridge.external`)."""
     yaw = s.psi_rad + sensor.sigma_eta_rad * rng.standard_normal()
     vs = s.airspeed_mps + sensor.sigma_v_mps * rng.standard_normal()
-    return [mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, 0.5, s.altitude_m,
-                       -float(s.velocity_ned_mps[2])),
-            mc.attitude(t_s, s.phi_rad, s.theta_rad, yaw, s.p_rad_s, s.q_rad_s, s.r_rad_s)]
+    out = [mc.vfr_hud(vs, float(np.hypot(*s.velocity_ned_mps[:2])), s.psi_rad, 0.5, s.altitude_m,
+                      -float(s.velocity_ned_mps[2])),
+           mc.attitude(t_s, s.phi_rad, s.theta_rad, yaw, s.p_rad_s, s.q_rad_s, s.r_rad_s)]
+    if target is not None:
+        out.append(mc.nav_controller_output(float(target.roll_rad[0]), s.theta_rad, s.psi_rad, s.psi_rad, 0.0, 0.0,
+                                            float(target.airspeed_mps[0]) - vs))
+    return out
 
 
 def global_position_int(origin, t_s: float, s):
@@ -658,9 +665,10 @@ class FcSim:
 
     # -- outputs of one step -------------------------------------------------------------------------
 
-    def _leader_broadcast(self, t_s: float) -> list[bytes]:
+    def _leader_broadcast(self, t_s: float, world_t_s: np.ndarray) -> list[bytes]:
         """The leader link's frames of the step at ``t_s`` (the leader's own autopilot broadcast),
-        packed; the leader's JSBSim state must be the one at ``t_s``. Draws the broadcast's noise
+        packed; the leader's JSBSim state must be the one at ``t_s``, ``world_t_s`` the world's clock
+        then (its programme's time, a sum of steps: the airspeed target it will fly). Draws the broadcast's noise
         from :attr:`rng`: called in the same place of the draw sequence as if at the step itself
         (the step's first draws; :meth:`run` calls it ahead, after the previous step's last)."""
         t_us = int(round(t_s * 1e6))
@@ -675,7 +683,8 @@ class FcSim:
         if t_us >= self.leader_hb_next_us:
             self.leader_hb_next_us = t_us + 1_000_000
             frames.append(mc.pack(mc.heartbeat_autopilot(mc.MODE_AUTO, True), tx))
-        frames.extend(mc.pack(msg, tx) for msg in leader_streams(t_s, s, self.sensor, self.rng))
+        target = self.world.program.commands(world_t_s)  # what the leader's autopilot flies from t_s
+        frames.extend(mc.pack(msg, tx) for msg in leader_streams(t_s, s, self.sensor, self.rng, target))
         return frames
 
     def _emit(self, lockstep: bool) -> None:
@@ -698,7 +707,7 @@ class FcSim:
         noise_v = self.sensor.sigma_v_mps
         # leader link: the leader's own autopilot broadcast (packed ahead by run, or now)
         frames, self._leader_frames = self._leader_frames, None
-        for buf in self._leader_broadcast(t_s) if frames is None else frames:
+        for buf in self._leader_broadcast(t_s, self.world.t_s) if frames is None else frames:
             self.leader_ep.transmit(buf)
         # sensor link: a fix taken now enters the latency ring; what arrives now is sent
         self._sense()
@@ -834,7 +843,8 @@ class FcSim:
             # truth row's write, the leader's next period and its broadcast; same results, same order)
             self._write_truth()
             self._fly_leader_ahead()
-            self._leader_frames = self._leader_broadcast((self.k + 1) * self.dt_s)  # the next step's t_s
+            # the next step's t_s, and the world's clock then (as JSBSimWorld.step will add it)
+            self._leader_frames = self._leader_broadcast((self.k + 1) * self.dt_s, self.world.t_s + self.world.dt_s)
             if lockstep:
                 if not self._wait(time.perf_counter() + cfg.lockstep_timeout_s, barrier=True):
                     self.lockstep_timeouts += 1

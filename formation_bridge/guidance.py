@@ -106,6 +106,14 @@ class GuidanceGains:
     """No overdrive within this gap (m/s): the gap's noise (the two airspeeds' sensor noise, 0.14
     m/s RMS under the shipped profiles) would otherwise reach the command ``lead`` times over."""
 
+    leader_airspeed_feedforward: float = 1.0
+    """Gain on the leader's broadcast airspeed error ``e_V = V_target - V_l`` (its own autopilot's:
+    NAV_CONTROLLER_OUTPUT.aspd_error), added to the airspeed command after the lead: a speed change
+    the leader has been commanded reaches the follower's command at once, not ~2 s later through
+    the leader's airspeed. The two airframes then speed up or slow down together (both thrust- or
+    drag-limited). 0: off (the law on the broadcast airspeed alone; what a policy trained before
+    it flies). A leader that does not broadcast it sends nothing: e_V = 0 (docs/guidance.md)."""
+
     brake_mps2: float = 1.15
     """The closing speed on the leader is capped at what the airframe can shed before the keep-out
     circle: ``c`` with ``c brake_lag_s + c^2 / (2 brake) = dist - R_h`` -- its airspeed slews at
@@ -120,6 +128,8 @@ class GuidanceGains:
         require(math.isfinite(self.airspeed_lead_deadband_mps) and self.airspeed_lead_deadband_mps >= 0,
                 "airspeed_lead_deadband_mps", f"must be finite and >= 0 (got {self.airspeed_lead_deadband_mps})")
         require(math.isfinite(self.airspeed_lead), "airspeed_lead", f"must be finite (got {self.airspeed_lead})")
+        require(math.isfinite(self.leader_airspeed_feedforward) and self.leader_airspeed_feedforward >= 0,
+                "leader_airspeed_feedforward", f"must be finite and >= 0 (got {self.leader_airspeed_feedforward})")
         for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s",
                      "airspeed_lead"):
             require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
@@ -258,8 +268,9 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
 
 
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
-                      gains: GuidanceGains) -> tuple[np.ndarray, np.ndarray]:
-    """Airspeed (m/s) and roll (rad) commands, arrays broadcast to a common shape (N,)."""
+                      gains: GuidanceGains, airspeed_error_l=0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Airspeed (m/s) and roll (rad) commands, arrays broadcast to a common shape (N,);
+    ``airspeed_error_l``: the leader's broadcast airspeed error (target - airspeed, m/s)."""
     h = r * np.cos(xi_f)
     h_d = r_d * np.cos(xi_f_d)
     d_x, d_y = h * np.cos(eta_l), h * np.sin(eta_l)
@@ -284,6 +295,8 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
         gap = airspeed_cmd - airspeed_f
         airspeed_cmd = airspeed_cmd + (gains.airspeed_lead - 1.0) * np.sign(gap) * np.maximum(
             np.abs(gap) - gains.airspeed_lead_deadband_mps, 0.0)
+    if gains.leader_airspeed_feedforward != 0.0:
+        airspeed_cmd = airspeed_cmd + gains.leader_airspeed_feedforward * airspeed_error_l
     chi_c = np.arctan2(v_y, v_x)
     chi_f = eta_l - eta_f + np.pi
     omega_c = omega_l + gains.k_course_per_s * wrap_pi(chi_c - chi_f)
@@ -293,7 +306,8 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
 
 def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, airspeed_l: float, airspeed_f: float,
                            phi_l: float, r_d: float, eta_l_d: float, xi_f_d: float, gains: GuidanceGains,
-                           airspeed_range: tuple[float, float], roll_max_rad: float) -> tuple[float, float]:
+                           airspeed_range: tuple[float, float], roll_max_rad: float,
+                           airspeed_error_l: float = 0.0) -> tuple[float, float]:
     """:func:`guidance_commands` + :func:`normalise_action` for one world, in ``math`` (no numpy).
 
     The companion computer's fast path (~10x faster than the array version on one world); equal
@@ -324,6 +338,8 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
         beyond = abs(gap) - gains.airspeed_lead_deadband_mps
         if beyond > 0.0:
             airspeed_cmd += (gains.airspeed_lead - 1.0) * (beyond if gap > 0.0 else -beyond)
+    if gains.leader_airspeed_feedforward != 0.0:
+        airspeed_cmd += gains.leader_airspeed_feedforward * airspeed_error_l
     a_v = 2.0 * (airspeed_cmd - lo) / (hi - lo) - 1.0
     return min(max(a_v, -1.0), 1.0), min(max(roll_cmd / roll_max_rad, -1.0), 1.0)
 
@@ -340,7 +356,7 @@ def guidance_action(o, airspeed_range: tuple[float, float], roll_max_rad: float,
                     gains: GuidanceGains) -> np.ndarray:
     """The law on :class:`~formation_bridge.observations.ObsInputs` -> actions in [-1, 1] (N, 2)."""
     airspeed_cmd, roll_cmd = guidance_commands(o.r, o.eta_l, o.eta_f, o.xi_f, o.airspeed_l, o.airspeed_f, o.phi_l,
-                                               o.r_d, o.eta_l_d, o.xi_f_d, gains)
+                                               o.r_d, o.eta_l_d, o.xi_f_d, gains, o.airspeed_error_l)
     return normalise_action(airspeed_cmd, roll_cmd, airspeed_range, roll_max_rad)
 
 

@@ -47,6 +47,11 @@ MODE_INITIALISING = 16
 MODE_NAMES = {MODE_MANUAL: "MANUAL", MODE_CIRCLE: "CIRCLE", MODE_FBWA: "FBWA", MODE_AUTO: "AUTO", MODE_RTL: "RTL",
               MODE_LOITER: "LOITER", MODE_GUIDED: "GUIDED", MODE_INITIALISING: "INITIALISING"}
 
+AIRSPEED_TARGET_MODES = frozenset({MODE_CIRCLE, 6, 7, MODE_AUTO, MODE_RTL, MODE_LOITER, 13, 14, MODE_GUIDED})
+"""ArduPlane modes whose throttle flies an airspeed target (TECS): CIRCLE, FBWB 6, CRUISE 7, AUTO,
+RTL, LOITER, TAKEOFF 13, AVOID_ADSB 14, GUIDED. In MANUAL, FBWA, STABILIZE, ACRO... the pilot's
+stick sets the throttle, and NAV_CONTROLLER_OUTPUT's aspd_error is no target being flown."""
+
 TYPE_MASK_ROLL_ONLY = 198
 """SET_ATTITUDE_TARGET type_mask: ignore attitude (bit 7), throttle (6), pitch rate (1) and yaw
 rate (2). ArduPlane inverts the mask and, with the attitude "ignored", reads the rate bits as a
@@ -267,9 +272,11 @@ def sys_status(load: float = 0.2, voltage_v: float = 16.0, battery_remaining_pct
 def nav_controller_output(nav_roll_rad: float, nav_pitch_rad: float, nav_bearing_rad: float,
                           target_bearing_rad: float, wp_dist_m: float, alt_error_m: float,
                           aspd_error_mps: float, xtrack_error_m: float = 0.0) -> mavlink.MAVLink_message:
-    """NAV_CONTROLLER_OUTPUT: commanded roll/pitch (rad -> deg: the forced roll when an override
-    holds, which confirms it took), bearings (rad -> integer deg), distances (m), alt error (m),
-    airspeed error (m/s; ArduPlane sends the target minus the actual airspeed)."""
+    """NAV_CONTROLLER_OUTPUT as ArduPlane sends it: commanded roll/pitch (rad -> deg: the forced
+    roll when an override holds, which confirms it took), bearings (rad -> integer deg), distances
+    (m), alt error (m), and the airspeed error, target minus actual, given in m/s and put on the
+    wire in **cm/s** (ArduPlane's ``airspeed_error * 100``, "incorrect units; see PR#7933", where
+    the message definition says m/s: :data:`ARDUPILOT_ASPD_ERROR_PER_MPS`)."""
     _finite("NAV_CONTROLLER_OUTPUT", nav_roll_rad=nav_roll_rad, nav_pitch_rad=nav_pitch_rad,
             nav_bearing_rad=nav_bearing_rad, target_bearing_rad=target_bearing_rad, wp_dist_m=wp_dist_m,
             alt_error_m=alt_error_m, aspd_error_mps=aspd_error_mps, xtrack_error_m=xtrack_error_m)
@@ -279,7 +286,17 @@ def nav_controller_output(nav_roll_rad: float, nav_pitch_rad: float, nav_bearing
 
     return mavlink.MAVLink_nav_controller_output_message(
         math.degrees(nav_roll_rad), math.degrees(nav_pitch_rad), deg(nav_bearing_rad), deg(target_bearing_rad),
-        int(min(max(round(wp_dist_m), 0), 65535)), alt_error_m, aspd_error_mps, xtrack_error_m)
+        int(min(max(round(wp_dist_m), 0), 65535)), alt_error_m, aspd_error_mps * ARDUPILOT_ASPD_ERROR_PER_MPS,
+        xtrack_error_m)
+
+
+ARDUPILOT_ASPD_ERROR_PER_MPS = 100.0
+"""NAV_CONTROLLER_OUTPUT.aspd_error units per m/s as ArduPlane sends it (cm/s)."""
+
+
+def decode_aspd_error(msg) -> float:
+    """An ArduPlane's NAV_CONTROLLER_OUTPUT airspeed error (target minus actual), m/s (its cm/s divided out)."""
+    return float(msg.aspd_error) / ARDUPILOT_ASPD_ERROR_PER_MPS
 
 
 def command_ack(command: int, result: int, target_system: int = 0, target_component: int = 0

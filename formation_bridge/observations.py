@@ -36,6 +36,9 @@ class ObsInputs(NamedTuple):
     xi_f_d: np.ndarray
     prev_action: np.ndarray
     """(N, A) previous action in [-1, 1]."""
+    airspeed_error_l: np.ndarray | float = 0.0
+    """Leader's airspeed error, its target minus its airspeed (broadcast: NAV_CONTROLLER_OUTPUT), m/s;
+    0 where the leader does not send it."""
 
 
 class Feature(NamedTuple):
@@ -67,6 +70,8 @@ FEATURES: dict[str, Feature] = {
     "eta_f": Feature("rad", "azimuth of the leader from the follower, [0, 2 pi)", lambda o: o.eta_f),
     "V_l": Feature("m/s", "leader airspeed (broadcast)", lambda o: o.airspeed_l),
     "V_f": Feature("m/s", "follower airspeed (own)", lambda o: o.airspeed_f),
+    "V_err_l": Feature("m/s", "leader airspeed error: its target minus its airspeed (broadcast)",
+                       lambda o: o.airspeed_error_l),
     # Normalised features.
     "e_r": Feature(f"{RANGE_SCALE_M} m", "range error (r - r_d) / 50 m, clipped to +-4",
                    lambda o: _clip4((o.r - o.r_d) / RANGE_SCALE_M)),

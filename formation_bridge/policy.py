@@ -99,9 +99,10 @@ class Policy:
             from formation_bridge.config import from_dict
 
             gains = base.get("base_gains", {})
-            if isinstance(gains, dict) and "airspeed_lead" not in gains:
-                # ...except the airspeed lead: a manifest without it was trained on the law before it
-                gains = {**gains, "airspeed_lead": 1.0}
+            # ...except the airspeed lead and the leader's airspeed feed-forward: a manifest without
+            # one was trained on the law before it
+            if isinstance(gains, dict):
+                gains = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0, **gains}
             self.base_gains = from_dict(GuidanceGains, gains, source=source)
             names = self.action_names
             i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
@@ -190,10 +191,24 @@ class Policy:
         if self.base == "none":
             return a
         base = guidance_action_scalar(*inputs[:7], inputs.r_d, inputs.eta_l_d, inputs.xi_f_d, self.base_gains,
-                                      *self._base_limits)
+                                      *self._base_limits, inputs.airspeed_error_l)
         # compose_residual in floats: the same two roundings per entry as its numpy version
         return np.array([min(max(b + s * min(max(r, -1.0), 1.0), -1.0), 1.0)
                          for b, s, r in zip(base, self.residual_scale.tolist(), a.tolist(), strict=True)])
+
+    def env_config(self, source: str | None = None):
+        """The manifest's ``env`` as an :class:`~formation_bridge.env.EnvConfig` (what to evaluate it
+        in), its base law's gains those this policy flies: a manifest from before a gain existed
+        keeps the law it was trained on (``__init__``), not today's default for that gain."""
+        from dataclasses import replace
+
+        from formation_bridge.config import from_dict
+        from formation_bridge.env import EnvConfig
+
+        config = from_dict(EnvConfig, self.manifest.get("env", {}), source=source or f"{self.source}: env")
+        if self.base_gains is not None:
+            config = replace(config, action=replace(config.action, base_gains=self.base_gains))
+        return config
 
     def scale(self, action: np.ndarray) -> np.ndarray:
         """Actions in [-1, 1] -> physical commands in [low, high] (units in ``action_names``)."""

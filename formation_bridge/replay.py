@@ -61,10 +61,12 @@ from formation_bridge.bridge import (
 from formation_bridge.errors import InputError
 from formation_bridge.guidance import GuidanceGains
 
-PRE_LEAD_GAINS = GuidanceGains(airspeed_lead=1.0)
+PRE_LEAD_GAINS = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0)
 """The law of runs whose bridge.json "config" does not hold its gains: recorded before the airspeed
 lead (session 5); with it their setpoints replay bit for bit. (A run with no "config" at all is
 older than the law's later changes too: it is rebuilt from its scenario with today's law.)"""
+PRE_FEEDFORWARD = {"leader_airspeed_feedforward": 0.0}
+"""What a recorded law without the leader's airspeed feed-forward (before session 7) flew."""
 
 ROLL, AIRSPEED, ALTITUDE = "roll", "airspeed", "altitude"
 KINDS = (ROLL, AIRSPEED, ALTITUDE)
@@ -198,7 +200,8 @@ def config_from_record(record: dict[str, Any], source: str) -> BridgeConfig:
         if "streams_s" in kw:
             kw["streams_s"] = {int(k): float(v) for k, v in kw["streams_s"].items()}
         # a record without the law's gains predates them: the law then had no airspeed lead
-        kw["law_gains"] = GuidanceGains(**record["law_gains"]) if "law_gains" in record else PRE_LEAD_GAINS
+        kw["law_gains"] = (GuidanceGains(**{**PRE_FEEDFORWARD, **record["law_gains"]}) if "law_gains" in record
+                           else PRE_LEAD_GAINS)
         return BridgeConfig(**kw)
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(f"unusable bridge configuration ({err.__class__.__name__}: {err})", source=source,

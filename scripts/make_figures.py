@@ -25,7 +25,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from formation_bridge.baseline import Baseline, baseline_config  # noqa: E402
-from formation_bridge.config import from_dict  # noqa: E402
 from formation_bridge.env import EnvConfig, FormationVecEnv  # noqa: E402
 from formation_bridge.policy import load_policy  # noqa: E402
 
@@ -69,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         d = ROOT / "policies" / name
         if d.is_dir():
             pol = load_policy(d)
-            controllers[name] = (pol.act, from_dict(EnvConfig, pol.manifest["env"]), False)
+            controllers[name] = (pol.act, pol.env_config(), False)
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for name in ("default", "paper"):

@@ -7,7 +7,15 @@ import pytest
 
 from formation_bridge import mavlink_codec as mc
 from formation_bridge.airframe import load_airframe
-from formation_bridge.bridge import AUTOPILOT, LEADER, SENSOR, BaselineController, BridgeConfig, BridgeCore
+from formation_bridge.bridge import (
+    AUTOPILOT,
+    LEADER,
+    SENSOR,
+    TELEMETRY_COLUMNS,
+    BaselineController,
+    BridgeConfig,
+    BridgeCore,
+)
 from formation_bridge.sensors import sensor_profile
 
 ENV = load_airframe("aerosonde").envelope
@@ -380,3 +388,57 @@ def test_the_hold_is_per_command_and_a_guided_heartbeat_sends_both_again():
     core.on_message(AUTOPILOT, wire(mc.heartbeat_autopilot(mc.MODE_GUIDED, True), 1, 1))
     assert not core.change_hold and core.sent_airspeed is None and core.sent_altitude is None
     assert kinds(core._changes(Setpoint(30.0, 0.0, 350.0))) == [SPEED, ALTITUDE]  # both, though 350 m was sent
+
+
+# -- the leader's airspeed target (NAV_CONTROLLER_OUTPUT, fed forward: docs/guidance.md) ---------------
+
+TX[(2, 191)] = mc.new_mav(2, 191)
+
+
+def _leader_target_run(k1, nco_cms=300.0, nco_comp=1, leader_mode=mc.MODE_AUTO, hb_comp=1, nco_until=None):
+    """A steady formation whose leader's autopilot also broadcasts its airspeed error (ArduPlane's cm/s)
+    and a heartbeat; the follower's commanded airspeed (the law's, with every tick's value) per tick."""
+    core = make_core()
+    speeds = []
+    for k in range(k1):
+        if k % 20 == 0:
+            core.on_message(LEADER, wire(mc.heartbeat_autopilot(leader_mode, True), 2, hb_comp))
+        if nco_cms is not None and (nco_until is None or k < nco_until):
+            nco = mc.nav_controller_output(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            nco.aspd_error = nco_cms  # as a leader puts it on the wire
+            core.on_message(LEADER, wire(nco, 2, nco_comp))
+        step(core, k)
+        value = core.rows[-1][TELEMETRY_COLUMNS.index("cmd_airspeed_mps")] if core.rows else ""
+        speeds.append(float(value) if value else math.nan)
+    return np.array(speeds)
+
+
+def test_the_leaders_airspeed_error_is_fed_forward_in_arduplanes_units():
+    plain = _leader_target_run(80, nco_cms=None)
+    ahead = _leader_target_run(80, nco_cms=300.0)  # +3 m/s: the leader has been told to speed up
+    assert np.isfinite(plain[-20:]).all()
+    np.testing.assert_allclose(ahead[-20:] - plain[-20:], 3.0, atol=2e-4)  # the csv's 4 decimals
+    slower = _leader_target_run(80, nco_cms=-250.0)
+    np.testing.assert_allclose(slower[-20:] - plain[-20:], -2.5, atol=2e-4)
+
+
+@pytest.mark.parametrize("case", ["manual_leader", "companion_heartbeat", "companion_nco", "absurd", "nan"])
+def test_a_leaders_airspeed_error_is_not_used_unless_its_autopilot_flies_it(case):
+    """Only the leader *autopilot's* NAV_CONTROLLER_OUTPUT (component 1), in a mode whose throttle
+    flies the airspeed target, and a plausible value: a companion's heartbeat (MAV_AUTOPILOT_INVALID)
+    does not switch anything, and NaN or 10 km/s never reaches the command."""
+    plain = _leader_target_run(80, nco_cms=None)
+    kw = {"manual_leader": {"leader_mode": mc.MODE_MANUAL}, "companion_heartbeat": {"hb_comp": 191},
+          "companion_nco": {"nco_comp": 191}, "absurd": {"nco_cms": 1e6}, "nan": {"nco_cms": math.nan}}[case]
+    got = _leader_target_run(80, **kw)
+    np.testing.assert_array_equal(got[-20:], plain[-20:])
+
+
+def test_a_leaders_airspeed_error_goes_stale_with_the_leader_timeout():
+    """The leader stops sending NAV_CONTROLLER_OUTPUT at step 40 (2 s), its other broadcast goes on:
+    the error is used until leader_timeout_s (2 s) after the last one, then no more."""
+    plain = _leader_target_run(160, nco_cms=None)
+    got = _leader_target_run(160, nco_cms=300.0, nco_until=40)
+    diff = got - plain
+    np.testing.assert_allclose(diff[50:75], 3.0, atol=2e-3)  # within 2 s of the last (t 1.95 s)
+    np.testing.assert_allclose(diff[-40:], 0.0, atol=2e-3)

@@ -259,3 +259,31 @@ def test_a_datagram_is_stamped_when_it_arrives_not_when_it_is_read():
     finally:
         tx.close()
         ep.sock.close()
+
+
+def test_the_leader_broadcasts_its_airspeed_target_in_arduplanes_units():
+    """speed_steps (24 m/s, then 28 m/s from 45 s): each leader step's NAV_CONTROLLER_OUTPUT (its
+    autopilot, component 1) carries target minus the airspeed its VFR_HUD broadcasts, in cm/s, so
+    the two add up to the programme's airspeed; the target steps at 45 s while the leader's airspeed
+    has not yet moved."""
+    proc, ports = start_fc("--scenario", "speed_steps", "--duration", "47")
+    try:
+        client = LockstepClient(ports)
+        targets = []  # (t_s of the step, target, broadcast airspeed)
+        for _ in range(925):
+            got = client.step()
+            hud, nco = of(got, "VFR_HUD", "leader"), of(got, "NAV_CONTROLLER_OUTPUT", "leader")
+            att = of(got, "ATTITUDE", "leader")
+            if hud:
+                assert len(nco) == len(hud) == 1 and nco[0].get_srcComponent() == mc.AUTOPILOT_COMPONENT
+                targets.append((att[0].time_boot_ms / 1000.0, hud[0].airspeed + mc.decode_aspd_error(nco[0]),
+                                hud[0].airspeed))
+    finally:
+        stop(proc)
+    assert len(targets) > 900
+    before = [v for t, v, _ in targets if t < 44.99]
+    after = [(t, v, a) for t, v, a in targets if t > 45.01]
+    assert max(abs(v - 24.0) for v in before) < 1e-3 and max(abs(v - 28.0) for _, v, _ in after) < 1e-3
+    first = next(t for t, v, _ in targets if abs(v - 28.0) < 1e-3)
+    assert abs(first - 45.0) < 0.051  # the step at 45 s (the world's clock is a sum of 0.05 s steps)
+    assert abs(next(a for t, _, a in targets if t >= first) - 24.0) < 1.0  # the airspeed lags its new target

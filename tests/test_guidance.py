@@ -180,6 +180,25 @@ def test_the_airspeed_lead_overdrives_the_gap_beyond_its_dead_band_and_nothing_e
         np.testing.assert_array_equal(phi, plain_phi)
 
 
+def test_the_leaders_airspeed_error_is_fed_forward_one_for_one_after_the_lead():
+    """The command is the law's (lead included) plus ``gain * e_V``; the roll is untouched, and a
+    zero error or a zero gain leaves the law bit for bit as it was."""
+    x = _random_relative(3000, 4, 1500.0)
+    e_v = np.random.default_rng(9).uniform(-8.0, 8.0, 3000)
+    args = [x[k] for k in ("r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d",
+                           "xi_f_d")]
+    off = GuidanceGains(leader_airspeed_feedforward=0.0)
+    plain_v, plain_phi = guidance_commands(*args, off)
+    for gain in (1.0, 0.4):
+        v, phi = guidance_commands(*args, GuidanceGains(leader_airspeed_feedforward=gain), e_v)
+        np.testing.assert_allclose(v, plain_v + gain * e_v, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(phi, plain_phi)
+        assert np.array_equal(guidance_commands(*args, GuidanceGains(leader_airspeed_feedforward=gain))[0], plain_v)
+    assert np.array_equal(guidance_commands(*args, off, e_v)[0], plain_v)
+    with pytest.raises(ValueError, match="leader_airspeed_feedforward"):
+        GuidanceGains(leader_airspeed_feedforward=-1.0)
+
+
 def test_the_airspeed_lead_shortens_the_lag_it_is_sized_for():
     """The law itself, flying the kinematic world's airspeed channel (the calibrated lag tau =
     2.12 s; the slew limit lifted so that the lag alone acts): a follower in its slot behind a

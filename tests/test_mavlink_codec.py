@@ -109,7 +109,9 @@ def test_telemetry_messages():
     m = round_trip(mc.sys_status(), 1, 1)
     assert m.voltage_battery == 16000 and not (m.onboard_control_sensors_present & mc.mavlink.MAV_SYS_STATUS_SENSOR_GPS)
     m = round_trip(mc.nav_controller_output(math.radians(30), 0.1, 1.0, 1.2, 120.0, -2.0, 0.5), 1, 1)
-    assert m.nav_roll == pytest.approx(30.0) and m.wp_dist == 120 and m.aspd_error == pytest.approx(0.5)
+    # ArduPlane puts the airspeed error on the wire in cm/s (airspeed_error * 100), not the definition's m/s
+    assert m.nav_roll == pytest.approx(30.0) and m.wp_dist == 120 and m.aspd_error == pytest.approx(50.0)
+    assert mc.decode_aspd_error(m) == pytest.approx(0.5)
     m = round_trip(mc.command_ack(43000, mc.RESULT_DENIED, 1, 191), 1, 1)
     assert (m.command, m.result, m.target_system, m.target_component) == (43000, mc.RESULT_DENIED, 1, 191)
     m = round_trip(mc.timesync(0, 123_000_000_000))

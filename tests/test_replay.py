@@ -242,7 +242,8 @@ def test_a_what_if_replay_flies_the_law_gains_the_bridge_would_choose(tmp_path):
     from formation_bridge.replay import load_setup
 
     residual, plain = tiny_policy(tmp_path / "residual", residual=True), tiny_policy(tmp_path / "plain")
-    base_gains = GuidanceGains(airspeed_lead=1.0)  # the tiny residual's (a manifest without base_gains)
+    # the tiny residual's (a manifest without base_gains: the law before the lead and the feed-forward)
+    base_gains = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0)
     tuned = GuidanceGains(airspeed_lead=1.7, k_position_per_s=0.3)
     gains_file = tmp_path / "gains.yaml"
     gains_file.write_text("airspeed_lead: 1.7\nk_position_per_s: 0.3\n")

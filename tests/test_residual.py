@@ -85,13 +85,14 @@ def test_scalar_law_equals_the_array_law():
                   xi_f=rng.uniform(-0.5, 0.5, n), airspeed_l=rng.uniform(15, 34, n), airspeed_f=rng.uniform(15, 34, n),
                   phi_l=rng.uniform(-0.7, 0.7, n), phi_f=np.zeros(n), climb_l=np.zeros(n), climb_f=np.zeros(n),
                   r_d=rng.uniform(10, 60, n), eta_l_d=rng.uniform(0, 2 * np.pi, n), xi_f_d=rng.uniform(-0.3, 0.3, n),
-                  prev_action=np.zeros((n, 2)))
-    gains = GuidanceGains()
-    array = guidance_action(o, (17.5, 34.0), np.radians(45.0), gains)
-    scalar = np.array([guidance_action_scalar(*(float(getattr(o, k)[i]) for k in (
-        "r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")),
-        gains, (17.5, 34.0), np.radians(45.0)) for i in range(n)])
-    np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
+                  prev_action=np.zeros((n, 2)), airspeed_error_l=rng.uniform(-8, 8, n))
+    for gains in (GuidanceGains(), GuidanceGains(leader_airspeed_feedforward=0.0),
+                  GuidanceGains(leader_airspeed_feedforward=0.6, airspeed_lead=1.0)):
+        array = guidance_action(o, (17.5, 34.0), np.radians(45.0), gains)
+        scalar = np.array([guidance_action_scalar(*(float(getattr(o, k)[i]) for k in (
+            "r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")),
+            gains, (17.5, 34.0), np.radians(45.0), float(o.airspeed_error_l[i])) for i in range(n)])
+        np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("edit, phrase", [
@@ -163,7 +164,8 @@ def test_the_bridges_one_world_path_equals_the_env_path(tmp_path, anchor):
         full = observe(every, inputs)
         expected = policy.applied_action(obs, inputs)
         for i in range(env.n):
-            one = ObsInputs(*(float(v[i]) for v in inputs[:13]), prev_action=inputs.prev_action[i:i + 1])
+            one = ObsInputs(*(float(v[i]) for v in inputs[:13]), prev_action=inputs.prev_action[i:i + 1],
+                            airspeed_error_l=float(inputs.airspeed_error_l[i]))
             np.testing.assert_allclose(observe_one(every, one)[0], full[i], rtol=1e-6, atol=1e-6)
             obs_one = observe_one(names, one)
             np.testing.assert_allclose(obs_one[0], obs[i], rtol=1e-6, atol=1e-6)
@@ -210,3 +212,25 @@ def test_the_one_world_network_pass_is_bit_for_bit_the_batch_pass(anchor, identi
         assert (cmd.airspeed_mps, cmd.roll_rad, cmd.altitude_offset_m) == (phys[0], phys[1], None)
     with pytest.raises(ValueError, match="NaN or inf"):
         policy.act_one(np.array([np.nan, 0, 0, 0, 0, 0], np.float32))
+
+
+def test_a_policy_is_evaluated_with_the_base_law_it_flies(tmp_path):
+    """eval builds its env from the manifest (Policy.env_config): a residual policy from before the
+    leader's airspeed feed-forward keeps it off there as in the bridge, one trained with it keeps it."""
+    import yaml
+    from policy_helpers import tiny_policy
+
+    from formation_bridge.guidance import GuidanceGains
+
+    old = load_policy(tiny_policy(tmp_path / "old", residual=True))
+    assert old.base_gains.leader_airspeed_feedforward == 0.0
+    assert old.env_config().action.base_gains == old.base_gains
+    path = tmp_path / "old" / "policy.yaml"
+    m = yaml.safe_load(path.read_text())
+    m["env"]["action"]["base_gains"] = {"leader_airspeed_feedforward": 0.7}
+    path.write_text(yaml.safe_dump(m, sort_keys=False))
+    new = load_policy(tmp_path / "old")
+    assert new.env_config().action.base_gains == new.base_gains == GuidanceGains(airspeed_lead=1.0,
+                                                                                 leader_airspeed_feedforward=0.7)
+    shipped = load_policy("policies/default")  # trained before it: the law it was trained on
+    assert shipped.env_config().action.base_gains.leader_airspeed_feedforward == 0.0
