@@ -2,7 +2,7 @@
 
 Three inputs (by default all one pymavlink connection): the link to the follower's autopilot,
 the relative sensor (LANDING_TARGET, BODY_FRD) and the datalink with the leader's broadcast
-(its HEARTBEAT / ATTITUDE / VFR_HUD under its own sysid). A measurement goes:
+(its HEARTBEAT / ATTITUDE / VFR_HUD / NAV_CONTROLLER_OUTPUT under its own sysid). A measurement goes:
 
     LANDING_TARGET --codec--> BodyFix --RelativeEstimator--> EstimatedRelative
         --observations.observe_one(policy features)--> Policy.act (numpy) --scale, clamp-->
@@ -258,7 +258,8 @@ class BridgeConfig:
 TELEMETRY_COLUMNS = (
     "t_s", "mode", "armed", "commanding", "reason", "est_r_m", "est_eta_l_deg", "est_eta_f_deg", "est_xi_f_deg",
     "sigma_r_m", "sigma_eta_l_deg", "fix_t_s", "fix_range_m", "fix_azimuth_deg", "fix_elevation_deg",
-    "airspeed_f_mps", "airspeed_l_mps", "roll_f_deg", "roll_l_deg", "heading_l_deg", "altitude_f_m",
+    "airspeed_f_mps", "airspeed_l_mps", "roll_f_deg", "roll_l_deg", "heading_l_deg", "airspeed_error_l_mps",
+    "altitude_f_m",
     "cmd_roll_deg", "cmd_airspeed_mps", "cmd_altitude_m", "step_us")
 
 
@@ -285,6 +286,8 @@ class BridgeCore:
         self._held: list[tuple[str, Any]] = []
         self.own: dict[str, float] = {}
         self.leader: dict[str, float] = {}
+        self._airspeed_error_l: float | None = None
+        """The leader's airspeed error given to the controller this tick (telemetry.csv; None: no decision)."""
         self.leader_flies_airspeed_target = False
         """The leader autopilot's last heartbeat names ArduPilot in a mode whose throttle flies its
         airspeed target (:data:`~formation_bridge.mavlink_codec.AIRSPEED_TARGET_MODES`): only then is
@@ -505,7 +508,7 @@ class BridgeCore:
         self._estimator_past = [a + b for a, b in zip(self._estimator_past, self.estimator.stats, strict=True)]
         self.estimator = RelativeEstimator(self.estimator.params)
         self._held.clear()
-        for key in ("airspeed_error", "airspeed_error_s"):  # stamped on the old clock
+        for key in ("airspeed_target", "airspeed_target_s"):  # stamped on the old clock
             self.leader.pop(key, None)
         self.last_heartbeat_s = self.last_leader_s = self.last_fix_s = None
         self.sent_airspeed = self.sent_altitude = None
@@ -533,15 +536,17 @@ class BridgeCore:
                     pass  # the leader's companion, camera, gimbal...: not its autopilot
                 elif kind == "HEARTBEAT":
                     hb = mc.decode_heartbeat(msg)
-                    if hb.is_autopilot:  # an ArduPlane flying an airspeed target (docs/mavlink.md)
-                        self.leader_flies_airspeed_target = (hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+                    if hb.is_autopilot:  # an armed ArduPlane flying an airspeed target (docs/mavlink.md)
+                        ardupilot = hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+                        self.leader_flies_airspeed_target = (ardupilot and hb.armed
                                                              and hb.custom_mode in mc.AIRSPEED_TARGET_MODES)
-                elif kind == "NAV_CONTROLLER_OUTPUT":
-                    # the leader autopilot's airspeed target, as an error against its airspeed (ArduPlane's
-                    # cm/s); an absurd value is not used
+                elif kind == "NAV_CONTROLLER_OUTPUT" and "airspeed" in self.leader:
+                    # the leader autopilot's airspeed target, sent as an error against its airspeed (ArduPlane's
+                    # cm/s), kept as the target itself: the error against the *latest* airspeed is what the law
+                    # adds (the two messages come in different streams at different rates); absurd: not used
                     e = mc.decode_aspd_error(msg)
                     if math.isfinite(e) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
-                        self.leader.update(airspeed_error=e, airspeed_error_s=t)
+                        self.leader.update(airspeed_target=self.leader["airspeed"] + e, airspeed_target_s=t)
                 continue
             fix = mc.decode_landing_target(msg)
             if fix is None:
@@ -580,6 +585,7 @@ class BridgeCore:
     def _tick(self) -> list:
         t0 = time.perf_counter()  # statistics only: never in a decision
         self.stats["ticks"] += 1
+        self._airspeed_error_l = None  # (set by _decide: the leader's airspeed error given to the controller)
         est = self.estimator.estimate(self.t_s)
         reason = self._gate(est)
         out: list = []
@@ -610,9 +616,14 @@ class BridgeCore:
         if not (all(map(math.isfinite, values)) and all(map(math.isfinite, self.prev_action.tolist()))):
             self.stats["nonfinite_skipped"] += 1
             return None
-        # the leader's airspeed error while fresh and flown (0: none, stale, a leader that does not send it)
-        e_v = (ld.get("airspeed_error", 0.0) if self.leader_flies_airspeed_target
-               and t_fresh(ld.get("airspeed_error_s"), self.t_s, c.leader_timeout_s) else 0.0)
+        # the leader's airspeed target against its latest airspeed, while fresh and flown (0: none, stale, a
+        # leader that does not send it)
+        e_v = 0.0
+        if self.leader_flies_airspeed_target and t_fresh(ld.get("airspeed_target_s"), self.t_s, c.leader_timeout_s):
+            e_v = ld["airspeed_target"] - ld["airspeed"]
+            if not abs(e_v) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
+                e_v = 0.0
+        self._airspeed_error_l = e_v
         inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v)
         controller = self._guarded(est.r)
         try:
@@ -711,7 +722,8 @@ class BridgeCore:
             f(est and est.sigma_r), f(est and est.sigma_eta_l, deg),
             f(fix and fix.t_sample_s, fmt=".3f"), f(fix and fix.range_m), f(fix and fix.azimuth_rad, deg),
             f(fix and fix.elevation_rad, deg), f(o.get("airspeed")), f(ld.get("airspeed")), f(o.get("roll"), deg),
-            f(ld.get("roll"), deg), f(ld.get("heading"), deg), f(o.get("altitude"), fmt=".2f"),
+            f(ld.get("roll"), deg), f(ld.get("heading"), deg), f(self._airspeed_error_l),
+            f(o.get("altitude"), fmt=".2f"),
             f(cmd and cmd.roll_rad, deg), f(cmd and cmd.airspeed_mps), f(cmd and cmd.altitude_amsl_m, fmt=".2f"),
             f"{self.step_us[-1]:.1f}"])
 

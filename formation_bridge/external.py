@@ -4,7 +4,7 @@ The follower is somebody else's autopilot (ArduPlane SITL on ``tcp:127.0.0.1:576
 world process (``python -m formation_bridge.external``) simulates everything else:
 
 - **leader**: one JSBSim aircraft behind its own autopilot flying the scenario's programme
-  (as in ``sim``), broadcasting HEARTBEAT / ATTITUDE / VFR_HUD under its own system id on the
+  (as in ``sim``), broadcasting HEARTBEAT / ATTITUDE / VFR_HUD / NAV_CONTROLLER_OUTPUT under its own system id on the
   *leader* port;
 - **relative sensor**: LANDING_TARGET (MAV_FRAME_BODY_FRD, the scenario's sensor profile) under
   the follower's system id, component 100, on the *sensor* port. Its truth is the leader's JSBSim

@@ -10,7 +10,8 @@ from, as ArduPilot's ``udpin`` serial ports do):
   reading (198 = roll only), the 3 s override timeout after which the roll returns to a loiter
   around the point where GUIDED was entered; GUIDED_CHANGE_SPEED / GUIDED_CHANGE_ALTITUDE as
   COMMAND_INT with ArduPlane's checks (FAILED outside GUIDED, DENIED outside the envelope).
-- **leader FC** (sysid 2): broadcasts HEARTBEAT, ATTITUDE, VFR_HUD while flying the
+- **leader FC** (sysid 2): broadcasts HEARTBEAT, ATTITUDE, VFR_HUD, NAV_CONTROLLER_OUTPUT (its
+  airspeed target as ArduPlane's cm/s error) while flying the
   scenario's programme (its own autopilot, as in :class:`~formation_bridge.jsbsim_world.JSBSimWorld`).
 - **relative sensor** (sysid 1, component 100): LANDING_TARGET in MAV_FRAME_BODY_FRD at the
   scenario's sensor profile (rate, noise, dropouts, latency: :mod:`formation_bridge.sensors`);
@@ -493,7 +494,7 @@ class FcSimConfig:
     """MAVLink 2 signing on all three endpoints: sign everything, accept only frames signed with this key."""
     status_interval_s: float = 0.5
     leader_interval_s: float = 0.05
-    """Leader broadcast of ATTITUDE and VFR_HUD (and HEARTBEAT at 1 Hz)."""
+    """Leader broadcast of ATTITUDE, VFR_HUD and NAV_CONTROLLER_OUTPUT (and HEARTBEAT at 1 Hz)."""
     extra: dict = field(default_factory=dict)
 
 

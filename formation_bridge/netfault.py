@@ -336,6 +336,15 @@ def with_crc(frame: bytes | bytearray) -> bytes:
     return bytes(b)
 
 
+def _crc_offset(frame: bytes | bytearray) -> int | None:
+    """Where the CRC of ``frame`` is, if it is a whole frame of a known message id (else None)."""
+    msgid = frame_msgid(frame)
+    if msgid is None or msgid not in mc.mavlink.mavlink_map:
+        return None
+    end = (HEADER_V2 if frame[0] == MAGIC_V2 else HEADER_V1) + frame[1]
+    return end if len(frame) >= end + 2 else None
+
+
 def split_frames(data: bytes) -> list[bytes]:
     """Whole frames of a datagram made of whole frames (as our senders make them)."""
     out, i = [], 0
@@ -489,6 +498,9 @@ class FrameMutator:
         its own value) ``b`` with byte ``at`` inverted: a corrupt frame is never the real one."""
         if b == original:
             b[at] ^= 0xFF
+        end = _crc_offset(b)
+        if end is not None and with_crc(b) == b:  # the corruption kept the CRC valid (a CRC-16 collision, 1 in 65536)
+            b[end] ^= 0xFF
         return bytes(b)
 
     def _m_bitflip(self) -> bytes:
@@ -513,7 +525,7 @@ class FrameMutator:
         b[1] = int(self.rng.choice([0, 1, 255, (b[1] + 1) & 0xFF, (b[1] - 1) & 0xFF, int(self.rng.integers(256))]))
         if b[1] == original[1]:
             b[1] ^= 0x80
-        return bytes(b) if self.rng.random() < 0.5 else with_crc(self._foreign(b))
+        return self._changed(b, original, 1) if self.rng.random() < 0.5 else with_crc(self._foreign(b))
 
     def _m_crc(self) -> bytes:
         original = self._pick()

@@ -395,14 +395,17 @@ def test_the_hold_is_per_command_and_a_guided_heartbeat_sends_both_again():
 TX[(2, 191)] = mc.new_mav(2, 191)
 
 
-def _leader_target_run(k1, nco_cms=300.0, nco_comp=1, leader_mode=mc.MODE_AUTO, hb_comp=1, nco_until=None):
+def _leader_target_run(k1, nco_cms=300.0, nco_comp=1, leader_mode=mc.MODE_AUTO, hb_comp=1, nco_until=None,
+                       heartbeat=None):
     """A steady formation whose leader's autopilot also broadcasts its airspeed error (ArduPlane's cm/s)
-    and a heartbeat; the follower's commanded airspeed (the law's, with every tick's value) per tick."""
+    and a heartbeat every second (``heartbeat(k)``: another message instead, or None for the default);
+    the follower's commanded airspeed (the law's, with every tick's value) per tick."""
     core = make_core()
     speeds = []
     for k in range(k1):
         if k % 20 == 0:
-            core.on_message(LEADER, wire(mc.heartbeat_autopilot(leader_mode, True), 2, hb_comp))
+            hb = heartbeat(k) if heartbeat else None
+            core.on_message(LEADER, wire(hb or mc.heartbeat_autopilot(leader_mode, True), 2, hb_comp))
         if nco_cms is not None and (nco_until is None or k < nco_until):
             nco = mc.nav_controller_output(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             nco.aspd_error = nco_cms  # as a leader puts it on the wire
@@ -410,6 +413,7 @@ def _leader_target_run(k1, nco_cms=300.0, nco_comp=1, leader_mode=mc.MODE_AUTO, 
         step(core, k)
         value = core.rows[-1][TELEMETRY_COLUMNS.index("cmd_airspeed_mps")] if core.rows else ""
         speeds.append(float(value) if value else math.nan)
+    _leader_target_run.last_rows = core.rows
     return np.array(speeds)
 
 
@@ -418,6 +422,8 @@ def test_the_leaders_airspeed_error_is_fed_forward_in_arduplanes_units():
     ahead = _leader_target_run(80, nco_cms=300.0)  # +3 m/s: the leader has been told to speed up
     assert np.isfinite(plain[-20:]).all()
     np.testing.assert_allclose(ahead[-20:] - plain[-20:], 3.0, atol=2e-4)  # the csv's 4 decimals
+    used = [row[TELEMETRY_COLUMNS.index("airspeed_error_l_mps")] for row in _leader_target_run.last_rows[-20:]]
+    assert used == ["3.0000"] * 20  # telemetry.csv records what the law used
     slower = _leader_target_run(80, nco_cms=-250.0)
     np.testing.assert_allclose(slower[-20:] - plain[-20:], -2.5, atol=2e-4)
 
@@ -432,6 +438,8 @@ def test_a_leaders_airspeed_error_is_not_used_unless_its_autopilot_flies_it(case
           "companion_nco": {"nco_comp": 191}, "absurd": {"nco_cms": 1e6}, "nan": {"nco_cms": math.nan}}[case]
     got = _leader_target_run(80, **kw)
     np.testing.assert_array_equal(got[-20:], plain[-20:])
+    assert {row[TELEMETRY_COLUMNS.index("airspeed_error_l_mps")] for row in _leader_target_run.last_rows[-20:]} \
+        == {"0.0000"}
 
 
 def test_a_leaders_airspeed_error_goes_stale_with_the_leader_timeout():
@@ -440,5 +448,19 @@ def test_a_leaders_airspeed_error_goes_stale_with_the_leader_timeout():
     plain = _leader_target_run(160, nco_cms=None)
     got = _leader_target_run(160, nco_cms=300.0, nco_until=40)
     diff = got - plain
-    np.testing.assert_allclose(diff[50:75], 3.0, atol=2e-3)  # within 2 s of the last (t 1.95 s)
-    np.testing.assert_allclose(diff[-40:], 0.0, atol=2e-3)
+    np.testing.assert_allclose(diff[50:79], 3.0, atol=2e-4)  # within 2 s of the last (t 1.95 s)...
+    np.testing.assert_allclose(diff[81:], 0.0, atol=2e-4)  # ...and not one tick more (t 3.95 / 4.0: the edge)
+
+
+@pytest.mark.parametrize("case", ["to_manual", "disarmed", "invalid_heartbeat_from_component_1"])
+def test_the_leaders_heartbeat_switches_the_feed_forward(case):
+    """AUTO, then at 2 s (k 40) a heartbeat: MANUAL or AUTO disarmed turn the feed-forward off; a
+    component-1 heartbeat that is not an autopilot's (MAV_AUTOPILOT_INVALID) leaves it on."""
+    plain = _leader_target_run(120, nco_cms=None)
+    other = {"to_manual": mc.heartbeat_autopilot(mc.MODE_MANUAL, True),
+             "disarmed": mc.heartbeat_autopilot(mc.MODE_AUTO, False),
+             "invalid_heartbeat_from_component_1": mc.heartbeat_companion()}[case]
+    got = _leader_target_run(120, heartbeat=lambda k: other if k >= 40 else None)
+    diff = got - plain
+    np.testing.assert_allclose(diff[25:40], 3.0, atol=2e-4)  # on, before
+    np.testing.assert_allclose(diff[41:], 0.0 if case != "invalid_heartbeat_from_component_1" else 3.0, atol=2e-4)

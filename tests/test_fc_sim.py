@@ -285,5 +285,9 @@ def test_the_leader_broadcasts_its_airspeed_target_in_arduplanes_units():
     after = [(t, v, a) for t, v, a in targets if t > 45.01]
     assert max(abs(v - 24.0) for v in before) < 1e-3 and max(abs(v - 28.0) for _, v, _ in after) < 1e-3
     first = next(t for t, v, _ in targets if abs(v - 28.0) < 1e-3)
-    assert abs(first - 45.0) < 0.051  # the step at 45 s (the world's clock is a sum of 0.05 s steps)
+    # the step the leader itself starts flying 28 m/s: its world's clock is a sum of 0.05 s steps
+    world_t, k = 0.0, 0
+    while world_t < 45.0:
+        world_t, k = world_t + 0.05, k + 1
+    assert first == pytest.approx(k * 0.05, abs=1e-9)
     assert abs(next(a for t, _, a in targets if t >= first) - 24.0) < 1.0  # the airspeed lags its new target

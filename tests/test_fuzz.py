@@ -66,6 +66,19 @@ def test_corrupt_kinds_never_reproduce_the_real_frame(corpus):
     assert not any(m.next()[1] in real for _ in range(5000))
 
 
+def test_a_corrupt_mutant_whose_crc_happens_to_stay_valid_is_made_invalid(corpus):
+    """A corruption of the real frame that keeps its CRC valid (a CRC-16 collision, ~1 in 65,536
+    corrupt mutants; one in a 20,000-frame run carried the bridge's own identity to the FC) is no
+    corruption: ``_changed`` breaks the CRC, so a corrupt kind never reaches the application."""
+    m = nf.FrameMutator(corpus[0], seed=1)
+    original = next(f for f in m.corpus if len(f) > 20)
+    collided = bytearray(nf.with_crc(bytes(original[:12]) + bytes([original[12] ^ 0x5A]) + bytes(original[13:])))
+    assert nf.with_crc(collided) == bytes(collided)  # (what a collision looks like: valid, not the real frame)
+    out = m._changed(collided, original, 12)
+    assert out != original and nf.with_crc(out) != out
+    assert not mc.parse(mc.new_mav(1, 1), out)
+
+
 def test_valid_crc_kinds_parse_and_foreign_ones_leave_our_systems(corpus):
     """A mutant with its CRC made valid reaches the application; with keep_identity False it
     comes from (and, for commands, goes to) a system that is neither the follower nor the leader."""

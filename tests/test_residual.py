@@ -1,5 +1,7 @@
 """Residual policies: the base law is the baseline's, and env, artefact and bridge compose alike."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -232,5 +234,5 @@ def test_a_policy_is_evaluated_with_the_base_law_it_flies(tmp_path):
     new = load_policy(tmp_path / "old")
     assert new.env_config().action.base_gains == new.base_gains == GuidanceGains(airspeed_lead=1.0,
                                                                                  leader_airspeed_feedforward=0.7)
-    shipped = load_policy("policies/default")  # trained before it: the law it was trained on
+    shipped = load_policy(Path(__file__).resolve().parents[1] / "policies" / "default")  # trained before it
     assert shipped.env_config().action.base_gains.leader_airspeed_feedforward == 0.0
