@@ -539,6 +539,9 @@ class FrameMutator:
         zero-fills), or a datagram cut short (half the time)."""
         b = bytearray(self._pick())
         if self.rng.random() < 0.5:
+            # foreign (and its CRC made valid for it) before the cut: a concat's next part may supply
+            # the bytes cut off and complete it, and it must not then be a copy of a real peer's frame
+            b = bytearray(with_crc(self._foreign(b)))
             return bytes(b[:int(self.rng.integers(1, len(b)))])
         n = b[1]
         keep = int(self.rng.integers(0, n + 1))

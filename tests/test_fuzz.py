@@ -79,6 +79,17 @@ def test_a_corrupt_mutant_whose_crc_happens_to_stay_valid_is_made_invalid(corpus
     assert not mc.parse(mc.new_mav(1, 1), out)
 
 
+def test_a_foreign_frame_cut_short_is_foreign_before_the_cut(corpus):
+    """A truncated datagram's frame may be completed by the next part of a concat (it was once: a
+    real bridge setpoint cut one byte short, the next part starting with that byte): with
+    keep_identity False its source is foreign whatever the cut, never the follower, leader or GCS."""
+    m = nf.FrameMutator(corpus[1], seed=3, keep_identity=False, kinds={"truncate": 1.0})
+    outs = [m.next()[1] for _ in range(3000)]
+    heads = [d for d in outs if len(d) > 5 and d[0] == nf.MAGIC_V2]
+    assert len(heads) > 2500
+    assert not [d for d in heads if d[5] in (0, 1, 2, 255)]
+
+
 def test_valid_crc_kinds_parse_and_foreign_ones_leave_our_systems(corpus):
     """A mutant with its CRC made valid reaches the application; with keep_identity False it
     comes from (and, for commands, goes to) a system that is neither the follower nor the leader."""
