@@ -263,3 +263,22 @@ def test_a_what_if_replay_flies_the_law_gains_the_bridge_would_choose(tmp_path):
     assert law.cfg.law_gains == law.controller.law.gains == GuidanceGains()
     assert any("code defaults" in n for n in law.notes), law.notes
     assert load_setup(by_residual, str(plain)).cfg.law_gains == GuidanceGains()
+
+
+def test_a_flight_with_the_leaders_airspeed_target_fed_forward_replays_exactly(tmp_path, capsys):
+    """speed_steps flown by the law (its leader steps 24 -> 28 m/s at 45 s and broadcasts the target):
+    the feed-forward acts (telemetry.csv's airspeed_error_l_mps), and every setpoint replays bit for bit."""
+    import csv
+
+    from formation_bridge.simrun import run_sim
+
+    summary = run_sim(scenario="speed_steps", controller="baseline", duration_s=50.0, out=str(tmp_path), plots=False,
+                      quiet=True)
+    run = Path(summary["run_dir"])
+    with open(run / "telemetry.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    used = [float(r["airspeed_error_l_mps"]) for r in rows if r["airspeed_error_l_mps"] and float(r["t_s"]) > 45.2]
+    assert used and max(used) > 2.0  # the leader's new target, ahead of its airspeed
+    rep, err = replay_json(capsys, run / "mavlink.tlog")
+    assert rep["exact"] is True and rep["first_difference"] is None, err
+    assert rep["commands"]["airspeed"]["identical"] == rep["commands"]["airspeed"]["logged"] > 0
