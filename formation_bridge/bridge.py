@@ -136,13 +136,10 @@ class PolicyController(Controller):
         self.action_size = policy.action_size
         self.altitude_mode = str(policy.manifest.get("env", {}).get("altitude_mode", "formation"))
         self.name = policy.source
-        names = policy.action_names
-        low, high = policy.action_low.tolist(), policy.action_high.tolist()
-        self._scales = [(low[names.index(n)], high[names.index(n)]) if n in names else None
-                        for n in ("airspeed_mps", "roll_rad", "altitude_offset_m")]
-        """(low, high) of each command's action entry, in :class:`Command`'s order (None: not an output)."""
-        self._entries = [names.index(n) if n in names else None for n in ("airspeed_mps", "roll_rad",
-                                                                             "altitude_offset_m")]
+        names, low, high = policy.action_names, policy.action_low.tolist(), policy.action_high.tolist()
+        self._scales = [(names.index(n), low[names.index(n)], high[names.index(n)]) if n in names else None
+                        for n in Command._fields]
+        """(action index, low, high) of each :class:`Command` field (None: not an output of the policy)."""
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
         """The policy's applied action; ``inputs`` of one world as floats (the bridge's tick: the
@@ -154,14 +151,8 @@ class PolicyController(Controller):
     def command(self, action: np.ndarray) -> Command:
         """:meth:`Policy.scale` of the action in floats (the same roundings), one value per command."""
         a = action.tolist()
-        phys = []
-        for i, lim in zip(self._entries, self._scales, strict=True):
-            if i is None:
-                phys.append(None)
-                continue
-            lo, hi = lim
-            phys.append(lo + 0.5 * (min(max(a[i], -1.0), 1.0) + 1.0) * (hi - lo))
-        return Command(*phys)
+        return Command(*(None if s is None else s[1] + 0.5 * (min(max(a[s[0]], -1.0), 1.0) + 1.0) * (s[2] - s[1])
+                         for s in self._scales))
 
     def normalise(self, cmd: Command) -> np.ndarray:
         p = self.policy
@@ -288,10 +279,11 @@ class BridgeCore:
         self.leader: dict[str, float] = {}
         self._airspeed_error_l: float | None = None
         """The leader's airspeed error given to the controller this tick (telemetry.csv; None: no decision)."""
-        self.leader_flies_airspeed_target = False
-        """The leader autopilot's last heartbeat names ArduPilot in a mode whose throttle flies its
-        airspeed target (:data:`~formation_bridge.mavlink_codec.AIRSPEED_TARGET_MODES`): only then is
-        its NAV_CONTROLLER_OUTPUT airspeed error fed forward."""
+        self._leader_flies_target_s: float | None = None
+        """When the leader autopilot's last heartbeat named ArduPilot, armed, in a mode whose throttle
+        flies its airspeed target (:data:`~formation_bridge.mavlink_codec.AIRSPEED_TARGET_MODES`);
+        None: its last one did not. Its NAV_CONTROLLER_OUTPUT airspeed error is fed forward only while
+        that heartbeat is fresh (``heartbeat_timeout_s``)."""
         self.fix: mc.BodyFix | None = None
         self.prev_action = np.zeros(controller.action_size)
         self.commanding = False
@@ -510,6 +502,7 @@ class BridgeCore:
         self._held.clear()
         for key in ("airspeed_target", "airspeed_target_s"):  # stamped on the old clock
             self.leader.pop(key, None)
+        self._leader_flies_target_s = None
         self.last_heartbeat_s = self.last_leader_s = self.last_fix_s = None
         self.sent_airspeed = self.sent_altitude = None
         self._streams_seen.clear()
@@ -538,8 +531,8 @@ class BridgeCore:
                     hb = mc.decode_heartbeat(msg)
                     if hb.is_autopilot:  # an armed ArduPlane flying an airspeed target (docs/mavlink.md)
                         ardupilot = hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-                        self.leader_flies_airspeed_target = (ardupilot and hb.armed
-                                                             and hb.custom_mode in mc.AIRSPEED_TARGET_MODES)
+                        flies = ardupilot and hb.armed and hb.custom_mode in mc.AIRSPEED_TARGET_MODES
+                        self._leader_flies_target_s = t if flies else None
                 elif kind == "NAV_CONTROLLER_OUTPUT" and "airspeed" in self.leader:
                     # the leader autopilot's airspeed target, sent as an error against its airspeed (ArduPlane's
                     # cm/s), kept as the target itself: the error against the *latest* airspeed is what the law
@@ -565,15 +558,15 @@ class BridgeCore:
     def _gate(self, est) -> str:
         """Why not to command now ('' = go)."""
         t, c = self.t_s, self.cfg
-        if self.last_heartbeat_s is None or t - self.last_heartbeat_s > c.heartbeat_timeout_s:
+        if not t_fresh(self.last_heartbeat_s, t, c.heartbeat_timeout_s):
             return "no autopilot heartbeat"
         if self.mode != mc.MODE_GUIDED:
             return f"mode {mc.MODE_NAMES.get(self.mode, self.mode)}"
         if not self.armed:
             return "disarmed"
-        if self.last_leader_s is None or t - self.last_leader_s > c.leader_timeout_s:
+        if not t_fresh(self.last_leader_s, t, c.leader_timeout_s):
             return "leader broadcast lost"
-        if self.last_fix_s is None or t - self.last_fix_s > c.leader_timeout_s:
+        if not t_fresh(self.last_fix_s, t, c.leader_timeout_s):
             return "leader lost (no fused fix)"
         if est is None or "airspeed" not in self.leader or "airspeed" not in self.own:
             return "no estimate"
@@ -619,7 +612,8 @@ class BridgeCore:
         # the leader's airspeed target against its latest airspeed, while fresh and flown (0: none, stale, a
         # leader that does not send it)
         e_v = 0.0
-        if self.leader_flies_airspeed_target and t_fresh(ld.get("airspeed_target_s"), self.t_s, c.leader_timeout_s):
+        if (t_fresh(self._leader_flies_target_s, self.t_s, c.heartbeat_timeout_s)
+                and t_fresh(ld.get("airspeed_target_s"), self.t_s, c.leader_timeout_s)):
             e_v = ld["airspeed_target"] - ld["airspeed"]
             if not abs(e_v) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
                 e_v = 0.0
@@ -728,12 +722,11 @@ class BridgeCore:
             f"{self.step_us[-1]:.1f}"])
 
     def summary(self) -> dict:
-        steps = np.array(self.step_us) if self.step_us else np.zeros(0)
         est = type(self.estimator.stats)(*(a + b for a, b in zip(self._estimator_past, self.estimator.stats,
                                                                   strict=True)))
+        steps = step_stats(self.step_us) or {"median": None, "p90": None}
         return {**self.stats, "estimator": est._asdict(),
-                "step_us_median": float(np.median(steps)) if len(steps) else None,
-                "step_us_p90": float(np.percentile(steps, 90)) if len(steps) else None,
+                "step_us_median": steps["median"], "step_us_p90": steps["p90"],
                 "events": [{"t_s": t, "event": e} for t, e in self.events], "t_s": self.t_s,
                 "config": self.config_record()}
 
@@ -884,6 +877,13 @@ def open_connection(addr: LinkAddress, source_system: int, source_component: int
     except (OSError, ValueError) as err:
         reason = getattr(err, "strerror", None) or str(err) or err.__class__.__name__
         raise InputError(f"cannot open ({reason})", source=where) from None
+
+
+def step_stats(step_us: list[float]) -> dict[str, float] | None:
+    """A bridge tick's cost (estimate + controller + encoding), µs median / p90 (None: no tick)."""
+    if not step_us:
+        return None
+    return {"median": float(np.median(step_us)), "p90": float(np.percentile(step_us, 90))}
 
 
 def t_fresh(stamp_s: float | None, now_s: float, timeout_s: float) -> bool:

@@ -267,6 +267,12 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     return along * t_x, along * t_y
 
 
+LEGACY_GAIN_DEFAULTS = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0}
+"""What the law flew before a gain existed: a policy manifest or bridge record that does not name
+one of these gains was made with this value (the airspeed lead came in session 5, the leader's
+airspeed feed-forward in session 7); a newer gain goes here too."""
+
+
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
                       gains: GuidanceGains, airspeed_error_l=0.0) -> tuple[np.ndarray, np.ndarray]:
     """Airspeed (m/s) and roll (rad) commands, arrays broadcast to a common shape (N,);

@@ -324,14 +324,10 @@ def with_crc(frame: bytes | bytearray) -> bytes:
     message id (pymavlink's x25 + crc_extra); a signature block, if flagged, is kept as it is (so
     it no longer verifies). Unknown message ids get no valid CRC (there is no crc_extra)."""
     b = bytearray(frame)
-    msgid = frame_msgid(b)
-    if msgid is None or msgid not in mc.mavlink.mavlink_map:
+    end = _crc_offset(b)
+    if end is None:
         return bytes(b)
-    header = HEADER_V2 if b[0] == MAGIC_V2 else HEADER_V1
-    end = header + b[1]
-    if len(b) < end + 2:
-        return bytes(b)
-    crc = mc.mavlink.x25crc(bytes(b[1:end]) + bytes([mc.mavlink.mavlink_map[msgid].crc_extra])).crc
+    crc = mc.mavlink.x25crc(bytes(b[1:end]) + bytes([mc.mavlink.mavlink_map[frame_msgid(b)].crc_extra])).crc
     b[end:end + 2] = struct.pack("<H", crc)
     return bytes(b)
 

@@ -36,7 +36,13 @@ import yaml
 
 from formation_bridge.errors import InputError
 from formation_bridge.files import write_directory_atomically
-from formation_bridge.guidance import GuidanceGains, compose_residual, guidance_action, guidance_action_scalar
+from formation_bridge.guidance import (
+    LEGACY_GAIN_DEFAULTS,
+    GuidanceGains,
+    compose_residual,
+    guidance_action,
+    guidance_action_scalar,
+)
 from formation_bridge.observations import FEATURES, observation_size
 
 FORMAT = "formation_bridge.policy/1"
@@ -99,10 +105,9 @@ class Policy:
             from formation_bridge.config import from_dict
 
             gains = base.get("base_gains", {})
-            # ...except the airspeed lead and the leader's airspeed feed-forward: a manifest without
-            # one was trained on the law before it
+            # ...except the gains added since: a manifest without one was trained on the law before it
             if isinstance(gains, dict):
-                gains = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0, **gains}
+                gains = {**LEGACY_GAIN_DEFAULTS, **gains}
             self.base_gains = from_dict(GuidanceGains, gains, source=source)
             names = self.action_names
             i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
@@ -114,7 +119,7 @@ class Policy:
         self._params = [(weights[f"{layer.name}.weight"].astype(np.float64),
                          weights[f"{layer.name}.bias"].astype(np.float64), layer.activation) for layer in self.layers]
         self._identity_norm = bool(np.all(self.obs_offset == 0.0) and np.all(self.obs_scale == 1.0))
-        """(obs - 0) / 1 is obs exactly: the one-world pass (:meth:`act_one`) skips it."""
+        """(obs - 0) / 1 is obs exactly: :meth:`_pre` skips it."""
 
     @property
     def observation_size(self) -> int:
@@ -158,10 +163,7 @@ class Policy:
         else:
             x = np.array([row, row])  # the observation and its anchor, as act's one pass stacks them
             x[1, anchor] = 0.0
-        if not self._identity_norm:
-            x = (x - self.obs_offset) / self.obs_scale
-        for w, b, activation in self._params:
-            x = _activation(activation, x @ w.T + b)
+        x = self._pre(x)
         if anchor is None:
             return squash(self.output, x[0])
         if not row[anchor].any():  # at zero error the observation is its own anchor: exactly 0
@@ -170,7 +172,7 @@ class Policy:
 
     def _pre(self, obs: np.ndarray) -> np.ndarray:
         """The network before its output squashing."""
-        x = (obs - self.obs_offset) / self.obs_scale
+        x = obs if self._identity_norm else (obs - self.obs_offset) / self.obs_scale
         for w, b, activation in self._params:
             x = _activation(activation, x @ w.T + b)
         return x

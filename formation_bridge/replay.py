@@ -57,16 +57,15 @@ from formation_bridge.bridge import (
     link_role,
     make_bridge,
     make_controller,
+    step_stats,
 )
 from formation_bridge.errors import InputError
-from formation_bridge.guidance import GuidanceGains
+from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
 
-PRE_LEAD_GAINS = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0)
+PRE_LEAD_GAINS = GuidanceGains(**LEGACY_GAIN_DEFAULTS)
 """The law of runs whose bridge.json "config" does not hold its gains: recorded before the airspeed
 lead (session 5); with it their setpoints replay bit for bit. (A run with no "config" at all is
 older than the law's later changes too: it is rebuilt from its scenario with today's law.)"""
-PRE_FEEDFORWARD = {"leader_airspeed_feedforward": 0.0}
-"""What a recorded law without the leader's airspeed feed-forward (before session 7) flew."""
 
 ROLL, AIRSPEED, ALTITUDE = "roll", "airspeed", "altitude"
 KINDS = (ROLL, AIRSPEED, ALTITUDE)
@@ -200,7 +199,7 @@ def config_from_record(record: dict[str, Any], source: str) -> BridgeConfig:
         if "streams_s" in kw:
             kw["streams_s"] = {int(k): float(v) for k, v in kw["streams_s"].items()}
         # a record without the law's gains predates them: the law then had no airspeed lead
-        kw["law_gains"] = (GuidanceGains(**{**PRE_FEEDFORWARD, **record["law_gains"]}) if "law_gains" in record
+        kw["law_gains"] = (GuidanceGains(**{**LEGACY_GAIN_DEFAULTS, **record["law_gains"]}) if "law_gains" in record
                            else PRE_LEAD_GAINS)
         return BridgeConfig(**kw)
     except (KeyError, TypeError, ValueError) as err:
@@ -576,7 +575,7 @@ def replay(log: str | Path, policy: str | None = None, plots: str | Path | None 
         "ticks": core.stats["ticks"],
         "estimated": estimated_metrics(rows, cfg),
         "replay_wall_s": wall_s,
-        "bridge_step_us": _step_stats(core.step_us),
+        "bridge_step_us": step_stats(core.step_us),
         "speedup": duration_s / wall_s if wall_s > 0 else None,
         "plots": None,
         "notes": notes,
@@ -584,14 +583,6 @@ def replay(log: str | Path, policy: str | None = None, plots: str | Path | None 
     if plots is not None:
         report["plots"] = [str(p) for p in write_plots(Path(plots), ticks, logged, recomputed, rows, cfg)]
     return _clean(report)
-
-
-def _step_stats(step_us: list[float]) -> dict[str, float] | None:
-    """The replayed bridge tick's cost (estimate + controller + encoding; the same span as ``sim``'s
-    ``bridge.step_us_*``) in this process, between the log's messages: µs median / p90."""
-    if not step_us:
-        return None
-    return {"median": float(np.median(step_us)), "p90": float(np.percentile(step_us, 90))}
 
 
 def per_tick(logged: list[WireCommand], recomputed: list[WireCommand], rows: list[list[str]],

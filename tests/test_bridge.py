@@ -399,7 +399,8 @@ def _leader_target_run(k1, nco_cms=300.0, nco_comp=1, leader_mode=mc.MODE_AUTO, 
                        heartbeat=None):
     """A steady formation whose leader's autopilot also broadcasts its airspeed error (ArduPlane's cm/s)
     and a heartbeat every second (``heartbeat(k)``: another message instead, or None for the default);
-    the follower's commanded airspeed (the law's, with every tick's value) per tick."""
+    the follower's commanded airspeed (the law's, with every tick's value) per tick, and telemetry.csv's
+    airspeed_error_l_mps per tick."""
     core = make_core()
     speeds = []
     for k in range(k1):
@@ -413,18 +414,16 @@ def _leader_target_run(k1, nco_cms=300.0, nco_comp=1, leader_mode=mc.MODE_AUTO, 
         step(core, k)
         value = core.rows[-1][TELEMETRY_COLUMNS.index("cmd_airspeed_mps")] if core.rows else ""
         speeds.append(float(value) if value else math.nan)
-    _leader_target_run.last_rows = core.rows
-    return np.array(speeds)
+    return np.array(speeds), [row[TELEMETRY_COLUMNS.index("airspeed_error_l_mps")] for row in core.rows]
 
 
 def test_the_leaders_airspeed_error_is_fed_forward_in_arduplanes_units():
-    plain = _leader_target_run(80, nco_cms=None)
-    ahead = _leader_target_run(80, nco_cms=300.0)  # +3 m/s: the leader has been told to speed up
+    plain, _ = _leader_target_run(80, nco_cms=None)
+    ahead, ahead_used = _leader_target_run(80, nco_cms=300.0)  # +3 m/s: the leader has been told to speed up
     assert np.isfinite(plain[-20:]).all()
     np.testing.assert_allclose(ahead[-20:] - plain[-20:], 3.0, atol=2e-4)  # the csv's 4 decimals
-    used = [row[TELEMETRY_COLUMNS.index("airspeed_error_l_mps")] for row in _leader_target_run.last_rows[-20:]]
-    assert used == ["3.0000"] * 20  # telemetry.csv records what the law used
-    slower = _leader_target_run(80, nco_cms=-250.0)
+    assert ahead_used[-20:] == ["3.0000"] * 20  # telemetry.csv records what the law used
+    slower, _ = _leader_target_run(80, nco_cms=-250.0)
     np.testing.assert_allclose(slower[-20:] - plain[-20:], -2.5, atol=2e-4)
 
 
@@ -433,20 +432,19 @@ def test_a_leaders_airspeed_error_is_not_used_unless_its_autopilot_flies_it(case
     """Only the leader *autopilot's* NAV_CONTROLLER_OUTPUT (component 1), in a mode whose throttle
     flies the airspeed target, and a plausible value: a companion's heartbeat (MAV_AUTOPILOT_INVALID)
     does not switch anything, and NaN or 10 km/s never reaches the command."""
-    plain = _leader_target_run(80, nco_cms=None)
+    plain, _ = _leader_target_run(80, nco_cms=None)
     kw = {"manual_leader": {"leader_mode": mc.MODE_MANUAL}, "companion_heartbeat": {"hb_comp": 191},
           "companion_nco": {"nco_comp": 191}, "absurd": {"nco_cms": 1e6}, "nan": {"nco_cms": math.nan}}[case]
-    got = _leader_target_run(80, **kw)
+    got, got_used = _leader_target_run(80, **kw)
     np.testing.assert_array_equal(got[-20:], plain[-20:])
-    assert {row[TELEMETRY_COLUMNS.index("airspeed_error_l_mps")] for row in _leader_target_run.last_rows[-20:]} \
-        == {"0.0000"}
+    assert set(got_used[-20:]) == {"0.0000"}
 
 
 def test_a_leaders_airspeed_error_goes_stale_with_the_leader_timeout():
     """The leader stops sending NAV_CONTROLLER_OUTPUT at step 40 (2 s), its other broadcast goes on:
     the error is used until leader_timeout_s (2 s) after the last one, then no more."""
-    plain = _leader_target_run(160, nco_cms=None)
-    got = _leader_target_run(160, nco_cms=300.0, nco_until=40)
+    plain, _ = _leader_target_run(160, nco_cms=None)
+    got, _ = _leader_target_run(160, nco_cms=300.0, nco_until=40)
     diff = got - plain
     np.testing.assert_allclose(diff[50:79], 3.0, atol=2e-4)  # within 2 s of the last (t 1.95 s)...
     np.testing.assert_allclose(diff[81:], 0.0, atol=2e-4)  # ...and not one tick more (t 3.95 / 4.0: the edge)
@@ -454,13 +452,18 @@ def test_a_leaders_airspeed_error_goes_stale_with_the_leader_timeout():
 
 @pytest.mark.parametrize("case", ["to_manual", "disarmed", "invalid_heartbeat_from_component_1"])
 def test_the_leaders_heartbeat_switches_the_feed_forward(case):
-    """AUTO, then at 2 s (k 40) a heartbeat: MANUAL or AUTO disarmed turn the feed-forward off; a
-    component-1 heartbeat that is not an autopilot's (MAV_AUTOPILOT_INVALID) leaves it on."""
-    plain = _leader_target_run(120, nco_cms=None)
+    """AUTO, then from 2 s (k 40) other heartbeats: MANUAL or AUTO disarmed turn the feed-forward off
+    at once; component-1 heartbeats that are not an autopilot's (MAV_AUTOPILOT_INVALID) leave it on
+    until the autopilot's last one (t 1 s) is older than heartbeat_timeout_s (3 s)."""
+    plain, _ = _leader_target_run(120, nco_cms=None)
     other = {"to_manual": mc.heartbeat_autopilot(mc.MODE_MANUAL, True),
              "disarmed": mc.heartbeat_autopilot(mc.MODE_AUTO, False),
              "invalid_heartbeat_from_component_1": mc.heartbeat_companion()}[case]
-    got = _leader_target_run(120, heartbeat=lambda k: other if k >= 40 else None)
+    got, _ = _leader_target_run(120, heartbeat=lambda k: other if k >= 40 else None)
     diff = got - plain
     np.testing.assert_allclose(diff[25:40], 3.0, atol=2e-4)  # on, before
-    np.testing.assert_allclose(diff[41:], 0.0 if case != "invalid_heartbeat_from_component_1" else 3.0, atol=2e-4)
+    if case != "invalid_heartbeat_from_component_1":
+        np.testing.assert_allclose(diff[41:], 0.0, atol=2e-4)
+    else:
+        np.testing.assert_allclose(diff[41:80], 3.0, atol=2e-4)  # the autopilot's heartbeat still fresh...
+        np.testing.assert_allclose(diff[81:], 0.0, atol=2e-4)  # ...and stale from t 4.0 s on
