@@ -84,6 +84,8 @@ MSG_ID_GLOBAL_POSITION_INT = mc.mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 STREAMABLE = (*STREAMABLE, MSG_ID_GLOBAL_POSITION_INT)
 DEFAULT_INTERVAL_US[MSG_ID_GLOBAL_POSITION_INT] = -1
 STREAM_ORDER = (*STREAM_ORDER[:-1], MSG_ID_GLOBAL_POSITION_INT, STREAM_ORDER[-1])
+# the messages this FC acts on that name a target system
+ADDRESSED = frozenset(("SET_ATTITUDE_TARGET", "COMMAND_INT", "COMMAND_LONG", "SET_MODE"))
 ACCEPTED_MODES = (mc.MODE_GUIDED, mc.MODE_LOITER, mc.MODE_RTL, mc.MODE_AUTO, mc.MODE_CIRCLE)
 """Modes the simulated FC flies; MANUAL/FBWA etc. need RC sticks and are DENIED."""
 FORCE_DISARM_MAGIC = 21196
@@ -178,9 +180,9 @@ class FlightController:
 
     def handle(self, msg, t_s: float, own: OwnState) -> list:
         kind = msg.get_type()
+        if kind in ADDRESSED and msg.target_system not in (0, self.p.sysid):
+            return []  # ArduPilot (MAVLink_routing.cpp) acts on its own system id and on broadcast (0)
         if kind == "SET_ATTITUDE_TARGET":
-            if msg.target_system != self.p.sysid:
-                return []
             if self.mode != mc.MODE_GUIDED:  # ArduPlane drops it silently outside GUIDED (no ACK)
                 self.stats["set_attitude_target_dropped"] += 1
                 return []
@@ -194,16 +196,10 @@ class FlightController:
                 self.forced_roll_t_s = t_s
             return []
         if kind == "COMMAND_INT":
-            if msg.target_system != self.p.sysid:
-                return []
             return [self._ack(msg, self._command_int(msg, t_s))]
         if kind == "COMMAND_LONG":
-            if msg.target_system != self.p.sysid:
-                return []
             return [self._ack(msg, self._command_long(msg, t_s, own))]
         if kind == "SET_MODE":
-            if msg.target_system != self.p.sysid:
-                return []
             result = self._set_mode(int(msg.custom_mode), t_s, own)
             return [mc.command_ack(mc.MSG_ID_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent())]
         return []

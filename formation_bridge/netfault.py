@@ -426,7 +426,9 @@ class FrameMutator:
 
     def _foreign(self, frame: bytearray) -> bytearray:
         """With ``keep_identity`` False: a foreign source system and, if the message has one, a
-        foreign target system (never the follower 1, the leader 2, broadcast 0 or a GCS 255)."""
+        foreign target system (never the follower 1, the leader 2, broadcast 0 or a GCS 255). A
+        MAVLink 2 payload cut before its target system (the receiver zero-fills it: broadcast, which
+        ArduPilot acts on) is first zero-extended up to it, so that the frame names its foreign target."""
         if self.keep_identity or frame[0] not in (MAGIC_V1, MAGIC_V2):
             return frame
         header = HEADER_V2 if frame[0] == MAGIC_V2 else HEADER_V1
@@ -434,7 +436,13 @@ class FrameMutator:
         msgid = frame_msgid(frame)
         if msgid in mc.mavlink.mavlink_map:
             for name, offset, _ in self._fields_of(msgid):
-                if name == "target_system" and offset < frame[1]:
+                if name != "target_system":
+                    continue
+                n = frame[1]
+                if offset >= n and header == HEADER_V2 and len(frame) >= header + n:
+                    frame[header + n:header + n] = bytes(offset + 1 - n)
+                    frame[1] = offset + 1
+                if offset < frame[1]:
                     frame[header + offset] = int(self.rng.integers(3, 255))
         return frame
 

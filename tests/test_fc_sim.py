@@ -172,6 +172,9 @@ def test_roll_override_mask_mode_and_3s_timeout(fc):
     # a setpoint for another system is ignored
     fc.send(mc.set_attitude_target_roll(0.0, 7, roll))
     assert abs(nav_roll(fc.steps(3))[-1] - 20.0) > 0.5
+    # one broadcast to system 0 is honoured, as ArduPilot's routing processes broadcasts locally
+    fc.send(mc.set_attitude_target_roll(0.0, 0, roll))
+    assert nav_roll(fc.steps(3))[-1] == pytest.approx(20.0, abs=1e-3)
 
 
 def test_ground_station_reads_telemetry_with_pymavlink():

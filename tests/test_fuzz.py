@@ -92,9 +92,11 @@ def test_a_foreign_frame_cut_short_is_foreign_before_the_cut(corpus):
 
 def test_valid_crc_kinds_parse_and_foreign_ones_leave_our_systems(corpus):
     """A mutant with its CRC made valid reaches the application; with keep_identity False it
-    comes from (and, for commands, goes to) a system that is neither the follower nor the leader."""
+    comes from (and, for commands, goes to) a system that is neither the follower nor the leader,
+    nor broadcast (0: ArduPilot acts on it), also when its payload was cut before the target field."""
     m = nf.FrameMutator(corpus[1], seed=2, keep_identity=False,
-                        kinds=dict.fromkeys(("field", "field_nonfinite", "msgid", "extend", "v1", "replay"), 1.0))
+                        kinds=dict.fromkeys(("field", "field_nonfinite", "msgid", "extend", "v1", "replay", "truncate",
+                                             "length"), 1.0))
     parsed = 0
     for _ in range(3000):
         for msg in mc.parse(mc.new_mav(1, 1), m.next()[1]):
@@ -103,7 +105,7 @@ def test_valid_crc_kinds_parse_and_foreign_ones_leave_our_systems(corpus):
             parsed += 1
             assert msg.get_srcSystem() not in (0, 1, 2, 255)
             if hasattr(msg, "target_system"):
-                assert msg.target_system not in (1, 2)
+                assert msg.target_system not in (0, 1, 2, 255)
     assert parsed > 2000
 
 

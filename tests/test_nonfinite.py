@@ -71,6 +71,7 @@ class Flight:
         for _ in range(40):
             self.step()
         assert self.core.commanding
+        assert self.core._airspeed_error_l is not None  # the leader's airspeed target reaches the controller
 
     def feed(self, link: str, frame: bytes) -> None:
         for msg in mc.parse(self.rx[link], frame):
@@ -109,6 +110,8 @@ TELEMETRY = {
         M.MAVLink_attitude_message(int(50 * k), *v), 2, 1)),
     "leader VFR_HUD": ("leader", "ATTITUDE", 4, lambda k, v: _frame(
         M.MAVLink_vfr_hud_message(v[0], v[1], 0, 50, v[2], v[3]), 2, 1)),
+    "leader NAV_CONTROLLER_OUTPUT": ("leader", "NAV_CONTROLLER_OUTPUT", 5, lambda k, v: _frame(
+        M.MAVLink_nav_controller_output_message(v[0], v[1], 0, 0, 0, v[2], v[3], v[4]), 2, 1)),
 }
 
 
