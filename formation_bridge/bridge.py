@@ -143,10 +143,8 @@ class PolicyController(Controller):
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
         """The policy's applied action; ``inputs`` of one world as floats (the bridge's tick: the
-        residual's base law in scalar math) or as one-element arrays."""
-        if isinstance(inputs.r, float):
-            return self.policy.applied_action_one(obs, inputs)
-        return self.policy.applied_action(obs, inputs)[0]
+        residual's base law in scalar math)."""
+        return self.policy.applied_action_one(obs, inputs)
 
     def command(self, action: np.ndarray) -> Command:
         """:meth:`Policy.scale` of the action in floats (the same roundings), one value per command."""
@@ -177,15 +175,11 @@ class BaselineController(Controller):
         self.name = "baseline"
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
-        """The law in scalar math on the inputs (obs is empty: features == ()), ~10x the array
-        version's speed. ``inputs`` of one world: one-element arrays, or the floats themselves
-        (what the bridge's tick passes)."""
+        """The law in scalar math on the inputs of one world, as floats (obs is empty: features ==
+        ()), ~10x the array version's speed."""
         law = self.law
-        one = isinstance(inputs.r, float)
-        values = inputs[:7] if one else [float(v[0]) for v in inputs[:7]]
-        v_err_l = float(inputs.airspeed_error_l if one else np.reshape(inputs.airspeed_error_l, -1)[0])
-        return np.array(guidance_action_scalar(*values, law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
-                                               self.airspeed_range, self.roll_max_rad, v_err_l))
+        return np.array(guidance_action_scalar(*inputs[:7], law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
+                                               self.airspeed_range, self.roll_max_rad, inputs.airspeed_error_l))
 
     def command(self, action: np.ndarray) -> Command:
         a_airspeed, a_roll = float(action[0]), float(action[1])

@@ -43,9 +43,15 @@ slot behind it flies straight back through the leader. So the law keeps a sphere
   the leader and more than 30 deg off its tail passes astern (it cannot outrun the leader to pass
   ahead; a JSBSim figure-8 follower that tried collided);
 - if only the actual path enters (the command already falls back, the aircraft has not yet),
-  a side-step is added: ``u`` plus the actual closing rate along the normal to the line of
-  sight, towards the side the command passes (it must not undo the law's own sideways intent;
-  a command within ~15 deg of the line of sight takes the actual path's side);
+  the follower turns (``clear_by_turning``, session 8): it flies the course nearest its own whose
+  straight relative path *at its present airspeed* stays clear for ``lookahead_s``, passing on
+  the side below unless the other side needs a turn 30 deg smaller, at the commanded speed. (Before
+  it, and with ``clear_by_turning`` off, a side-step was added: ``u`` plus the actual closing rate
+  along the normal to the line of sight. That can ask for a speed the aircraft cannot reach --
+  ~11 m/s slower than the leader -- and its course then points the wrong way: a follower on the
+  inside of a leader reversing its turn towards it unbanked into the leader's path.) The side:
+  the one the command passes (it must not undo the law's own sideways intent; a command within
+  ~15 deg of the line of sight takes the actual path's side);
 - inside the circle: ``u``'s sideways part is kept, it moves outwards at least at ``|u|``, and a
   follower still closing side-steps at its actual closing rate towards the side its *actual* path
   passes (the command's side flipped as it passed and made in-trail followers chatter);
@@ -122,6 +128,14 @@ class GuidanceGains:
     brake_lag_s: float = 2.1
     """The reaction time in the braking distance above (the airspeed's time constant)."""
 
+    clear_by_turning: bool = True
+    """When only the *actual* path enters the keep-out circle, turn: fly the course nearest the
+    follower's own whose straight relative path at its present airspeed stays clear for
+    ``lookahead_s`` (its airspeed sheds ~1 m/s^2, its course turns at up to ~20 deg/s), instead of
+    side-stepping at the closing rate, which may need a speed it cannot reach (a follower on the
+    inside of a leader reversing its turn towards it, asked to drop back at 11 m/s, unbanked into
+    the leader's path: docs/guidance.md). False: the side-step (the law before session 8)."""
+
     def __post_init__(self) -> None:
         require(self.brake_mps2 >= 0, "brake_mps2", f"must be >= 0 (got {self.brake_mps2})")
         require(self.brake_lag_s >= 0, "brake_lag_s", f"must be >= 0 (got {self.brake_lag_s})")
@@ -155,13 +169,56 @@ def closing_cap(room, gains: GuidanceGains):
     return a * (np.sqrt(tau * tau + 2.0 * room / a) - tau)
 
 
-def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: GuidanceGains):
+TURN_STEP_RAD = math.radians(2.0)
+"""Resolution of the course search of ``clear_by_turning``."""
+_TURN_ORDER = np.array([0] + [k * sgn for k in range(1, 91) for sgn in (1, -1)], dtype=float)
+"""The course offsets searched, nearest first (+k before -k), in TURN_STEP_RAD."""
+OTHER_SIDE_RAD = math.radians(30.0)
+"""``clear_by_turning`` passes the leader on the law's side (the command's, or astern) unless the
+other side needs a turn this much smaller: a small margin for the law's intent (an overtaking
+follower dead behind has two near-equal turns, and one that picked the other side chattered into the
+leader), not so large that it forces a 50 deg turn astern when a 5 deg one clears ahead."""
+_TURN_ORDER_LIST = _TURN_ORDER.tolist()
+
+
+def _clearance2(d_x, d_y, u_x, u_y, horizon):
+    """Squared smallest distance to the leader along ``d + t u``, ``0 <= t <= horizon``."""
+    speed2 = u_x * u_x + u_y * u_y
+    t_ca = np.clip(-(d_x * u_x + d_y * u_y) / np.maximum(speed2, 1e-18), 0.0, horizon)
+    q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
+    return q_x * q_x + q_y * q_y
+
+
+def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side):
+    """The follower's course (unit vector, leader axes) nearest its own whose straight relative
+    path at its present speed, ``|a + f|``, stays out of the circle ``r_h2`` for ``horizon`` s --
+    a course passing the leader on the other side than ``side`` (+1: the normal to the line of
+    sight to its left, as in :func:`avoid_leader`) counts :data:`OTHER_SIDE_RAD` farther (none
+    clear: the one passing farthest); arrays (N,). ``f``: the leader frame's velocity at the
+    follower, ``a``: the follower's actual velocity relative to it."""
+    v_x, v_y = a_x + f_x, a_y + f_y
+    speed = np.hypot(v_x, v_y)
+    chi = np.arctan2(v_y, v_x)
+    theta = chi[..., None] + TURN_STEP_RAD * _TURN_ORDER  # (N, K)
+    c, s = np.cos(theta), np.sin(theta)
+    u_x, u_y = speed[..., None] * c - f_x[..., None], speed[..., None] * s - f_y[..., None]
+    d_x, d_y = d_x[..., None], d_y[..., None]
+    gap2 = _clearance2(d_x, d_y, u_x, u_y, horizon)
+    other = np.where(d_x * u_y - d_y * u_x >= 0.0, 1.0, -1.0) != side[..., None]
+    cost = np.abs(_TURN_ORDER) + np.where(other, OTHER_SIDE_RAD / TURN_STEP_RAD, 0.0)
+    clear = gap2 >= r_h2[..., None]
+    k = np.where(clear.any(axis=-1), np.argmin(np.where(clear, cost, np.inf), axis=-1), np.argmax(gap2, axis=-1))
+    return np.take_along_axis(c, k[..., None], -1)[..., 0], np.take_along_axis(s, k[..., None], -1)[..., 0]
+
+
+def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: GuidanceGains, f_x=None, f_y=None):
     """The commanded relative velocity ``(u_x, u_y)`` (leader frame, m/s) capped at the braking
     distance and turned away from the leader where the straight path from ``(d_x, d_y)`` --
     commanded, or actual ``(a_x, a_y)`` (the follower's airspeed lags its command by seconds) --
     would enter the keep-out sphere (see the module doc), and where it was changed (a mask:
     capped or turned); arrays. ``z``: the follower's height above the leader; ``goal_dist``: its
-    distance to the set-point. Never a faster closing rate on the leader than commanded."""
+    distance to the set-point. Never a faster closing rate on the leader than commanded. ``f``:
+    the leader frame's velocity at the follower (needed by ``gains.clear_by_turning``)."""
     big_r = np.minimum(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
     dist = np.maximum(np.hypot(d_x, d_y), 1e-9)
@@ -207,8 +264,18 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     side_a = np.where(np.abs(cross_a) > 1e-6 * np.hypot(a_x, a_y), np.sign(cross_a), np.where(p_y >= 0.0, 1.0, -1.0))
     in_x = u_x + out * p_x - step * side_a * p_y
     in_y = u_y + out * p_y + step * side_a * p_x
-    new_x = np.where(inside, in_x, np.where(by_command, along * t_x, u_x + step * n_x))
-    new_y = np.where(inside, in_y, np.where(by_command, along * t_y, u_y + step * n_y))
+    side_x, side_y = u_x + step * n_x, u_y + step * n_y
+    if gains.clear_by_turning and f_x is not None:
+        # only the actual path enters: turn onto the nearest course that clears, at the commanded speed
+        turn = conflict & ~inside & ~by_command
+        if np.any(turn):
+            c, s = turn_to_clear(*np.broadcast_arrays(d_x, d_y, f_x, f_y, a_x, a_y, r_h2), gains.lookahead_s,
+                                 np.broadcast_to(side, np.shape(d_x)))
+            speed_c = np.hypot(u_x + f_x, u_y + f_y)
+            side_x = np.where(turn, speed_c * c - f_x, side_x)
+            side_y = np.where(turn, speed_c * s - f_y, side_y)
+    new_x = np.where(inside, in_x, np.where(by_command, along * t_x, side_x))
+    new_y = np.where(inside, in_y, np.where(by_command, along * t_y, side_y))
     return np.where(conflict, new_x, u_x), np.where(conflict, new_y, u_y), conflict | capped
 
 
@@ -221,8 +288,33 @@ def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: fl
     return q_x * q_x + q_y * q_y < r_h2
 
 
+def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: float, a_y: float, r_h2: float,
+                          horizon: float, side: float) -> tuple[float, float]:
+    """:func:`turn_to_clear` for one world in ``math`` (the same courses, costs and order)."""
+    v_x, v_y = a_x + f_x, a_y + f_y
+    speed, chi = math.hypot(v_x, v_y), math.atan2(v_y, v_x)
+    penalty = OTHER_SIDE_RAD / TURN_STEP_RAD
+    best, best_cost, far, far_gap2 = None, math.inf, None, -1.0
+    for k in _TURN_ORDER_LIST:
+        theta = chi + TURN_STEP_RAD * k
+        c, s = math.cos(theta), math.sin(theta)
+        u_x, u_y = speed * c - f_x, speed * s - f_y
+        speed2 = u_x * u_x + u_y * u_y
+        t_ca = min(max(-(d_x * u_x + d_y * u_y) / max(speed2, 1e-18), 0.0), horizon)
+        q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
+        gap2 = q_x * q_x + q_y * q_y
+        if gap2 >= r_h2:
+            cost = abs(k) + (penalty if (1.0 if d_x * u_y - d_y * u_x >= 0.0 else -1.0) != side else 0.0)
+            if cost < best_cost:
+                best, best_cost = (c, s), cost
+        elif best is None and gap2 > far_gap2:
+            far, far_gap2 = (c, s), gap2
+    return best if best is not None else far
+
+
 def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x: float, a_y: float,
-                  goal_dist: float, r_d: float, gains: GuidanceGains) -> tuple[float, float] | None:
+                  goal_dist: float, r_d: float, gains: GuidanceGains, f_x: float | None = None,
+                  f_y: float | None = None) -> tuple[float, float] | None:
     """:func:`avoid_leader` for one world in ``math`` (the bridge's fast path); None: unchanged."""
     big_r = min(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
@@ -260,6 +352,10 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
             side_a = 1.0 if p_y >= 0.0 else -1.0
         return u_x + out * p_x - step * side_a * p_y, u_y + out * p_y + step * side_a * p_x
     if not by_command:
+        if gains.clear_by_turning and f_x is not None:
+            c, s = _turn_to_clear_scalar(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, gains.lookahead_s, side)
+            speed_c = math.hypot(u_x + f_x, u_y + f_y)
+            return speed_c * c - f_x, speed_c * s - f_y
         return u_x + step * n_x, u_y + step * n_y
     cos_b = math.sqrt(1.0 - sin_b * sin_b)
     t_x, t_y = -p_x * cos_b + n_x * sin_b, -p_y * cos_b + n_y * sin_b
@@ -267,10 +363,10 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     return along * t_x, along * t_y
 
 
-LEGACY_GAIN_DEFAULTS = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0}
+LEGACY_GAIN_DEFAULTS = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0, "clear_by_turning": False}
 """What the law flew before a gain existed: a policy manifest or bridge record that does not name
 one of these gains was made with this value (the airspeed lead came in session 5, the leader's
-airspeed feed-forward in session 7); a newer gain goes here too."""
+airspeed feed-forward in session 7, turning to clear in session 8); a newer gain goes here too."""
 
 
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
@@ -294,7 +390,7 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
         chi_f = eta_l - eta_f + np.pi  # the follower's actual course in these axes (climb neglected)
         u_x, u_y, conflict = avoid_leader(d_x, d_y, r * np.sin(xi_f), v_x - f_x, v_y - f_y,
                                           airspeed_f * np.cos(chi_f) - f_x, airspeed_f * np.sin(chi_f) - f_y,
-                                          goal, r_d, gains)
+                                          goal, r_d, gains, f_x, f_y)
         v_x, v_y = np.where(conflict, u_x + f_x, v_x), np.where(conflict, u_y + f_y, v_y)
     airspeed_cmd = np.hypot(v_x, v_y)
     if gains.airspeed_lead != 1.0:
@@ -331,7 +427,7 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
         chi_f = eta_l - eta_f + math.pi
         turned = _avoid_scalar(d_x, d_y, r * math.sin(xi_f), v_x - f_x, v_y - f_y,
                                airspeed_f * math.cos(chi_f) - f_x, airspeed_f * math.sin(chi_f) - f_y,
-                               math.hypot(d_x - s_x, d_y - s_y), r_d, gains)
+                               math.hypot(d_x - s_x, d_y - s_y), r_d, gains, f_x, f_y)
         if turned is not None:
             v_x, v_y = turned[0] + f_x, turned[1] + f_y
     chi_err = math.atan2(v_y, v_x) - (eta_l - eta_f + math.pi)

@@ -11,6 +11,7 @@ from formation_bridge.guidance import (
     closing_cap,
     guidance_action_scalar,
     guidance_commands,
+    turn_to_clear,
 )
 
 R_D = 30.0
@@ -130,7 +131,9 @@ def test_a_follower_still_closing_fast_side_steps_although_its_command_is_clear(
     """The command already says "fall back" (its path is clear), but the follower is still
     flying at the leader (its airspeed lags): the actual path, checked 1.5 s ahead, conflicts, and
     a side-step at the actual closing rate is added towards the side it is passing -- the
-    command's own closing rate is kept, not raised (a tangent would point at the leader)."""
+    command's own closing rate is kept, not raised (a tangent would point at the leader). (The
+    rule without the leader frame's velocity ``f``, as before ``clear_by_turning``; the law passes
+    ``f`` and turns instead: below.)"""
     d_x, d_y = np.array([-20.0]), np.array([2.0])  # 20 m behind, 2 m right
     u_x, u_y = np.array([-6.0]), np.array([0.0])  # commanded: straight back, away from the leader
     a_x, a_y = np.array([8.0]), np.array([0.0])  # actual: 8 m/s at it, 2.5 s to the leader
@@ -148,7 +151,70 @@ def test_a_follower_still_closing_fast_side_steps_although_its_command_is_clear(
     assert not later[0]
 
 
-@pytest.mark.parametrize("r_max, lead", [(20.0, {}), (1500.0, {}),
+# A JSBSim follower in a `random` training world (seed 0's evaluation, world 4, t = 81.3 s) as the
+# law observed it: 17 m off the leader's left-rear (slot 30 m behind-left), 1.5 m/s faster, the
+# leader 3 s into a hard reversal to the left (-27.6 deg of roll): turning towards it.
+REVERSAL = dict(r=17.1037, eta_l=4.49284, eta_f=1.11421, xi_f=0.047696, airspeed_l=24.5515, airspeed_f=26.0625,
+                phi_l=-0.481498, r_d=30.0, eta_l_d=3.92699, xi_f_d=0.0)
+
+
+def _frame(x: dict):
+    """(d, f, a): the follower's horizontal position, the leader frame's velocity there and the
+    follower's velocity relative to it (leader axes), as guidance_commands computes them."""
+    h = x["r"] * np.cos(x["xi_f"])
+    d = np.array([h * np.cos(x["eta_l"]), h * np.sin(x["eta_l"])])
+    w = 9.80665 * np.tan(x["phi_l"]) / x["airspeed_l"]
+    f = np.array([x["airspeed_l"] - w * d[1], w * d[0]])
+    chi = x["eta_l"] - x["eta_f"] + np.pi
+    return d, f, x["airspeed_f"] * np.array([np.cos(chi), np.sin(chi)]) - f
+
+
+def _clear(d, u, r: float, horizon: float) -> bool:
+    t = np.clip(-(d @ u) / (u @ u), 0.0, horizon)
+    return bool(np.hypot(*(d + t * u)) >= r)
+
+
+def test_a_follower_the_leader_turns_into_banks_with_it_instead_of_unbanking():
+    """The side-step asked this follower to drop back at ~11 m/s relative, a speed it cannot
+    reach; the course of that command lay to its right, so it unbanked into the leader's path and
+    collided 2 s later. Turning to clear at its present speed, the law banks it further left (the
+    leader's way) than even the law without any cone, onto the nearest course whose straight path
+    at that speed keeps out of the 10 m circle for the 10 s looked ahead: 4 deg left of its own
+    (2 deg left does not clear; the nearest clear course to the right is 50 deg away)."""
+    x = {k: np.array([v]) for k, v in REVERSAL.items()}
+    _, roll_turn = _commands(x, GuidanceGains())
+    _, roll_step = _commands(x, GuidanceGains(clear_by_turning=False))
+    _, roll_free = _commands(x, GuidanceGains(separation_m=0.0))
+    assert np.degrees(roll_step[0]) > -10.0  # the side-step unbanks (it was at -28 deg)
+    assert roll_turn[0] < roll_free[0] < np.radians(-25.0)
+    d, f, a = (v[:, 0] for v in _frame(x))
+    speed, chi = np.hypot(*(a + f)), np.arctan2(*(a + f)[::-1])
+    c, s = turn_to_clear(*(np.array([v]) for v in (d[0], d[1], f[0], f[1], a[0], a[1], 100.0)), 10.0, np.array([-1.0]))
+    turn = np.degrees(np.arctan2(s[0], c[0]) - chi)
+    assert turn == pytest.approx(-4.0, abs=1e-9)
+    assert _clear(d, speed * np.array([c[0], s[0]]) - f, 10.0, 10.0)
+    left2 = chi - np.radians(2.0)
+    assert not _clear(d, speed * np.array([np.cos(left2), np.sin(left2)]) - f, 10.0, 10.0)
+    right = [k for k in range(1, 91) if _clear(d, speed * np.array([np.cos(chi + np.radians(2 * k)),
+                                                                    np.sin(chi + np.radians(2 * k))]) - f, 10.0, 10.0)]
+    assert right and 2 * right[0] >= 40
+
+
+def test_turning_to_clear_keeps_the_laws_side_unless_the_other_is_much_nearer():
+    """Dead behind and overtaking, both sides need about the same turn: the law's side is kept
+    (one that picked the other chattered into the leader); the other side wins only by more than
+    OTHER_SIDE_RAD (30 deg)."""
+    d = np.array([[-15.0], [0.0]])
+    f = np.array([[24.0], [0.0]])
+    a = np.array([[4.0], [0.0]])  # 28 m/s dead at it
+    args = (d[0], d[1], f[0], f[1], a[0], a[1], np.array([100.0]), 10.0)
+    for side in (1.0, -1.0):
+        c, s = turn_to_clear(*args, np.array([side]))
+        u = 28.0 * np.array([c[0], s[0]]) - f[:, 0]
+        assert np.sign(d[0, 0] * u[1] - d[1, 0] * u[0]) == side and _clear(d[:, 0], u, 10.0, 10.0)
+
+
+@pytest.mark.parametrize("r_max, lead", [(20.0, {}), (20.0, {"clear_by_turning": False}), (1500.0, {}),
                                          (1500.0, {"airspeed_lead": 5.0, "airspeed_lead_deadband_mps": 0.0}),
                                          (60.0, {"airspeed_lead": 0.5, "airspeed_lead_deadband_mps": 2.0})])
 def test_the_scalar_law_equals_the_array_law_through_conflicts(r_max, lead):

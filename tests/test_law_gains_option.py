@@ -83,12 +83,13 @@ def test_with_a_learned_policy_the_gains_are_the_separation_guards(tmp_path):
 
 def test_a_residual_policys_guard_flies_its_base_law(tmp_path):
     """Without --law-gains, the separation guard of a residual policy flies the law the policy
-    corrects (its manifest's base gains: airspeed_lead 1 and no leader airspeed feed-forward for a
-    manifest that records neither), not the code's defaults; bridge.json records those gains for replay."""
+    corrects (its manifest's base gains: airspeed_lead 1, no leader airspeed feed-forward and no
+    turning to clear for a manifest that records none of them), not the code's defaults;
+    bridge.json records those gains for replay."""
     from formation_bridge.bridge import make_bridge
 
     core = make_bridge(str(tiny_policy(tmp_path / "r", residual=True)), "circle_paper").core
-    old_law = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0)
+    old_law = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0, clear_by_turning=False)
     assert core._guard.law.gains == old_law == core.cfg.law_gains
     assert core.config_record()["law_gains"]["airspeed_lead"] == 1.0
     assert core.config_record()["law_gains"]["leader_airspeed_feedforward"] == 0.0

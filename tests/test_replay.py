@@ -243,7 +243,7 @@ def test_a_what_if_replay_flies_the_law_gains_the_bridge_would_choose(tmp_path):
 
     residual, plain = tiny_policy(tmp_path / "residual", residual=True), tiny_policy(tmp_path / "plain")
     # the tiny residual's (a manifest without base_gains: the law before the lead and the feed-forward)
-    base_gains = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0)
+    base_gains = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0, clear_by_turning=False)
     tuned = GuidanceGains(airspeed_lead=1.7, k_position_per_s=0.3)
     gains_file = tmp_path / "gains.yaml"
     gains_file.write_text("airspeed_lead: 1.7\nk_position_per_s: 0.3\n")

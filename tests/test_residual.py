@@ -10,7 +10,7 @@ from formation_bridge.baseline import FEATURES, Baseline
 from formation_bridge.bridge import BaselineController, PolicyController
 from formation_bridge.env import FormationVecEnv
 from formation_bridge.learn import Actor, load_preset, policy_manifest
-from formation_bridge.observations import observe
+from formation_bridge.observations import ObsInputs, observe, observe_one
 from formation_bridge.policy import Policy, load_policy, save_policy
 
 
@@ -69,17 +69,18 @@ def test_bridge_controller_flies_the_composed_action(tmp_path):
         actor.layers[-1].bias.zero_()
     policy = Policy(policy_manifest(preset, env, 0, 0, None), actor.numpy_weights())
     inputs = env._last_inputs
-    obs = observe(policy.features, inputs)
+    one = ObsInputs(*(float(v[0]) for v in inputs[:13]), prev_action=inputs.prev_action[0:1],
+                    airspeed_error_l=float(inputs.airspeed_error_l[0]))  # the bridge's tick passes floats
     baseline = BaselineController.__new__(BaselineController)
     baseline.law = Baseline(env.airspeed_range, env.roll_max_rad, env.r_d[0], env.eta_l_d[0], env.xi_f_d[0])
     baseline.airspeed_range, baseline.roll_max_rad = env.airspeed_range, env.roll_max_rad
-    np.testing.assert_allclose(PolicyController(policy).act(obs, inputs), baseline.act(np.zeros((1, 0)), inputs),
-                               atol=1e-12)
+    applied = PolicyController(policy).act(observe_one(policy.features, one), one)
+    np.testing.assert_allclose(applied, baseline.act(np.zeros((1, 0)), one), atol=1e-12)
+    np.testing.assert_allclose(applied, env.base_action()[0], atol=1e-9)  # and the env's array law
 
 
 def test_scalar_law_equals_the_array_law():
     from formation_bridge.guidance import GuidanceGains, guidance_action, guidance_action_scalar
-    from formation_bridge.observations import ObsInputs
 
     rng = np.random.default_rng(5)
     n = 2000
@@ -146,7 +147,6 @@ def test_the_bridges_one_world_path_equals_the_env_path(tmp_path, anchor):
     features, on states along real episodes (every world, every step)."""
     from formation_bridge.learn import anchor_indices
     from formation_bridge.observations import FEATURES as ALL
-    from formation_bridge.observations import ObsInputs, observe_one
 
     preset, env = _env(seed=5, n=4)
     env.reset(seed=5)
@@ -232,7 +232,7 @@ def test_a_policy_is_evaluated_with_the_base_law_it_flies(tmp_path):
     m["env"]["action"]["base_gains"] = {"leader_airspeed_feedforward": 0.7}
     path.write_text(yaml.safe_dump(m, sort_keys=False))
     new = load_policy(tmp_path / "old")
-    assert new.env_config().action.base_gains == new.base_gains == GuidanceGains(airspeed_lead=1.0,
-                                                                                 leader_airspeed_feedforward=0.7)
+    assert new.env_config().action.base_gains == new.base_gains == GuidanceGains(
+        airspeed_lead=1.0, leader_airspeed_feedforward=0.7, clear_by_turning=False)
     shipped = load_policy(Path(__file__).resolve().parents[1] / "policies" / "default")  # trained before it
     assert shipped.env_config().action.base_gains.leader_airspeed_feedforward == 0.0
