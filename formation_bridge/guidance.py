@@ -177,7 +177,7 @@ OTHER_SIDE_RAD = math.radians(30.0)
 """``clear_by_turning`` passes the leader on the law's side (the command's, or astern) unless the
 other side needs a turn this much smaller: a small margin for the law's intent (an overtaking
 follower dead behind has two near-equal turns, and one that picked the other side chattered into the
-leader), not so large that it forces a 50 deg turn astern when a 5 deg one clears ahead."""
+leader), not so large that it forces a 52 deg turn astern when a 4 deg one clears ahead."""
 _TURN_ORDER_LIST = _TURN_ORDER.tolist()
 
 
@@ -196,6 +196,8 @@ def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side):
     sight to its left, as in :func:`avoid_leader`) counts :data:`OTHER_SIDE_RAD` farther (none
     clear: the one passing farthest); arrays (N,). ``f``: the leader frame's velocity at the
     follower, ``a``: the follower's actual velocity relative to it."""
+    d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side)))
     v_x, v_y = a_x + f_x, a_y + f_y
     speed = np.hypot(v_x, v_y)
     chi = np.arctan2(v_y, v_x)
@@ -217,8 +219,12 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     commanded, or actual ``(a_x, a_y)`` (the follower's airspeed lags its command by seconds) --
     would enter the keep-out sphere (see the module doc), and where it was changed (a mask:
     capped or turned); arrays. ``z``: the follower's height above the leader; ``goal_dist``: its
-    distance to the set-point. Never a faster closing rate on the leader than commanded. ``f``:
-    the leader frame's velocity at the follower (needed by ``gains.clear_by_turning``)."""
+    distance to the set-point. Never a faster closing rate on the leader than commanded, except
+    where ``gains.clear_by_turning`` turns (only the actual path enters): that course comes from
+    the follower's present airspeed, not from the command, and is flown at the commanded speed,
+    so its closing rate in the command's terms may exceed the command's (the aircraft's own
+    closing rate is what it lowers). ``f``: the leader frame's velocity at the follower (needed by
+    ``gains.clear_by_turning``; without it the side-step)."""
     big_r = np.minimum(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
     dist = np.maximum(np.hypot(d_x, d_y), 1e-9)
@@ -269,8 +275,8 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
         # only the actual path enters: turn onto the nearest course that clears, at the commanded speed
         turn = conflict & ~inside & ~by_command
         if np.any(turn):
-            c, s = turn_to_clear(*np.broadcast_arrays(d_x, d_y, f_x, f_y, a_x, a_y, r_h2), gains.lookahead_s,
-                                 np.broadcast_to(side, np.shape(d_x)))
+            *xs, side_b = np.broadcast_arrays(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side)
+            c, s = turn_to_clear(*xs, gains.lookahead_s, side_b)
             speed_c = np.hypot(u_x + f_x, u_y + f_y)
             side_x = np.where(turn, speed_c * c - f_x, side_x)
             side_y = np.where(turn, speed_c * s - f_y, side_y)
@@ -294,8 +300,10 @@ def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: f
     v_x, v_y = a_x + f_x, a_y + f_y
     speed, chi = math.hypot(v_x, v_y), math.atan2(v_y, v_x)
     penalty = OTHER_SIDE_RAD / TURN_STEP_RAD
-    best, best_cost, far, far_gap2 = None, math.inf, None, -1.0
+    best, best_cost, far, far_gap2 = None, math.inf, (math.cos(chi), math.sin(chi)), -1.0
     for k in _TURN_ORDER_LIST:
+        if abs(k) >= best_cost:  # (|k| never falls along the order: no later course costs less)
+            break
         theta = chi + TURN_STEP_RAD * k
         c, s = math.cos(theta), math.sin(theta)
         u_x, u_y = speed * c - f_x, speed * s - f_y
@@ -307,7 +315,7 @@ def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: f
             cost = abs(k) + (penalty if (1.0 if d_x * u_y - d_y * u_x >= 0.0 else -1.0) != side else 0.0)
             if cost < best_cost:
                 best, best_cost = (c, s), cost
-        elif best is None and gap2 > far_gap2:
+        elif best is None and gap2 > far_gap2:  # (k = 0 first: the own course if all are NaN)
             far, far_gap2 = (c, s), gap2
     return best if best is not None else far
 

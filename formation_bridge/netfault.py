@@ -442,7 +442,7 @@ class FrameMutator:
                 if offset >= n and header == HEADER_V2 and len(frame) >= header + n:
                     frame[header + n:header + n] = bytes(offset + 1 - n)
                     frame[1] = offset + 1
-                if offset < frame[1]:
+                if offset < frame[1] and header + offset < len(frame):  # (a length byte may claim more)
                     frame[header + offset] = int(self.rng.integers(3, 255))
         return frame
 

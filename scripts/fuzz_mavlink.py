@@ -109,10 +109,11 @@ class ParseCounts:
 class FormationStream:
     """A steady formation seen by the bridge, encoded with the codec: leader and follower north
     at 24 m/s, the leader 30 m ahead-right (azimuth 45 deg: the follower holds eta_l 225 deg),
-    small noise; per step the leader's VFR_HUD + ATTITUDE + NAV_CONTROLLER_OUTPUT (its airspeed
-    target 24 m/s, so the bridge's leader feed-forward path runs) and its HEARTBEAT (1 Hz, AUTO,
-    armed), a LANDING_TARGET, and the autopilot's HEARTBEAT (1 Hz), VFR_HUD and ATTITUDE, each in
-    its own datagram as fc_sim sends them. Deterministic per seed."""
+    small noise; per step the leader's VFR_HUD + ATTITUDE, its NAV_CONTROLLER_OUTPUT at 4 Hz (the
+    airspeed target 24 m/s, so the bridge's leader feed-forward path runs; ArduPlane streams it in
+    EXTENDED_STATUS, at a few Hz) and its HEARTBEAT (1 Hz, AUTO, armed), a LANDING_TARGET, and the
+    autopilot's HEARTBEAT (1 Hz), VFR_HUD and ATTITUDE, each in its own datagram as fc_sim sends
+    them. Deterministic per seed."""
 
     DT_S = 0.05
 
@@ -128,10 +129,11 @@ class FormationStream:
         v_l = 24.0 + 0.1 * n[0]  # broadcast; the leader's airspeed target is 24 m/s
         out = [("leader", mc.pack(mc.heartbeat_autopilot(mc.MODE_AUTO, True), lead))] if k % 20 == 0 else []
         out += [("leader", mc.pack(mc.vfr_hud(v_l, 24.0, 0.0, 0.5, 300.0, 0.0), lead)),
-                ("leader", mc.pack(mc.attitude(t, 0.0, 0.0, 0.005 * n[4]), lead)),
-                ("leader", mc.pack(mc.nav_controller_output(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 24.0 - v_l), lead)),
-                ("sensor", mc.pack(mc.landing_target_body_frd(t, 30.0 + 0.3 * n[1], math.radians(45.0) + 0.01 * n[2],
-                                                              0.005 * n[3]), sensor))]
+                ("leader", mc.pack(mc.attitude(t, 0.0, 0.0, 0.005 * n[4]), lead))]
+        if k % 5 == 0:
+            out.append(("leader", mc.pack(mc.nav_controller_output(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 24.0 - v_l), lead)))
+        out.append(("sensor", mc.pack(mc.landing_target_body_frd(t, 30.0 + 0.3 * n[1], math.radians(45.0) + 0.01 * n[2],
+                                                                 0.005 * n[3]), sensor)))
         if k % 20 == 0:
             out.append(("autopilot", mc.pack(mc.heartbeat_autopilot(mc.MODE_GUIDED, True), ap)))
         out.append(("autopilot", mc.pack(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), ap)))

@@ -180,7 +180,7 @@ def test_a_follower_the_leader_turns_into_banks_with_it_instead_of_unbanking():
     collided 2 s later. Turning to clear at its present speed, the law banks it further left (the
     leader's way) than even the law without any cone, onto the nearest course whose straight path
     at that speed keeps out of the 10 m circle for the 10 s looked ahead: 4 deg left of its own
-    (2 deg left does not clear; the nearest clear course to the right is 50 deg away)."""
+    (2 deg left does not clear; the nearest clear course to the right is 52 deg away)."""
     x = {k: np.array([v]) for k, v in REVERSAL.items()}
     _, roll_turn = _commands(x, GuidanceGains())
     _, roll_step = _commands(x, GuidanceGains(clear_by_turning=False))
@@ -197,13 +197,13 @@ def test_a_follower_the_leader_turns_into_banks_with_it_instead_of_unbanking():
     assert not _clear(d, speed * np.array([np.cos(left2), np.sin(left2)]) - f, 10.0, 10.0)
     right = [k for k in range(1, 91) if _clear(d, speed * np.array([np.cos(chi + np.radians(2 * k)),
                                                                     np.sin(chi + np.radians(2 * k))]) - f, 10.0, 10.0)]
-    assert right and 2 * right[0] >= 40
+    assert right and 2 * right[0] == 52
 
 
 def test_turning_to_clear_keeps_the_laws_side_unless_the_other_is_much_nearer():
     """Dead behind and overtaking, both sides need about the same turn: the law's side is kept
-    (one that picked the other chattered into the leader); the other side wins only by more than
-    OTHER_SIDE_RAD (30 deg)."""
+    (one that picked the other chattered into the leader). The other side wins only when its turn
+    is at least OTHER_SIDE_RAD (30 deg) smaller: the reversal above, 4 against 52 deg."""
     d = np.array([[-15.0], [0.0]])
     f = np.array([[24.0], [0.0]])
     a = np.array([[4.0], [0.0]])  # 28 m/s dead at it

@@ -71,7 +71,8 @@ class Flight:
         for _ in range(40):
             self.step()
         assert self.core.commanding
-        assert self.core._airspeed_error_l is not None  # the leader's airspeed target reaches the controller
+        # the leader's airspeed target reaches the controller (its autopilot flies one, and it is fresh)
+        assert self.core._leader_flies_target_s is not None and "airspeed_target_s" in self.core.leader
 
     def feed(self, link: str, frame: bytes) -> None:
         for msg in mc.parse(self.rx[link], frame):
@@ -110,7 +111,9 @@ TELEMETRY = {
         M.MAVLink_attitude_message(int(50 * k), *v), 2, 1)),
     "leader VFR_HUD": ("leader", "ATTITUDE", 4, lambda k, v: _frame(
         M.MAVLink_vfr_hud_message(v[0], v[1], 0, 50, v[2], v[3]), 2, 1)),
-    "leader NAV_CONTROLLER_OUTPUT": ("leader", "NAV_CONTROLLER_OUTPUT", 5, lambda k, v: _frame(
+    # (before the leader's ATTITUDE: its own NAV_CONTROLLER_OUTPUT comes at 4 Hz, so the poison is the
+    # latest the bridge has at the next ticks)
+    "leader NAV_CONTROLLER_OUTPUT": ("leader", "ATTITUDE", 5, lambda k, v: _frame(
         M.MAVLink_nav_controller_output_message(v[0], v[1], 0, 0, 0, v[2], v[3], v[4]), 2, 1)),
 }
 
