@@ -234,5 +234,5 @@ def test_a_policy_is_evaluated_with_the_base_law_it_flies(tmp_path):
     new = load_policy(tmp_path / "old")
     assert new.env_config().action.base_gains == new.base_gains == GuidanceGains(
         airspeed_lead=1.0, leader_airspeed_feedforward=0.7, clear_by_turning=False)
-    shipped = load_policy(Path(__file__).resolve().parents[1] / "policies" / "default")  # trained before it
-    assert shipped.env_config().action.base_gains.leader_airspeed_feedforward == 0.0
+    shipped = load_policy(Path(__file__).resolve().parents[1] / "policies" / "default")
+    assert shipped.env_config().action.base_gains == shipped.base_gains

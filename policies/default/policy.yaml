@@ -127,8 +127,8 @@ env:
     altitude_offset_m: 30.0
     base: baseline
     residual_scale:
-    - 0.15
-    - 0.15
+    - 0.05
+    - 0.05
     base_gains:
       k_position_per_s: 0.25
       v_correction_max_mps: 8.0
@@ -139,8 +139,10 @@ env:
       imminent_s: 1.5
       airspeed_lead: 3.0
       airspeed_lead_deadband_mps: 0.5
+      leader_airspeed_feedforward: 1.0
       brake_mps2: 1.15
       brake_lag_s: 2.1
+      clear_by_turning: true
   reward:
     rho_sq: 0.0
     eta_sq_unwrapped: 0.0
@@ -204,183 +206,183 @@ train:
   torch_threads: 1
 seed: 0
 global_step: 160000
-git_commit: b970a4bd00518a54aecd00e4c074c0bef0c1bce5
+git_commit: 8f24412e9d2fe3ec4476ae901d42e61dd54fc2a3
 metrics:
-  train_wall_s: 522.7
+  train_wall_s: 615.1
   train_episodes: 64
-  final_episode_return: -1769.5128242478158
-  mean_return_last_10: -1756.2356191102797
+  final_episode_return: -1703.8134943018965
+  mean_return_last_10: -1627.2664555829529
   eval:
     scenarios:
     - scenario: circle_paper
       episodes: 8
       success_rate: 1.0
-      range_rms_m: 0.050003391583587894
-      azimuth_rms_deg: 0.2520281719505079
-      elevation_rms_deg: 0.020595232978298204
-      range_max_m: 0.12763366260424291
-      azimuth_max_deg: 0.4657572298344255
-      elevation_max_deg: 0.07603579792074071
-      settling_time_s: 23.750000000000203
-      overshoot_pct: 6.5585962698603355
+      range_rms_m: 0.04871919396410076
+      azimuth_rms_deg: 0.03050620880734871
+      elevation_rms_deg: 0.02038225204636512
+      range_max_m: 0.11677711936010837
+      azimuth_max_deg: 0.09550209813303204
+      elevation_max_deg: 0.07818525531737705
+      settling_time_s: 22.92500000000019
+      overshoot_pct: 6.624391017761727
       control_effort:
-        roll_deg: 0.7245637157326691
-        airspeed_mps: 0.1974180816512796
+        roll_deg: 0.7266995538606611
+        airspeed_mps: 0.1396761132922732
       policy_step_us: null
       failures: 0
-      closest_approach_m: 10.690034930820197
-      mean_return: -852.2869571891913
+      closest_approach_m: 10.525446876734087
+      mean_return: -769.0319716975814
       airspeed_clamp_fraction: 0.0
     - scenario: figure8
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 0.636926457158348
-      azimuth_rms_deg: 5.174183138408176
-      elevation_rms_deg: 0.7147374868160106
-      range_max_m: 5.11605513876146
-      azimuth_max_deg: 21.371402300464194
-      elevation_max_deg: 2.6365887598145195
+      range_rms_m: 0.6680891274904236
+      azimuth_rms_deg: 5.222264322703772
+      elevation_rms_deg: 0.7204042257359047
+      range_max_m: 5.152743407215112
+      azimuth_max_deg: 21.60233258463978
+      elevation_max_deg: 2.6565485473796313
       settling_time_s: null
-      overshoot_pct: 26.864970616750412
+      overshoot_pct: 24.01569064894487
       control_effort:
-        roll_deg: 1.459398977575335
-        airspeed_mps: 0.324863021560335
+        roll_deg: 1.1676303015883602
+        airspeed_mps: 0.2708298681928147
       policy_step_us: null
       failures: 0
-      closest_approach_m: 8.33457714893914
-      mean_return: -1652.9709482966737
+      closest_approach_m: 10.177904830849322
+      mean_return: -1604.092578208879
       airspeed_clamp_fraction: 0.0
     - scenario: racetrack
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 1.8908767101159698
-      azimuth_rms_deg: 6.5420889934459945
-      elevation_rms_deg: 0.5105522610055112
-      range_max_m: 5.811751090076175
-      azimuth_max_deg: 19.158555601179682
-      elevation_max_deg: 1.5185228543376668
-      settling_time_s: 105.49999999999615
-      overshoot_pct: 16.897493177260763
+      range_rms_m: 1.8978379358213964
+      azimuth_rms_deg: 6.595603649904054
+      elevation_rms_deg: 0.5147032061913588
+      range_max_m: 5.774643756470187
+      azimuth_max_deg: 19.470337077146766
+      elevation_max_deg: 1.5383107766722004
+      settling_time_s: 104.94999999999618
+      overshoot_pct: 16.900463385732607
       control_effort:
-        roll_deg: 0.6290667876445766
-        airspeed_mps: 0.2854778202722377
+        roll_deg: 0.6137513467545812
+        airspeed_mps: 0.24502820722766738
       policy_step_us: null
       failures: 0
-      closest_approach_m: 13.201848295528869
-      mean_return: -1725.037782140109
+      closest_approach_m: 12.916672349365967
+      mean_return: -1706.940225919262
       airspeed_clamp_fraction: 0.0
     - scenario: speed_steps
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 3.863327149570144
-      azimuth_rms_deg: 5.243581330735182
-      elevation_rms_deg: 0.9751663026399625
-      range_max_m: 10.20646016907185
-      azimuth_max_deg: 16.466443791880664
-      elevation_max_deg: 2.7699818119198216
-      settling_time_s: 113.59999999999569
-      overshoot_pct: 12.843546244746546
+      range_rms_m: 1.1129703661572055
+      azimuth_rms_deg: 1.0977472532705286
+      elevation_rms_deg: 0.555069521347262
+      range_max_m: 3.317583205667347
+      azimuth_max_deg: 3.600205322240469
+      elevation_max_deg: 1.496472888552149
+      settling_time_s: 101.79999999999636
+      overshoot_pct: 9.035114970860409
       control_effort:
-        roll_deg: 0.5128956394537961
-        airspeed_mps: 0.24353462452210273
+        roll_deg: 0.4943773351858884
+        airspeed_mps: 0.2587003462135223
       policy_step_us: null
       failures: 0
-      closest_approach_m: 12.293419181030337
-      mean_return: -1366.1389580977511
+      closest_approach_m: 12.111511611248059
+      mean_return: -1024.7936569995313
       airspeed_clamp_fraction: 0.0
     - scenario: spiral
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 0.29681275598158285
-      azimuth_rms_deg: 1.6600076911176762
-      elevation_rms_deg: 0.6075345432191757
-      range_max_m: 1.0713058274133829
-      azimuth_max_deg: 4.521645330908817
-      elevation_max_deg: 4.342536370900302
-      settling_time_s: 116.34999999999553
-      overshoot_pct: 1.5417809553788744
+      range_rms_m: 0.3151207888067435
+      azimuth_rms_deg: 1.3817468062508096
+      elevation_rms_deg: 0.6117706422003005
+      range_max_m: 0.9678644332126574
+      azimuth_max_deg: 4.437071661966886
+      elevation_max_deg: 4.334486744681402
+      settling_time_s: null
+      overshoot_pct: 0.6540578693998281
       control_effort:
-        roll_deg: 0.6076191950048274
-        airspeed_mps: 0.23067676424333677
+        roll_deg: 0.563654676397707
+        airspeed_mps: 0.17622744455667427
       policy_step_us: null
       failures: 0
-      closest_approach_m: 19.2755627202463
-      mean_return: -968.0356402050938
+      closest_approach_m: 19.43833609269132
+      mean_return: -936.1787310133525
       airspeed_clamp_fraction: 0.0
     - scenario: circle_stacked
       episodes: 8
       success_rate: 1.0
-      range_rms_m: 0.0806541236456548
-      azimuth_rms_deg: 0.1560307944204563
-      elevation_rms_deg: 0.026498905132666915
-      range_max_m: 0.18229524567699684
-      azimuth_max_deg: 0.281561956267527
-      elevation_max_deg: 0.07260359420984339
-      settling_time_s: 22.400000000000183
-      overshoot_pct: 1.9192869204672187
+      range_rms_m: 0.02794143637458804
+      azimuth_rms_deg: 0.028263967815450614
+      elevation_rms_deg: 0.01977908918211373
+      range_max_m: 0.09359596812760174
+      azimuth_max_deg: 0.11251659237153386
+      elevation_max_deg: 0.07131150605872627
+      settling_time_s: 21.27500000000017
+      overshoot_pct: 1.9601179484951836
       control_effort:
-        roll_deg: 1.0596222699301425
-        airspeed_mps: 0.20299555580939876
+        roll_deg: 1.3315720369577484
+        airspeed_mps: 0.1475716800786061
       policy_step_us: null
       failures: 0
-      closest_approach_m: 9.003635827586841
-      mean_return: -775.0776322215418
+      closest_approach_m: 8.610185914908445
+      mean_return: -669.9912820393824
       airspeed_clamp_fraction: 0.0
-    - scenario: circle_paper
+    - scenario: random
       episodes: 8
       success_rate: 0.25
-      range_rms_m: 2.713948907233201
-      azimuth_rms_deg: 8.270938476611033
-      elevation_rms_deg: 1.022758481314268
-      range_max_m: 27.03030448624386
-      azimuth_max_deg: 54.577925121625206
-      elevation_max_deg: 23.746363176560738
-      settling_time_s: 102.09999999999634
-      overshoot_pct: 16.579628383573635
+      range_rms_m: 3.407133408801255
+      azimuth_rms_deg: 11.150619299586674
+      elevation_rms_deg: 1.071617559065688
+      range_max_m: 20.732473384216817
+      azimuth_max_deg: 66.332453906539
+      elevation_max_deg: 8.194190558762067
+      settling_time_s: 107.87499999999602
+      overshoot_pct: 16.396162791402183
       control_effort:
-        roll_deg: 0.7008780144370993
-        airspeed_mps: 0.2922907530868964
-      policy_step_us: null
-      failures: 1
-      closest_approach_m: 2.9696955137561396
-      mean_return: -1649.125401006017
-      airspeed_clamp_fraction: 0.0
-    - scenario: circle_paper
-      episodes: 8
-      success_rate: 0.25
-      range_rms_m: 2.3831361099294384
-      azimuth_rms_deg: 5.299803280831495
-      elevation_rms_deg: 0.777837526170788
-      range_max_m: 15.592312544200862
-      azimuth_max_deg: 25.880217744712464
-      elevation_max_deg: 3.6619783692855505
-      settling_time_s: 101.89999999999635
-      overshoot_pct: 10.252358013803075
-      control_effort:
-        roll_deg: 0.5971781538831965
-        airspeed_mps: 0.2824555239955737
+        roll_deg: 0.5920426311039807
+        airspeed_mps: 0.26673123201664406
       policy_step_us: null
       failures: 0
-      closest_approach_m: 14.407687455799138
-      mean_return: -1196.3030575107994
+      closest_approach_m: 9.267526615783183
+      mean_return: -1578.6067936961015
+      airspeed_clamp_fraction: 0.0
+    - scenario: random
+      episodes: 8
+      success_rate: 0.25
+      range_rms_m: 2.2042235892498496
+      azimuth_rms_deg: 4.564346474480077
+      elevation_rms_deg: 0.7464129726845617
+      range_max_m: 16.64093328645353
+      azimuth_max_deg: 28.331772212321418
+      elevation_max_deg: 3.7247866079003455
+      settling_time_s: 104.34999999999621
+      overshoot_pct: 6.968138856767988
+      control_effort:
+        roll_deg: 0.560807956856136
+        airspeed_mps: 0.24007401965883882
+      policy_step_us: null
+      failures: 0
+      closest_approach_m: 13.359066713546468
+      mean_return: -1077.1889204248475
       airspeed_clamp_fraction: 0.0
     overall:
       episodes: 64
       success_rate: 0.3125
-      range_rms_m: 2.0015102528390667
-      azimuth_rms_deg: 4.95487225065163
-      elevation_rms_deg: 0.6840827169558292
-      range_max_m: 27.03030448624386
-      azimuth_max_deg: 54.577925121625206
-      elevation_max_deg: 23.746363176560738
-      settling_time_s: 105.42499999999615
-      overshoot_pct: 13.565210115517816
+      range_rms_m: 1.6528932981630409
+      azimuth_rms_deg: 5.232824337959445
+      elevation_rms_deg: 0.6297390628631159
+      range_max_m: 20.732473384216817
+      azimuth_max_deg: 66.332453906539
+      elevation_max_deg: 8.194190558762067
+      settling_time_s: 101.64999999999637
+      overshoot_pct: 11.782293768887513
       control_effort:
-        roll_deg: 0.8406453691851359
-        airspeed_mps: 0.26099582218029693
+        roll_deg: 0.8115080986431729
+        airspeed_mps: 0.22400823746640486
       policy_step_us: null
-      failures: 1
-      closest_approach_m: 2.9696955137561396
-      mean_return: -1273.1220470833973
-    mean_return: -1273.1220470833973
-weights_sha256: 64ef29be7db96186b47b8242d367da14fc34ab8ab5f1b251ce2531cec9e64f5b
+      failures: 0
+      closest_approach_m: 8.610185914908445
+      mean_return: -1170.8530199998672
+    mean_return: -1170.8530199998672
+weights_sha256: 99a0ec6c5c1313728003358f93b9d6c559625be4ced2945dcb730151c4fb5ccd

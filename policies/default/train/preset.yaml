@@ -33,8 +33,8 @@ env:
     altitude_offset_m: 30.0
     base: baseline
     residual_scale:
-    - 0.15
-    - 0.15
+    - 0.05
+    - 0.05
     base_gains:
       k_position_per_s: 0.25
       v_correction_max_mps: 8.0
@@ -45,8 +45,10 @@ env:
       imminent_s: 1.5
       airspeed_lead: 3.0
       airspeed_lead_deadband_mps: 0.5
+      leader_airspeed_feedforward: 1.0
       brake_mps2: 1.15
       brake_lag_s: 2.1
+      clear_by_turning: true
   reward:
     rho_sq: 0.0
     eta_sq_unwrapped: 0.0
