@@ -152,14 +152,19 @@ class GuidanceGains:
                 f"must be in (0, 1) (got {self.separation_fraction})")
 
 
+def _clearance2(d_x, d_y, u_x, u_y, horizon):
+    """Squared smallest distance to the leader along ``d + t u``, ``0 <= t <= horizon`` (arrays)."""
+    speed2 = u_x * u_x + u_y * u_y
+    t_ca = np.clip(-(d_x * u_x + d_y * u_y) / np.maximum(speed2, 1e-18), 0.0, horizon)
+    q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
+    return q_x * q_x + q_y * q_y
+
+
 def _enters(d_x, d_y, u_x, u_y, goal_dist, r_h2, lookahead_s):
     """Whether the straight relative path ``d + t u``, ``0 <= t <= min(lookahead, goal / |u|)``,
     comes within ``sqrt(r_h2)`` of the leader (arrays)."""
-    speed2 = u_x * u_x + u_y * u_y
-    horizon = np.minimum(lookahead_s, goal_dist / np.maximum(np.sqrt(speed2), 1e-9))
-    t_ca = np.clip(-(d_x * u_x + d_y * u_y) / np.maximum(speed2, 1e-18), 0.0, horizon)
-    q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
-    return q_x * q_x + q_y * q_y < r_h2
+    horizon = np.minimum(lookahead_s, goal_dist / np.maximum(np.sqrt(u_x * u_x + u_y * u_y), 1e-9))
+    return _clearance2(d_x, d_y, u_x, u_y, horizon) < r_h2
 
 
 def closing_cap(room, gains: GuidanceGains):
@@ -179,14 +184,6 @@ other side needs a turn this much smaller: a small margin for the law's intent (
 follower dead behind has two near-equal turns, and one that picked the other side chattered into the
 leader), not so large that it forces a 52 deg turn astern when a 4 deg one clears ahead."""
 _TURN_ORDER_LIST = _TURN_ORDER.tolist()
-
-
-def _clearance2(d_x, d_y, u_x, u_y, horizon):
-    """Squared smallest distance to the leader along ``d + t u``, ``0 <= t <= horizon``."""
-    speed2 = u_x * u_x + u_y * u_y
-    t_ca = np.clip(-(d_x * u_x + d_y * u_y) / np.maximum(speed2, 1e-18), 0.0, horizon)
-    q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
-    return q_x * q_x + q_y * q_y
 
 
 def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side):
@@ -274,24 +271,32 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     if gains.clear_by_turning and f_x is not None:
         # only the actual path enters: turn onto the nearest course that clears, at the commanded speed
         turn = conflict & ~inside & ~by_command
-        if np.any(turn):
-            *xs, side_b = np.broadcast_arrays(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side)
-            c, s = turn_to_clear(*xs, gains.lookahead_s, side_b)
-            speed_c = np.hypot(u_x + f_x, u_y + f_y)
-            side_x = np.where(turn, speed_c * c - f_x, side_x)
-            side_y = np.where(turn, speed_c * s - f_y, side_y)
+        if np.any(turn):  # (the course search only for the worlds that turn)
+            d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side, u_x, u_y, side_x, side_y, turn = np.broadcast_arrays(
+                d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side, u_x, u_y, side_x, side_y, turn)
+            c, s = turn_to_clear(d_x[turn], d_y[turn], f_x[turn], f_y[turn], a_x[turn], a_y[turn], r_h2[turn],
+                                 gains.lookahead_s, side[turn])
+            speed_c = np.hypot(u_x[turn] + f_x[turn], u_y[turn] + f_y[turn])
+            side_x, side_y = side_x.copy(), side_y.copy()
+            side_x[turn] = speed_c * c - f_x[turn]
+            side_y[turn] = speed_c * s - f_y[turn]
     new_x = np.where(inside, in_x, np.where(by_command, along * t_x, side_x))
     new_y = np.where(inside, in_y, np.where(by_command, along * t_y, side_y))
     return np.where(conflict, new_x, u_x), np.where(conflict, new_y, u_y), conflict | capped
 
 
-def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: float, r_h2: float,
-                   lookahead_s: float) -> bool:
+def _clearance2_scalar(d_x: float, d_y: float, u_x: float, u_y: float, horizon: float) -> float:
+    """:func:`_clearance2` for one world in ``math``."""
     speed2 = u_x * u_x + u_y * u_y
-    horizon = min(lookahead_s, goal_dist / max(math.sqrt(speed2), 1e-9))
     t_ca = min(max(-(d_x * u_x + d_y * u_y) / max(speed2, 1e-18), 0.0), horizon)
     q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
-    return q_x * q_x + q_y * q_y < r_h2
+    return q_x * q_x + q_y * q_y
+
+
+def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: float, r_h2: float,
+                   lookahead_s: float) -> bool:
+    horizon = min(lookahead_s, goal_dist / max(math.sqrt(u_x * u_x + u_y * u_y), 1e-9))
+    return _clearance2_scalar(d_x, d_y, u_x, u_y, horizon) < r_h2
 
 
 def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: float, a_y: float, r_h2: float,
@@ -307,10 +312,7 @@ def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: f
         theta = chi + TURN_STEP_RAD * k
         c, s = math.cos(theta), math.sin(theta)
         u_x, u_y = speed * c - f_x, speed * s - f_y
-        speed2 = u_x * u_x + u_y * u_y
-        t_ca = min(max(-(d_x * u_x + d_y * u_y) / max(speed2, 1e-18), 0.0), horizon)
-        q_x, q_y = d_x + t_ca * u_x, d_y + t_ca * u_y
-        gap2 = q_x * q_x + q_y * q_y
+        gap2 = _clearance2_scalar(d_x, d_y, u_x, u_y, horizon)
         if gap2 >= r_h2:
             cost = abs(k) + (penalty if (1.0 if d_x * u_y - d_y * u_x >= 0.0 else -1.0) != side else 0.0)
             if cost < best_cost:
