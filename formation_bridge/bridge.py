@@ -60,7 +60,7 @@ from formation_bridge import mavlink_codec as mc
 from formation_bridge.airframe import Envelope
 from formation_bridge.errors import InputError
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
-from formation_bridge.guidance import GuidanceGains, guidance_action_scalar
+from formation_bridge.guidance import LEADER_TARGET_STEP_MPS, GuidanceGains, guidance_action_scalar
 from formation_bridge.observations import ObsInputs, formation_altitude_setpoint, observe_one
 from formation_bridge.sensors import SensorProfile
 
@@ -179,7 +179,8 @@ class BaselineController(Controller):
         ()), ~10x the array version's speed."""
         law = self.law
         return np.array(guidance_action_scalar(*inputs[:7], law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
-                                               self.airspeed_range, self.roll_max_rad, inputs.airspeed_error_l))
+                                               self.airspeed_range, self.roll_max_rad, inputs.airspeed_error_l,
+                                               inputs.airspeed_target_age_l))
 
     def command(self, action: np.ndarray) -> Command:
         a_airspeed, a_roll = float(action[0]), float(action[1])
@@ -494,7 +495,8 @@ class BridgeCore:
         self._estimator_past = [a + b for a, b in zip(self._estimator_past, self.estimator.stats, strict=True)]
         self.estimator = RelativeEstimator(self.estimator.params)
         self._held.clear()
-        for key in ("airspeed_target", "airspeed_target_s"):  # stamped on the old clock
+        for key in ("airspeed_target", "airspeed_target_s", "airspeed_target_anchor",
+                    "airspeed_target_since_s"):  # stamped on the old clock
             self.leader.pop(key, None)
         self._leader_flies_target_s = None
         self.last_heartbeat_s = self.last_leader_s = self.last_fix_s = None
@@ -533,7 +535,12 @@ class BridgeCore:
                     # adds (the two messages come in different streams at different rates); absurd: not used
                     e = mc.decode_aspd_error(msg)
                     if math.isfinite(e) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
-                        self.leader.update(airspeed_target=self.leader["airspeed"] + e, airspeed_target_s=t)
+                        target = self.leader["airspeed"] + e
+                        self.leader.update(airspeed_target=target, airspeed_target_s=t)
+                        # where and when it last changed: its age fades the law's feed-forward
+                        anchor = self.leader.get("airspeed_target_anchor", math.nan)
+                        if not abs(target - anchor) <= LEADER_TARGET_STEP_MPS:  # (NaN: the first)
+                            self.leader.update(airspeed_target_anchor=target, airspeed_target_since_s=t)
                 continue
             fix = mc.decode_landing_target(msg)
             if fix is None:
@@ -605,14 +612,16 @@ class BridgeCore:
             return None
         # the leader's airspeed target against its latest airspeed, while fresh and flown (0: none, stale, a
         # leader that does not send it)
-        e_v = 0.0
+        e_v, age = 0.0, 0.0
         if (t_fresh(self._leader_flies_target_s, self.t_s, c.heartbeat_timeout_s)
                 and t_fresh(ld.get("airspeed_target_s"), self.t_s, c.leader_timeout_s)):
             e_v = ld["airspeed_target"] - ld["airspeed"]
+            age = self.t_s - ld["airspeed_target_since_s"]
             if not abs(e_v) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
                 e_v = 0.0
         self._airspeed_error_l = e_v
-        inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v)
+        inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v,
+                           airspeed_target_age_l=age)
         controller = self._guarded(est.r)
         try:
             obs = _NO_OBSERVATION

@@ -59,7 +59,7 @@ import numpy as np
 from formation_bridge.airframe import Airframe, load_airframe
 from formation_bridge.config import FieldError, Interval, require
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
-from formation_bridge.guidance import GuidanceGains, compose_residual, guidance_action
+from formation_bridge.guidance import LEADER_TARGET_STEP_MPS, GuidanceGains, compose_residual, guidance_action
 from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, KinematicWorld
 from formation_bridge.observations import (
     PAPER_FEATURES,
@@ -230,6 +230,10 @@ class FormationVecEnv:
         self._arrived = np.zeros(n_worlds, dtype=bool)
         self._source = np.full(n_worlds, -1, dtype=np.int64)
         self._last_inputs: ObsInputs | None = None
+        # The leader's airspeed target where it last changed, and when (the age that fades the law's
+        # feed-forward: GuidanceGains.leader_airspeed_feedforward_fade_s); NaN: none yet this episode.
+        self._target_anchor = np.full(n_worlds, np.nan)
+        self._target_since_s = np.zeros(n_worlds)
         """What the latest observation was computed from (a residual policy's base law reads it)."""
         self.estimators: list[RelativeEstimator] | None = None
         """With ``estimator: ekf``: each world's filter (a fresh one per episode)."""
@@ -288,6 +292,7 @@ class FormationVecEnv:
         self._read_world()
         self.steps[mask] = 0
         self.prev_action[mask] = 0.0
+        self._target_anchor[mask] = np.nan
         self.timing.reset(mask)
         meas = self._measure()
         # The sensor has been tracking before the episode: its first delivery is the current truth.
@@ -419,11 +424,15 @@ class FormationVecEnv:
         # the leader's autopilot broadcasts its airspeed target as an error against the airspeed it
         # broadcasts (fc_sim: NAV_CONTROLLER_OUTPUT beside VFR_HUD); its target is the programme's
         target_l = self.world.program.commands(self.world.t_s).airspeed_mps
+        # (NaN anchors compare False: a fresh episode's first target is a change)
+        moved = ~(np.abs(target_l - self._target_anchor) <= LEADER_TARGET_STEP_MPS)
+        self._target_anchor = np.where(moved, target_l, self._target_anchor)
+        self._target_since_s = np.where(moved, self.world.t_s, self._target_since_s)
         self._last_inputs = ObsInputs(
             r=r, eta_l=eta_l, eta_f=eta_f, xi_f=xi_f, airspeed_l=v_l, airspeed_f=v_f,
             phi_l=leader.phi_rad, phi_f=follower.phi_rad, climb_l=leader.climb_mps, climb_f=follower.climb_mps,
             r_d=self.r_d, eta_l_d=self.eta_l_d, xi_f_d=self.xi_f_d, prev_action=self.prev_action,
-            airspeed_error_l=target_l - v_l,
+            airspeed_error_l=target_l - v_l, airspeed_target_age_l=self.world.t_s - self._target_since_s,
         )
         return observe(self.config.observation, self._last_inputs)
 

@@ -82,6 +82,21 @@ SIDEWAYS_FRACTION = 0.25
 of sight) has no side of its own: a side-step then follows the actual path's side."""
 
 
+LEADER_TARGET_STEP_MPS = 0.5
+"""The leader's airspeed target counts as changed (its age restarts) when it moves by more than this
+from where it last changed: a step, or every 0.5 m/s of a ramping target (an ArduPlane leader's TECS
+rate-limits its speed demand), but not the last bits of a target computed from two broadcasts."""
+
+
+def fade_factor(age_s, fade_s: float):
+    """``exp(-age / fade)`` (arrays or floats); 1 with ``fade_s`` 0 (no fading)."""
+    if fade_s == 0.0:
+        return 1.0
+    if isinstance(age_s, float):
+        return math.exp(-max(age_s, 0.0) / fade_s)
+    return np.exp(-np.maximum(age_s, 0.0) / fade_s)
+
+
 @dataclass(frozen=True)
 class GuidanceGains:
     k_position_per_s: float = 0.25
@@ -120,6 +135,15 @@ class GuidanceGains:
     drag-limited). 0: off (the law on the broadcast airspeed alone; what a policy trained before
     it flies). A leader that does not broadcast it sends nothing: e_V = 0 (docs/guidance.md)."""
 
+    leader_airspeed_feedforward_fade_s: float = 4.0
+    """The feed-forward fades with the age of the leader's target, ``exp(-age / fade)``, age = time
+    since the target last moved by more than :data:`LEADER_TARGET_STEP_MPS`: a leader reaches a
+    commanded change in a few seconds (its airspeed's ~2.1 s lag, ~1.15 m/s^2 of slew), so an error
+    still there long after is one it cannot fly away -- a drag-limited leader descending 2 m/s sits
+    ~1 m/s above its target for as long as it descends, and the unfaded feed-forward held the
+    follower 4.4 deg off its azimuth for the whole descending orbit of the spiral (docs/guidance.md,
+    "Fading the feed-forward"). 0: never fades (the law before session 9)."""
+
     brake_mps2: float = 1.15
     """The closing speed on the leader is capped at what the airframe can shed before the keep-out
     circle: ``c`` with ``c brake_lag_s + c^2 / (2 brake) = dist - R_h`` -- its airspeed slews at
@@ -136,6 +160,12 @@ class GuidanceGains:
     inside of a leader reversing its turn towards it, asked to drop back at 11 m/s, unbanked into
     the leader's path: docs/guidance.md). False: the side-step (the law before session 8)."""
 
+    opening_passes_either_side: bool = True
+    """In the course search of ``clear_by_turning``, a course whose relative path *opens* from the
+    leader (moves away: ``d . u >= 0``) passes on neither side and pays no other-side penalty: before
+    it (False), 1,323 of 17,107 random turned states took a closing course where an opening one
+    needed a smaller turn (session 8's review)."""
+
     def __post_init__(self) -> None:
         require(self.brake_mps2 >= 0, "brake_mps2", f"must be >= 0 (got {self.brake_mps2})")
         require(self.brake_lag_s >= 0, "brake_lag_s", f"must be >= 0 (got {self.brake_lag_s})")
@@ -144,6 +174,9 @@ class GuidanceGains:
         require(math.isfinite(self.airspeed_lead), "airspeed_lead", f"must be finite (got {self.airspeed_lead})")
         require(math.isfinite(self.leader_airspeed_feedforward) and self.leader_airspeed_feedforward >= 0,
                 "leader_airspeed_feedforward", f"must be finite and >= 0 (got {self.leader_airspeed_feedforward})")
+        require(math.isfinite(self.leader_airspeed_feedforward_fade_s) and self.leader_airspeed_feedforward_fade_s >= 0,
+                "leader_airspeed_feedforward_fade_s",
+                f"must be finite and >= 0 (got {self.leader_airspeed_feedforward_fade_s})")
         for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s",
                      "airspeed_lead"):
             require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
@@ -186,13 +219,14 @@ leader), not so large that it forces a 52 deg turn astern when a 4 deg one clear
 _TURN_ORDER_LIST = _TURN_ORDER.tolist()
 
 
-def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side):
+def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side, opening_free=True):
     """The follower's course (unit vector, leader axes) nearest its own whose straight relative
     path at its present speed, ``|a + f|``, stays out of the circle ``r_h2`` for ``horizon`` s --
     a course passing the leader on the other side than ``side`` (+1: the normal to the line of
-    sight to its left, as in :func:`avoid_leader`) counts :data:`OTHER_SIDE_RAD` farther (none
-    clear: the one passing farthest); arrays (N,). ``f``: the leader frame's velocity at the
-    follower, ``a``: the follower's actual velocity relative to it."""
+    sight to its left, as in :func:`avoid_leader`) counts :data:`OTHER_SIDE_RAD` farther, unless
+    (``opening_free``) its path opens from the leader (none clear: the one passing farthest);
+    arrays (N,). ``f``: the leader frame's velocity at the follower, ``a``: the follower's actual
+    velocity relative to it."""
     d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side = np.broadcast_arrays(
         *(np.asarray(v, dtype=float) for v in (d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side)))
     v_x, v_y = a_x + f_x, a_y + f_y
@@ -204,6 +238,8 @@ def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side):
     d_x, d_y = d_x[..., None], d_y[..., None]
     gap2 = _clearance2(d_x, d_y, u_x, u_y, horizon)
     other = np.where(d_x * u_y - d_y * u_x >= 0.0, 1.0, -1.0) != side[..., None]
+    if opening_free:
+        other &= d_x * u_x + d_y * u_y < 0.0
     cost = np.abs(_TURN_ORDER) + np.where(other, OTHER_SIDE_RAD / TURN_STEP_RAD, 0.0)
     clear = gap2 >= r_h2[..., None]
     k = np.where(clear.any(axis=-1), np.argmin(np.where(clear, cost, np.inf), axis=-1), np.argmax(gap2, axis=-1))
@@ -275,7 +311,7 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
             d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side, u_x, u_y, side_x, side_y, turn = np.broadcast_arrays(
                 d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side, u_x, u_y, side_x, side_y, turn)
             c, s = turn_to_clear(d_x[turn], d_y[turn], f_x[turn], f_y[turn], a_x[turn], a_y[turn], r_h2[turn],
-                                 gains.lookahead_s, side[turn])
+                                 gains.lookahead_s, side[turn], gains.opening_passes_either_side)
             speed_c = np.hypot(u_x[turn] + f_x[turn], u_y[turn] + f_y[turn])
             side_x, side_y = side_x.copy(), side_y.copy()
             side_x[turn] = speed_c * c - f_x[turn]
@@ -300,7 +336,7 @@ def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: fl
 
 
 def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: float, a_y: float, r_h2: float,
-                          horizon: float, side: float) -> tuple[float, float]:
+                          horizon: float, side: float, opening_free: bool = True) -> tuple[float, float]:
     """:func:`turn_to_clear` for one world in ``math`` (the same courses, costs and order)."""
     v_x, v_y = a_x + f_x, a_y + f_y
     speed, chi = math.hypot(v_x, v_y), math.atan2(v_y, v_x)
@@ -314,7 +350,10 @@ def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: f
         u_x, u_y = speed * c - f_x, speed * s - f_y
         gap2 = _clearance2_scalar(d_x, d_y, u_x, u_y, horizon)
         if gap2 >= r_h2:
-            cost = abs(k) + (penalty if (1.0 if d_x * u_y - d_y * u_x >= 0.0 else -1.0) != side else 0.0)
+            other = (1.0 if d_x * u_y - d_y * u_x >= 0.0 else -1.0) != side
+            if opening_free and d_x * u_x + d_y * u_y >= 0.0:
+                other = False
+            cost = abs(k) + (penalty if other else 0.0)
             if cost < best_cost:
                 best, best_cost = (c, s), cost
         elif best is None and gap2 > far_gap2:  # (k = 0 first: the own course if all are NaN)
@@ -363,7 +402,8 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
         return u_x + out * p_x - step * side_a * p_y, u_y + out * p_y + step * side_a * p_x
     if not by_command:
         if gains.clear_by_turning and f_x is not None:
-            c, s = _turn_to_clear_scalar(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, gains.lookahead_s, side)
+            c, s = _turn_to_clear_scalar(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, gains.lookahead_s, side,
+                                         gains.opening_passes_either_side)
             speed_c = math.hypot(u_x + f_x, u_y + f_y)
             return speed_c * c - f_x, speed_c * s - f_y
         return u_x + step * n_x, u_y + step * n_y
@@ -373,16 +413,20 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     return along * t_x, along * t_y
 
 
-LEGACY_GAIN_DEFAULTS = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0, "clear_by_turning": False}
+LEGACY_GAIN_DEFAULTS = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0, "clear_by_turning": False,
+                        "leader_airspeed_feedforward_fade_s": 0.0, "opening_passes_either_side": False}
 """What the law flew before a gain existed: a policy manifest or bridge record that does not name
 one of these gains was made with this value (the airspeed lead came in session 5, the leader's
-airspeed feed-forward in session 7, turning to clear in session 8); a newer gain goes here too."""
+airspeed feed-forward in session 7, turning to clear in session 8, the feed-forward's fading and
+the opening courses' side in session 9); a newer gain goes here too."""
 
 
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
-                      gains: GuidanceGains, airspeed_error_l=0.0) -> tuple[np.ndarray, np.ndarray]:
+                      gains: GuidanceGains, airspeed_error_l=0.0, airspeed_target_age_l=0.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Airspeed (m/s) and roll (rad) commands, arrays broadcast to a common shape (N,);
-    ``airspeed_error_l``: the leader's broadcast airspeed error (target - airspeed, m/s)."""
+    ``airspeed_error_l``: the leader's broadcast airspeed error (target - airspeed, m/s);
+    ``airspeed_target_age_l``: the time since that target last changed (s; fades the feed-forward)."""
     h = r * np.cos(xi_f)
     h_d = r_d * np.cos(xi_f_d)
     d_x, d_y = h * np.cos(eta_l), h * np.sin(eta_l)
@@ -408,7 +452,8 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
         airspeed_cmd = airspeed_cmd + (gains.airspeed_lead - 1.0) * np.sign(gap) * np.maximum(
             np.abs(gap) - gains.airspeed_lead_deadband_mps, 0.0)
     if gains.leader_airspeed_feedforward != 0.0:
-        airspeed_cmd = airspeed_cmd + gains.leader_airspeed_feedforward * airspeed_error_l
+        airspeed_cmd = airspeed_cmd + gains.leader_airspeed_feedforward * airspeed_error_l * fade_factor(
+            airspeed_target_age_l, gains.leader_airspeed_feedforward_fade_s)
     chi_c = np.arctan2(v_y, v_x)
     chi_f = eta_l - eta_f + np.pi
     omega_c = omega_l + gains.k_course_per_s * wrap_pi(chi_c - chi_f)
@@ -419,7 +464,8 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
 def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, airspeed_l: float, airspeed_f: float,
                            phi_l: float, r_d: float, eta_l_d: float, xi_f_d: float, gains: GuidanceGains,
                            airspeed_range: tuple[float, float], roll_max_rad: float,
-                           airspeed_error_l: float = 0.0) -> tuple[float, float]:
+                           airspeed_error_l: float = 0.0, airspeed_target_age_l: float = 0.0
+                           ) -> tuple[float, float]:
     """:func:`guidance_commands` + :func:`normalise_action` for one world, in ``math`` (no numpy).
 
     The companion computer's fast path (~10x faster than the array version on one world); equal
@@ -451,7 +497,8 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
         if beyond > 0.0:
             airspeed_cmd += (gains.airspeed_lead - 1.0) * (beyond if gap > 0.0 else -beyond)
     if gains.leader_airspeed_feedforward != 0.0:
-        airspeed_cmd += gains.leader_airspeed_feedforward * airspeed_error_l
+        airspeed_cmd += gains.leader_airspeed_feedforward * airspeed_error_l * fade_factor(
+            airspeed_target_age_l, gains.leader_airspeed_feedforward_fade_s)
     a_v = 2.0 * (airspeed_cmd - lo) / (hi - lo) - 1.0
     return min(max(a_v, -1.0), 1.0), min(max(roll_cmd / roll_max_rad, -1.0), 1.0)
 
@@ -468,7 +515,8 @@ def guidance_action(o, airspeed_range: tuple[float, float], roll_max_rad: float,
                     gains: GuidanceGains) -> np.ndarray:
     """The law on :class:`~formation_bridge.observations.ObsInputs` -> actions in [-1, 1] (N, 2)."""
     airspeed_cmd, roll_cmd = guidance_commands(o.r, o.eta_l, o.eta_f, o.xi_f, o.airspeed_l, o.airspeed_f, o.phi_l,
-                                               o.r_d, o.eta_l_d, o.xi_f_d, gains, o.airspeed_error_l)
+                                               o.r_d, o.eta_l_d, o.xi_f_d, gains, o.airspeed_error_l,
+                                               o.airspeed_target_age_l)
     return normalise_action(airspeed_cmd, roll_cmd, airspeed_range, roll_max_rad)
 
 

@@ -39,6 +39,9 @@ class ObsInputs(NamedTuple):
     airspeed_error_l: np.ndarray | float = 0.0
     """Leader's airspeed error, its target minus its airspeed (broadcast: NAV_CONTROLLER_OUTPUT), m/s;
     0 where the leader does not send it."""
+    airspeed_target_age_l: np.ndarray | float = 0.0
+    """Time since that target last changed (by more than ``guidance.LEADER_TARGET_STEP_MPS``), s: what
+    fades the law's feed-forward of ``airspeed_error_l``; 0 where unknown."""
 
 
 class Feature(NamedTuple):
@@ -72,6 +75,8 @@ FEATURES: dict[str, Feature] = {
     "V_f": Feature("m/s", "follower airspeed (own)", lambda o: o.airspeed_f),
     "V_err_l": Feature("m/s", "leader airspeed error: its target minus its airspeed (broadcast)",
                        lambda o: o.airspeed_error_l),
+    "V_target_age_l": Feature("s", "time since the leader's airspeed target last changed",
+                              lambda o: o.airspeed_target_age_l),
     # Normalised features.
     "e_r": Feature(f"{RANGE_SCALE_M} m", "range error (r - r_d) / 50 m, clipped to +-4",
                    lambda o: _clip4((o.r - o.r_d) / RANGE_SCALE_M)),

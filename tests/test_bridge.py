@@ -16,6 +16,7 @@ from formation_bridge.bridge import (
     BridgeConfig,
     BridgeCore,
 )
+from formation_bridge.guidance import GuidanceGains
 from formation_bridge.sensors import sensor_profile
 
 ENV = load_airframe("aerosonde").envelope
@@ -28,9 +29,9 @@ def wire(msg, sysid, compid):
     return mc.parse(RX, mc.pack(msg, TX[(sysid, compid)]))[0]
 
 
-def make_core(**overrides):
+def make_core(gains=None, **overrides):
     cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), **overrides)
-    return BridgeCore(cfg, BaselineController(ENV, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad))
+    return BridgeCore(cfg, BaselineController(ENV, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad, gains=gains))
 
 
 def step(core, k, mode=mc.MODE_GUIDED, heartbeat=True, leader=True, fix=True, own_sysid=1):
@@ -395,13 +396,17 @@ def test_the_hold_is_per_command_and_a_guided_heartbeat_sends_both_again():
 TX[(2, 191)] = mc.new_mav(2, 191)
 
 
+NO_FADE = GuidanceGains(leader_airspeed_feedforward_fade_s=0.0)
+"""The law whose feed-forward never fades: what the plumbing tests below look at (the fade: its own test)."""
+
+
 def _leader_target_run(k1, nco_cms=300.0, nco_comp=1, leader_mode=mc.MODE_AUTO, hb_comp=1, nco_until=None,
-                       heartbeat=None):
-    """A steady formation whose leader's autopilot also broadcasts its airspeed error (ArduPlane's cm/s)
-    and a heartbeat every second (``heartbeat(k)``: another message instead, or None for the default);
-    the follower's commanded airspeed (the law's, with every tick's value) per tick, and telemetry.csv's
-    airspeed_error_l_mps per tick."""
-    core = make_core()
+                       heartbeat=None, gains=NO_FADE):
+    """A steady formation whose leader's autopilot also broadcasts its airspeed error (ArduPlane's cm/s;
+    ``nco_cms(k)``: per step) and a heartbeat every second (``heartbeat(k)``: another message instead,
+    or None for the default); the follower's commanded airspeed (the law's, with every tick's value)
+    per tick, and telemetry.csv's airspeed_error_l_mps per tick."""
+    core = make_core(gains)
     speeds = []
     for k in range(k1):
         if k % 20 == 0:
@@ -409,7 +414,7 @@ def _leader_target_run(k1, nco_cms=300.0, nco_comp=1, leader_mode=mc.MODE_AUTO, 
             core.on_message(LEADER, wire(hb or mc.heartbeat_autopilot(leader_mode, True), 2, hb_comp))
         if nco_cms is not None and (nco_until is None or k < nco_until):
             nco = mc.nav_controller_output(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-            nco.aspd_error = nco_cms  # as a leader puts it on the wire
+            nco.aspd_error = nco_cms(k) if callable(nco_cms) else nco_cms  # as a leader puts it on the wire
             core.on_message(LEADER, wire(nco, 2, nco_comp))
         step(core, k)
         value = core.rows[-1][TELEMETRY_COLUMNS.index("cmd_airspeed_mps")] if core.rows else ""
@@ -425,6 +430,28 @@ def test_the_leaders_airspeed_error_is_fed_forward_in_arduplanes_units():
     assert ahead_used[-20:] == ["3.0000"] * 20  # telemetry.csv records what the law used
     slower, _ = _leader_target_run(80, nco_cms=-250.0)
     np.testing.assert_allclose(slower[-20:] - plain[-20:], -2.5, atol=2e-4)
+
+
+def test_the_feed_forward_fades_with_the_age_of_the_leaders_target():
+    """The leader's target (its airspeed + its error) held at +3 m/s fades as exp(-age / 4 s) from the
+    tick it was first seen (a leader that cannot reach its target -- drag-limited in a descent --
+    must not hold the follower off its slot); +0.3 m/s more at 3 s is not a change (under
+    LEADER_TARGET_STEP_MPS): it goes on fading from the first; +1 m/s at 6 s restarts the age."""
+    fade = GuidanceGains().leader_airspeed_feedforward_fade_s
+    assert fade == 4.0
+    plain, _ = _leader_target_run(200, nco_cms=None, gains=GuidanceGains())
+    cms = lambda k: 300.0 if k < 60 else (330.0 if k < 120 else 400.0)  # noqa: E731
+    got, used = _leader_target_run(200, nco_cms=cms, gains=GuidanceGains())
+    diff, t = got - plain, 0.05 * np.arange(200)
+    first = int(np.flatnonzero(np.array(used) != "0.0000")[0])  # the tick the law first had it
+    t0 = t[first]
+    np.testing.assert_allclose(diff[first:60], 3.0 * np.exp(-(t[first:60] - t0) / fade), atol=2e-4)
+    np.testing.assert_allclose(diff[61:120], 3.3 * np.exp(-(t[61:120] - t0) / fade), atol=2e-4)
+    np.testing.assert_allclose(diff[121:], 4.0 * np.exp(-(t[121:] - t[120]) / fade), atol=2e-4)
+    assert diff[125] > 3.0 > 1.0 > diff[115]  # the restart, against what was left
+    # the law before the fade (a record or manifest without the gain): the whole error, for ever
+    still, _ = _leader_target_run(200, nco_cms=cms)
+    np.testing.assert_allclose((still - plain)[121:], 4.0, atol=2e-4)
 
 
 @pytest.mark.parametrize("case", ["manual_leader", "companion_heartbeat", "companion_nco", "absurd", "nan"])

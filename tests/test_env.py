@@ -163,3 +163,23 @@ def test_autoreset_leaves_the_other_worlds_sensor_and_inputs_alone():
     again = observe(cfg.observation, env._last_inputs)
     np.testing.assert_array_equal(again[1], obs[1])  # world 1: the inputs of the observation it had
     np.testing.assert_array_equal(again[0], new_obs[0])
+
+
+def test_the_age_of_the_leaders_airspeed_target_restarts_when_it_changes():
+    """speed_steps' leader is told 24 -> 28 m/s at 45 s: the age the law's feed-forward fades with
+    counts from the episode's start until then, from the step after; a reset world starts at 0."""
+    cfg = EnvConfig(scenarios=("speed_steps",))
+    env = FormationVecEnv(cfg, 2, seed=0, autoreset=False)
+    env.reset()
+    ages, times = [], []
+    for _ in range(int(50 * env.control_hz)):
+        env.step(np.zeros((2, env.action_size)))
+        ages.append(env._last_inputs.airspeed_target_age_l.copy())
+        times.append(env.world.t_s.copy())
+    ages, times = np.array(ages), np.array(times)
+    k = int(np.flatnonzero(np.diff(ages[:, 0]) < 0)[0]) + 1  # the one restart
+    assert times[k, 0] == pytest.approx(45.0, abs=0.06)  # (the programme's step: t >= 45 s on its float clock)
+    np.testing.assert_allclose(ages[:k], times[:k], atol=1e-9)
+    np.testing.assert_allclose(ages[k:], times[k:] - times[k], atol=1e-9)
+    env.reset(mask=np.array([True, False]))
+    assert env._last_inputs.airspeed_target_age_l[0] == 0.0 and env._last_inputs.airspeed_target_age_l[1] > 4.9

@@ -180,7 +180,9 @@ def test_a_follower_the_leader_turns_into_banks_with_it_instead_of_unbanking():
     collided 2 s later. Turning to clear at its present speed, the law banks it further left (the
     leader's way) than even the law without any cone, onto the nearest course whose straight path
     at that speed keeps out of the 10 m circle for the 10 s looked ahead: 4 deg left of its own
-    (2 deg left does not clear; the nearest clear course to the right is 52 deg away)."""
+    (2 deg left does not clear; the nearest clear course to the right is 52 deg away) -- session 8's
+    search, which charged the other-side margin to opening courses too (since session 9 the
+    16 deg course that opens from the leader wins: the next test)."""
     x = {k: np.array([v]) for k, v in REVERSAL.items()}
     _, roll_turn = _commands(x, GuidanceGains())
     _, roll_step = _commands(x, GuidanceGains(clear_by_turning=False))
@@ -189,7 +191,8 @@ def test_a_follower_the_leader_turns_into_banks_with_it_instead_of_unbanking():
     assert roll_turn[0] < roll_free[0] < np.radians(-25.0)
     d, f, a = (v[:, 0] for v in _frame(x))
     speed, chi = np.hypot(*(a + f)), np.arctan2(*(a + f)[::-1])
-    c, s = turn_to_clear(*(np.array([v]) for v in (d[0], d[1], f[0], f[1], a[0], a[1], 100.0)), 10.0, np.array([-1.0]))
+    c, s = turn_to_clear(*(np.array([v]) for v in (d[0], d[1], f[0], f[1], a[0], a[1], 100.0)), 10.0, np.array([-1.0]),
+                         opening_free=False)
     turn = np.degrees(np.arctan2(s[0], c[0]) - chi)
     assert turn == pytest.approx(-4.0, abs=1e-9)
     assert _clear(d, speed * np.array([c[0], s[0]]) - f, 10.0, 10.0)
@@ -198,6 +201,28 @@ def test_a_follower_the_leader_turns_into_banks_with_it_instead_of_unbanking():
     right = [k for k in range(1, 91) if _clear(d, speed * np.array([np.cos(chi + np.radians(2 * k)),
                                                                     np.sin(chi + np.radians(2 * k))]) - f, 10.0, 10.0)]
     assert right and 2 * right[0] == 52
+
+
+def test_a_course_that_opens_from_the_leader_pays_no_other_side_margin():
+    """The same follower: the 4 deg turn left clears but still closes on the leader, passing it on
+    the side other than the law's (-1), so it costs 4 + 30 deg; the 16 deg turn, the nearest whose
+    relative path opens (d . u >= 0: it passes on neither side), costs 16 and wins. Every clear
+    course nearer than it closes on the other side. Array and scalar search agree."""
+    from formation_bridge.guidance import _turn_to_clear_scalar
+
+    x = {k: np.array([v]) for k, v in REVERSAL.items()}
+    d, f, a = (v[:, 0] for v in _frame(x))
+    speed, chi = np.hypot(*(a + f)), np.arctan2(*(a + f)[::-1])
+    c, s = turn_to_clear(*(np.array([v]) for v in (d[0], d[1], f[0], f[1], a[0], a[1], 100.0)), 10.0, np.array([-1.0]))
+    assert np.degrees(np.arctan2(s[0], c[0]) - chi) == pytest.approx(-16.0, abs=1e-9)
+    u = speed * np.array([c[0], s[0]]) - f
+    assert d @ u >= 0.0 and _clear(d, u, 10.0, 10.0)
+    for k in range(-7, 8):  # the nearer courses: clear ones close, on the other side
+        th = chi + np.radians(2 * k)
+        u_k = speed * np.array([np.cos(th), np.sin(th)]) - f
+        if _clear(d, u_k, 10.0, 10.0):
+            assert d @ u_k < 0.0 and d[0] * u_k[1] - d[1] * u_k[0] > 0.0
+    assert _turn_to_clear_scalar(d[0], d[1], f[0], f[1], a[0], a[1], 100.0, 10.0, -1.0) == pytest.approx((c[0], s[0]))
 
 
 def test_turning_to_clear_keeps_the_laws_side_unless_the_other_is_much_nearer():
@@ -396,3 +421,27 @@ def test_followers_overtaking_from_close_behind(tmp_path):
         assert on == 0 and r_on >= r_off, (eta, on, r_on, r_off)
         if eta == 180.0:
             assert off >= 8, off  # the hard case is hard
+
+
+def test_the_leaders_airspeed_error_fades_with_the_age_of_its_target():
+    """``k_ff e_V exp(-age / fade)`` on the airspeed command: the whole error at age 0, 1/e of it one
+    fade later, all of it at any age with fade 0 (the law before session 9); the roll is untouched.
+    Array and scalar law agree."""
+    x = _random_relative(500, 3)
+    lo, hi, roll_max = 17.5, 34.0, np.radians(45.0)
+    for fade in (4.0, 0.0):
+        gains = GuidanceGains(leader_airspeed_feedforward_fade_s=fade)
+        v0, phi0 = _commands(x, gains)
+        for age in (0.0, 4.0, 30.0):
+            v, phi = guidance_commands(x["r"], x["eta_l"], x["eta_f"], x["xi_f"], x["airspeed_l"], x["airspeed_f"],
+                                       x["phi_l"], x["r_d"], x["eta_l_d"], x["xi_f_d"], gains, 2.0, age)
+            expected = 2.0 if fade == 0.0 else 2.0 * np.exp(-age / fade)
+            np.testing.assert_allclose(v - v0, expected, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(phi, phi0)
+            keys = ("r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")
+            array = np.clip(np.stack([2 * (v - lo) / (hi - lo) - 1, phi / roll_max], -1), -1, 1)
+            scalar = np.array([guidance_action_scalar(*(float(x[k][i]) for k in keys), gains, (lo, hi), roll_max,
+                                                      2.0, age) for i in range(len(x["r"]))])
+            np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
+    with pytest.raises(Exception, match="leader_airspeed_feedforward_fade_s"):
+        GuidanceGains(leader_airspeed_feedforward_fade_s=-1.0)

@@ -11,7 +11,7 @@ from policy_helpers import tiny_policy
 
 from formation_bridge.cli import main
 from formation_bridge.errors import InputError
-from formation_bridge.guidance import GuidanceGains
+from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
 
 
 def _gains(tmp_path: Path, text: str, name: str = "gains.yaml") -> Path:
@@ -89,7 +89,8 @@ def test_a_residual_policys_guard_flies_its_base_law(tmp_path):
     from formation_bridge.bridge import make_bridge
 
     core = make_bridge(str(tiny_policy(tmp_path / "r", residual=True)), "circle_paper").core
-    old_law = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0, clear_by_turning=False)
+    old_law = GuidanceGains(**LEGACY_GAIN_DEFAULTS)
+    assert old_law.airspeed_lead == 1.0 and old_law.leader_airspeed_feedforward == 0.0 and not old_law.clear_by_turning
     assert core._guard.law.gains == old_law == core.cfg.law_gains
     assert core.config_record()["law_gains"]["airspeed_lead"] == 1.0
     assert core.config_record()["law_gains"]["leader_airspeed_feedforward"] == 0.0

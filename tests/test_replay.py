@@ -238,12 +238,12 @@ def test_a_what_if_replay_flies_the_law_gains_the_bridge_would_choose(tmp_path):
     """--policy replays with the gains make_bridge gives that controller: a residual policy its base
     law's; the baseline or a plain policy the recorded ones if the flight's controller was not
     residual (its --law-gains file), else the defaults. The controller that flew: the record's."""
-    from formation_bridge.guidance import GuidanceGains
+    from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
     from formation_bridge.replay import load_setup
 
     residual, plain = tiny_policy(tmp_path / "residual", residual=True), tiny_policy(tmp_path / "plain")
     # the tiny residual's (a manifest without base_gains: the law before the lead and the feed-forward)
-    base_gains = GuidanceGains(airspeed_lead=1.0, leader_airspeed_feedforward=0.0, clear_by_turning=False)
+    base_gains = GuidanceGains(**LEGACY_GAIN_DEFAULTS)
     tuned = GuidanceGains(airspeed_lead=1.7, k_position_per_s=0.3)
     gains_file = tmp_path / "gains.yaml"
     gains_file.write_text("airspeed_lead: 1.7\nk_position_per_s: 0.3\n")

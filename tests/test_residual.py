@@ -70,7 +70,8 @@ def test_bridge_controller_flies_the_composed_action(tmp_path):
     policy = Policy(policy_manifest(preset, env, 0, 0, None), actor.numpy_weights())
     inputs = env._last_inputs
     one = ObsInputs(*(float(v[0]) for v in inputs[:13]), prev_action=inputs.prev_action[0:1],
-                    airspeed_error_l=float(inputs.airspeed_error_l[0]))  # the bridge's tick passes floats
+                    airspeed_error_l=float(inputs.airspeed_error_l[0]),
+                    airspeed_target_age_l=float(inputs.airspeed_target_age_l[0]))  # the bridge's tick passes floats
     baseline = BaselineController.__new__(BaselineController)
     baseline.law = Baseline(env.airspeed_range, env.roll_max_rad, env.r_d[0], env.eta_l_d[0], env.xi_f_d[0])
     baseline.airspeed_range, baseline.roll_max_rad = env.airspeed_range, env.roll_max_rad
@@ -88,13 +89,16 @@ def test_scalar_law_equals_the_array_law():
                   xi_f=rng.uniform(-0.5, 0.5, n), airspeed_l=rng.uniform(15, 34, n), airspeed_f=rng.uniform(15, 34, n),
                   phi_l=rng.uniform(-0.7, 0.7, n), phi_f=np.zeros(n), climb_l=np.zeros(n), climb_f=np.zeros(n),
                   r_d=rng.uniform(10, 60, n), eta_l_d=rng.uniform(0, 2 * np.pi, n), xi_f_d=rng.uniform(-0.3, 0.3, n),
-                  prev_action=np.zeros((n, 2)), airspeed_error_l=rng.uniform(-8, 8, n))
+                  prev_action=np.zeros((n, 2)), airspeed_error_l=rng.uniform(-8, 8, n),
+                  airspeed_target_age_l=rng.uniform(0, 20, n))
     for gains in (GuidanceGains(), GuidanceGains(leader_airspeed_feedforward=0.0),
-                  GuidanceGains(leader_airspeed_feedforward=0.6, airspeed_lead=1.0)):
+                  GuidanceGains(leader_airspeed_feedforward=0.6, airspeed_lead=1.0),
+                  GuidanceGains(leader_airspeed_feedforward_fade_s=0.0), GuidanceGains(opening_passes_either_side=False)):
         array = guidance_action(o, (17.5, 34.0), np.radians(45.0), gains)
         scalar = np.array([guidance_action_scalar(*(float(getattr(o, k)[i]) for k in (
             "r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")),
-            gains, (17.5, 34.0), np.radians(45.0), float(o.airspeed_error_l[i])) for i in range(n)])
+            gains, (17.5, 34.0), np.radians(45.0), float(o.airspeed_error_l[i]), float(o.airspeed_target_age_l[i]))
+            for i in range(n)])
         np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
 
 
@@ -167,7 +171,8 @@ def test_the_bridges_one_world_path_equals_the_env_path(tmp_path, anchor):
         expected = policy.applied_action(obs, inputs)
         for i in range(env.n):
             one = ObsInputs(*(float(v[i]) for v in inputs[:13]), prev_action=inputs.prev_action[i:i + 1],
-                            airspeed_error_l=float(inputs.airspeed_error_l[i]))
+                            airspeed_error_l=float(inputs.airspeed_error_l[i]),
+                            airspeed_target_age_l=float(inputs.airspeed_target_age_l[i]))
             np.testing.assert_allclose(observe_one(every, one)[0], full[i], rtol=1e-6, atol=1e-6)
             obs_one = observe_one(names, one)
             np.testing.assert_allclose(obs_one[0], obs[i], rtol=1e-6, atol=1e-6)
@@ -222,7 +227,7 @@ def test_a_policy_is_evaluated_with_the_base_law_it_flies(tmp_path):
     import yaml
     from policy_helpers import tiny_policy
 
-    from formation_bridge.guidance import GuidanceGains
+    from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
 
     old = load_policy(tiny_policy(tmp_path / "old", residual=True))
     assert old.base_gains.leader_airspeed_feedforward == 0.0
@@ -233,6 +238,7 @@ def test_a_policy_is_evaluated_with_the_base_law_it_flies(tmp_path):
     path.write_text(yaml.safe_dump(m, sort_keys=False))
     new = load_policy(tmp_path / "old")
     assert new.env_config().action.base_gains == new.base_gains == GuidanceGains(
-        airspeed_lead=1.0, leader_airspeed_feedforward=0.7, clear_by_turning=False)
+        **{**LEGACY_GAIN_DEFAULTS, "leader_airspeed_feedforward": 0.7})
+    assert new.base_gains.clear_by_turning is False and new.base_gains.leader_airspeed_feedforward_fade_s == 0.0
     shipped = load_policy(Path(__file__).resolve().parents[1] / "policies" / "default")
     assert shipped.env_config().action.base_gains == shipped.base_gains
