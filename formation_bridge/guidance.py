@@ -13,7 +13,9 @@ Working in axes aligned with the leader's course (x along it, y to its right):
   (its broadcast roll): ``v* = (V_l, 0) + omega_l z x d* = (V_l - omega_l d*_y, omega_l d*_x)``;
 - commanded velocity ``v_c = v* - k_p sat(e)`` (the correction saturated at ``v_max``);
 - airspeed command ``|v_c|``, overdriven against the flight controller's airspeed lag: beyond a
-  0.5 m/s dead-band the gap ``|v_c| - V_f`` is commanded ``k_lead`` (3) times over;
+  0.5 m/s dead-band the gap ``|v_c| - V_f`` is commanded ``k_lead`` (3) times over; plus the
+  leader's broadcast airspeed error (its target minus its airspeed), fading with the target's age
+  (``leader_airspeed_feedforward``, ``leader_airspeed_feedforward_fade_s``);
 - course command ``chi_c = atan2(v_c)``; the follower's course in these axes is
   ``eta_l - eta_f + pi`` (both azimuths measured from the airspeed vectors);
 - turn-rate command ``omega_c = omega_l + k_chi wrap(chi_c - chi_f)``, roll command
@@ -45,7 +47,8 @@ slot behind it flies straight back through the leader. So the law keeps a sphere
 - if only the actual path enters (the command already falls back, the aircraft has not yet),
   the follower turns (``clear_by_turning``, session 8): it flies the course nearest its own whose
   straight relative path *at its present airspeed* stays clear for ``lookahead_s``, passing on
-  the side below unless the other side needs a turn 30 deg smaller, at the commanded speed. (Before
+  the side below unless the other side needs a turn 30 deg smaller (a course whose relative path
+  opens from the leader passes on neither side: no margin), at the commanded speed. (Before
   it, and with ``clear_by_turning`` off, a side-step was added: ``u`` plus the actual closing rate
   along the normal to the line of sight. That can ask for a speed the aircraft cannot reach --
   ~11 m/s slower than the leader -- and its course then points the wrong way: a follower on the
