@@ -528,14 +528,20 @@ class BridgeCore:
                     if hb.is_autopilot:  # an armed ArduPlane flying an airspeed target (docs/mavlink.md)
                         ardupilot = hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
                         flies = ardupilot and hb.armed and hb.custom_mode in mc.AIRSPEED_TARGET_MODES
+                        if flies and "airspeed_target" in self.leader and not t_fresh(
+                                self._leader_flies_target_s, t, self.cfg.heartbeat_timeout_s):
+                            # it starts flying its target now: its age counts from here, not from
+                            # when it was first sent (in MANUAL, disarmed...)
+                            self.leader.update(airspeed_target_anchor=self.leader["airspeed_target"],
+                                               airspeed_target_since_s=t)
                         self._leader_flies_target_s = t if flies else None
                 elif kind == "NAV_CONTROLLER_OUTPUT" and "airspeed" in self.leader:
                     # the leader autopilot's airspeed target, sent as an error against its airspeed (ArduPlane's
                     # cm/s), kept as the target itself: the error against the *latest* airspeed is what the law
                     # adds (the two messages come in different streams at different rates); absurd: not used
                     e = mc.decode_aspd_error(msg)
-                    if math.isfinite(e) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
-                        target = self.leader["airspeed"] + e
+                    target = self.leader["airspeed"] + e
+                    if math.isfinite(target) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
                         self.leader.update(airspeed_target=target, airspeed_target_s=t)
                         # where and when it last changed: its age fades the law's feed-forward
                         anchor = self.leader.get("airspeed_target_anchor", math.nan)

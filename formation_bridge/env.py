@@ -230,11 +230,11 @@ class FormationVecEnv:
         self._arrived = np.zeros(n_worlds, dtype=bool)
         self._source = np.full(n_worlds, -1, dtype=np.int64)
         self._last_inputs: ObsInputs | None = None
+        """What the latest observation was computed from (a residual policy's base law reads it)."""
         # The leader's airspeed target where it last changed, and when (the age that fades the law's
         # feed-forward: GuidanceGains.leader_airspeed_feedforward_fade_s); NaN: none yet this episode.
         self._target_anchor = np.full(n_worlds, np.nan)
         self._target_since_s = np.zeros(n_worlds)
-        """What the latest observation was computed from (a residual policy's base law reads it)."""
         self.estimators: list[RelativeEstimator] | None = None
         """With ``estimator: ekf``: each world's filter (a fresh one per episode)."""
         if config.estimator == "ekf":

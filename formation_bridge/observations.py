@@ -75,7 +75,8 @@ FEATURES: dict[str, Feature] = {
     "V_f": Feature("m/s", "follower airspeed (own)", lambda o: o.airspeed_f),
     "V_err_l": Feature("m/s", "leader airspeed error: its target minus its airspeed (broadcast)",
                        lambda o: o.airspeed_error_l),
-    "V_target_age_l": Feature("s", "time since the leader's airspeed target last changed",
+    "V_target_age_l": Feature("s", "time since the leader's airspeed target last changed (raw and unbounded: "
+                              "what the law's feed-forward fades with, not a learning feature)",
                               lambda o: o.airspeed_target_age_l),
     # Normalised features.
     "e_r": Feature(f"{RANGE_SCALE_M} m", "range error (r - r_d) / 50 m, clipped to +-4",

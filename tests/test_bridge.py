@@ -454,6 +454,22 @@ def test_the_feed_forward_fades_with_the_age_of_the_leaders_target():
     np.testing.assert_allclose((still - plain)[121:], 4.0, atol=2e-4)
 
 
+def test_the_targets_age_counts_from_when_the_leader_starts_flying_it():
+    """A leader sending +3 m/s in MANUAL for 5 s, then AUTO: the feed-forward starts whole at the
+    AUTO heartbeat (k 100) and fades from there, not from the first message (it was ~0.8 m/s at
+    once before). One non-finite leader airspeed (a VFR_HUD on the wire at k 140) neither becomes
+    the target nor restarts its age."""
+    fade = GuidanceGains().leader_airspeed_feedforward_fade_s
+    plain, _ = _leader_target_run(200, nco_cms=None, gains=GuidanceGains())
+    nan_hud = mc.mavlink.MAVLink_vfr_hud_message(math.nan, 24.0, 0, 50, 300.0, 0.0)
+    other = lambda k: mc.heartbeat_autopilot(mc.MODE_MANUAL, True) if k < 100 else (nan_hud if k == 140 else None)  # noqa: E731
+    got, used = _leader_target_run(200, heartbeat=other, gains=GuidanceGains())
+    diff, t = got - plain, 0.05 * np.arange(200)
+    assert set(used[:100]) == {"0.0000"}  # MANUAL: not used
+    np.testing.assert_allclose(diff[100:140], 3.0 * np.exp(-(t[100:140] - t[100]) / fade), atol=2e-4)
+    np.testing.assert_allclose(diff[141:], 3.0 * np.exp(-(t[141:] - t[100]) / fade), atol=2e-4)
+
+
 @pytest.mark.parametrize("case", ["manual_leader", "companion_heartbeat", "companion_nco", "absurd", "nan"])
 def test_a_leaders_airspeed_error_is_not_used_unless_its_autopilot_flies_it(case):
     """Only the leader *autopilot's* NAV_CONTROLLER_OUTPUT (component 1), in a mode whose throttle

@@ -239,7 +239,8 @@ def test_turning_to_clear_keeps_the_laws_side_unless_the_other_is_much_nearer():
         assert np.sign(d[0, 0] * u[1] - d[1, 0] * u[0]) == side and _clear(d[:, 0], u, 10.0, 10.0)
 
 
-@pytest.mark.parametrize("r_max, lead", [(20.0, {}), (20.0, {"clear_by_turning": False}), (1500.0, {}),
+@pytest.mark.parametrize("r_max, lead", [(20.0, {}), (20.0, {"clear_by_turning": False}),
+                                         (20.0, {"opening_passes_either_side": False}), (1500.0, {}),
                                          (1500.0, {"airspeed_lead": 5.0, "airspeed_lead_deadband_mps": 0.0}),
                                          (60.0, {"airspeed_lead": 0.5, "airspeed_lead_deadband_mps": 2.0})])
 def test_the_scalar_law_equals_the_array_law_through_conflicts(r_max, lead):
