@@ -140,9 +140,11 @@ env:
       airspeed_lead: 3.0
       airspeed_lead_deadband_mps: 0.5
       leader_airspeed_feedforward: 1.0
+      leader_airspeed_feedforward_fade_s: 4.0
       brake_mps2: 1.15
       brake_lag_s: 2.1
       clear_by_turning: true
+      opening_passes_either_side: true
   reward:
     rho_sq: 0.0
     eta_sq_unwrapped: 0.0
@@ -206,183 +208,183 @@ train:
   torch_threads: 1
 seed: 0
 global_step: 160000
-git_commit: 8f24412e9d2fe3ec4476ae901d42e61dd54fc2a3
+git_commit: 70f622a2c53db5b1010614dc09fb1d50c41b6fa9
 metrics:
-  train_wall_s: 615.1
+  train_wall_s: 729.4
   train_episodes: 64
-  final_episode_return: -1703.8134943018965
-  mean_return_last_10: -1627.2664555829529
+  final_episode_return: -1764.0847192612268
+  mean_return_last_10: -1649.5249054468982
   eval:
     scenarios:
     - scenario: circle_paper
       episodes: 8
       success_rate: 1.0
-      range_rms_m: 0.04871919396410076
-      azimuth_rms_deg: 0.03050620880734871
-      elevation_rms_deg: 0.02038225204636512
-      range_max_m: 0.11677711936010837
-      azimuth_max_deg: 0.09550209813303204
-      elevation_max_deg: 0.07818525531737705
-      settling_time_s: 22.92500000000019
-      overshoot_pct: 6.624391017761727
+      range_rms_m: 0.04683480955592814
+      azimuth_rms_deg: 0.07296713519915027
+      elevation_rms_deg: 0.02069399328388068
+      range_max_m: 0.12764730038994543
+      azimuth_max_deg: 0.23841933648667388
+      elevation_max_deg: 0.07696454289395138
+      settling_time_s: 23.850000000000204
+      overshoot_pct: 6.814375428218039
       control_effort:
-        roll_deg: 0.7266995538606611
-        airspeed_mps: 0.1396761132922732
+        roll_deg: 0.6499273609143128
+        airspeed_mps: 0.19663209502444423
       policy_step_us: null
       failures: 0
-      closest_approach_m: 10.525446876734087
-      mean_return: -769.0319716975814
+      closest_approach_m: 10.54481473205064
+      mean_return: -786.1805402842101
       airspeed_clamp_fraction: 0.0
     - scenario: figure8
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 0.6680891274904236
-      azimuth_rms_deg: 5.222264322703772
-      elevation_rms_deg: 0.7204042257359047
-      range_max_m: 5.152743407215112
-      azimuth_max_deg: 21.60233258463978
-      elevation_max_deg: 2.6565485473796313
+      range_rms_m: 0.684808901114367
+      azimuth_rms_deg: 5.22643701734726
+      elevation_rms_deg: 0.720436500751684
+      range_max_m: 5.138051714828432
+      azimuth_max_deg: 21.60526760659571
+      elevation_max_deg: 2.6594173983703016
       settling_time_s: null
-      overshoot_pct: 24.01569064894487
+      overshoot_pct: 24.23689579155542
       control_effort:
-        roll_deg: 1.1676303015883602
-        airspeed_mps: 0.2708298681928147
+        roll_deg: 1.3590777957911027
+        airspeed_mps: 0.282350522084902
       policy_step_us: null
       failures: 0
-      closest_approach_m: 10.177904830849322
-      mean_return: -1604.092578208879
+      closest_approach_m: 10.410815359774034
+      mean_return: -1617.809761028498
       airspeed_clamp_fraction: 0.0
     - scenario: racetrack
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 1.8978379358213964
-      azimuth_rms_deg: 6.595603649904054
-      elevation_rms_deg: 0.5147032061913588
-      range_max_m: 5.774643756470187
-      azimuth_max_deg: 19.470337077146766
-      elevation_max_deg: 1.5383107766722004
-      settling_time_s: 104.94999999999618
-      overshoot_pct: 16.900463385732607
+      range_rms_m: 1.906953858157719
+      azimuth_rms_deg: 6.641094319066175
+      elevation_rms_deg: 0.5150140335819177
+      range_max_m: 5.710164500208329
+      azimuth_max_deg: 19.643738205204322
+      elevation_max_deg: 1.5246508798721696
+      settling_time_s: 105.02499999999617
+      overshoot_pct: 16.929428821838595
       control_effort:
-        roll_deg: 0.6137513467545812
-        airspeed_mps: 0.24502820722766738
+        roll_deg: 0.6187549191265692
+        airspeed_mps: 0.28574215225656374
       policy_step_us: null
       failures: 0
-      closest_approach_m: 12.916672349365967
-      mean_return: -1706.940225919262
+      closest_approach_m: 12.968576324014819
+      mean_return: -1717.820889277883
       airspeed_clamp_fraction: 0.0
     - scenario: speed_steps
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 1.1129703661572055
-      azimuth_rms_deg: 1.0977472532705286
-      elevation_rms_deg: 0.555069521347262
-      range_max_m: 3.317583205667347
-      azimuth_max_deg: 3.600205322240469
-      elevation_max_deg: 1.496472888552149
-      settling_time_s: 101.79999999999636
-      overshoot_pct: 9.035114970860409
+      range_rms_m: 0.6077500348332947
+      azimuth_rms_deg: 1.1054754810382768
+      elevation_rms_deg: 0.6402679416870899
+      range_max_m: 1.9680341766054603
+      azimuth_max_deg: 3.554885860179269
+      elevation_max_deg: 1.911149974969257
+      settling_time_s: 94.74999999999676
+      overshoot_pct: 9.210396178434141
       control_effort:
-        roll_deg: 0.4943773351858884
-        airspeed_mps: 0.2587003462135223
+        roll_deg: 0.5029774752549635
+        airspeed_mps: 0.29887848955278934
       policy_step_us: null
       failures: 0
-      closest_approach_m: 12.111511611248059
-      mean_return: -1024.7936569995313
+      closest_approach_m: 12.170817944620588
+      mean_return: -1026.1588575685355
       airspeed_clamp_fraction: 0.0
     - scenario: spiral
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 0.3151207888067435
-      azimuth_rms_deg: 1.3817468062508096
-      elevation_rms_deg: 0.6117706422003005
-      range_max_m: 0.9678644332126574
-      azimuth_max_deg: 4.437071661966886
-      elevation_max_deg: 4.334486744681402
-      settling_time_s: null
-      overshoot_pct: 0.6540578693998281
+      range_rms_m: 0.24369947819993718
+      azimuth_rms_deg: 1.84471632903775
+      elevation_rms_deg: 0.6098651563087675
+      range_max_m: 0.9421060055417669
+      azimuth_max_deg: 5.05302024249162
+      elevation_max_deg: 4.362638312692515
+      settling_time_s: 116.9999999999955
+      overshoot_pct: 1.495882297894752
       control_effort:
-        roll_deg: 0.563654676397707
-        airspeed_mps: 0.17622744455667427
+        roll_deg: 0.5849564997870551
+        airspeed_mps: 0.22246941660297745
       policy_step_us: null
       failures: 0
-      closest_approach_m: 19.43833609269132
-      mean_return: -936.1787310133525
+      closest_approach_m: 19.480658719876
+      mean_return: -1006.1976085502024
       airspeed_clamp_fraction: 0.0
     - scenario: circle_stacked
       episodes: 8
       success_rate: 1.0
-      range_rms_m: 0.02794143637458804
-      azimuth_rms_deg: 0.028263967815450614
-      elevation_rms_deg: 0.01977908918211373
-      range_max_m: 0.09359596812760174
-      azimuth_max_deg: 0.11251659237153386
-      elevation_max_deg: 0.07131150605872627
-      settling_time_s: 21.27500000000017
-      overshoot_pct: 1.9601179484951836
+      range_rms_m: 0.04560884793234608
+      azimuth_rms_deg: 0.08347515417022411
+      elevation_rms_deg: 0.02138009841488068
+      range_max_m: 0.11380513138008297
+      azimuth_max_deg: 0.1864535822467502
+      elevation_max_deg: 0.07769013093880754
+      settling_time_s: 22.22500000000018
+      overshoot_pct: 1.9776921322817356
       control_effort:
-        roll_deg: 1.3315720369577484
-        airspeed_mps: 0.1475716800786061
+        roll_deg: 1.0374185242571674
+        airspeed_mps: 0.20023347291415655
       policy_step_us: null
       failures: 0
-      closest_approach_m: 8.610185914908445
-      mean_return: -669.9912820393824
+      closest_approach_m: 10.28121352158469
+      mean_return: -728.5153552100869
       airspeed_clamp_fraction: 0.0
     - scenario: random
       episodes: 8
       success_rate: 0.25
-      range_rms_m: 3.407133408801255
-      azimuth_rms_deg: 11.150619299586674
-      elevation_rms_deg: 1.071617559065688
-      range_max_m: 20.732473384216817
-      azimuth_max_deg: 66.332453906539
-      elevation_max_deg: 8.194190558762067
-      settling_time_s: 107.87499999999602
-      overshoot_pct: 16.396162791402183
+      range_rms_m: 3.325587285246712
+      azimuth_rms_deg: 11.61944266392202
+      elevation_rms_deg: 1.0263773200619228
+      range_max_m: 18.253687251867444
+      azimuth_max_deg: 69.40577676160906
+      elevation_max_deg: 6.290617483162046
+      settling_time_s: 107.69999999999602
+      overshoot_pct: 16.54012454558301
       control_effort:
-        roll_deg: 0.5920426311039807
-        airspeed_mps: 0.26673123201664406
+        roll_deg: 0.6379183461598847
+        airspeed_mps: 0.2954993281879433
       policy_step_us: null
       failures: 0
-      closest_approach_m: 9.267526615783183
-      mean_return: -1578.6067936961015
+      closest_approach_m: 11.729044311745287
+      mean_return: -1584.6665300820393
       airspeed_clamp_fraction: 0.0
     - scenario: random
       episodes: 8
       success_rate: 0.25
-      range_rms_m: 2.2042235892498496
-      azimuth_rms_deg: 4.564346474480077
-      elevation_rms_deg: 0.7464129726845617
-      range_max_m: 16.64093328645353
-      azimuth_max_deg: 28.331772212321418
-      elevation_max_deg: 3.7247866079003455
-      settling_time_s: 104.34999999999621
-      overshoot_pct: 6.968138856767988
+      range_rms_m: 2.300745536917586
+      azimuth_rms_deg: 4.891846259707948
+      elevation_rms_deg: 0.7603656815642639
+      range_max_m: 16.43714332054661
+      azimuth_max_deg: 28.213806181888707
+      elevation_max_deg: 3.730921588979511
+      settling_time_s: 101.74999999999636
+      overshoot_pct: 9.682765522781233
       control_effort:
-        roll_deg: 0.560807956856136
-        airspeed_mps: 0.24007401965883882
+        roll_deg: 0.5802367523157566
+        airspeed_mps: 0.28340484881741723
       policy_step_us: null
       failures: 0
-      closest_approach_m: 13.359066713546468
-      mean_return: -1077.1889204248475
+      closest_approach_m: 13.56285667945339
+      mean_return: -1137.761138323211
       airspeed_clamp_fraction: 0.0
     overall:
       episodes: 64
       success_rate: 0.3125
-      range_rms_m: 1.6528932981630409
-      azimuth_rms_deg: 5.232824337959445
-      elevation_rms_deg: 0.6297390628631159
-      range_max_m: 20.732473384216817
-      azimuth_max_deg: 66.332453906539
-      elevation_max_deg: 8.194190558762067
-      settling_time_s: 101.64999999999637
-      overshoot_pct: 11.782293768887513
+      range_rms_m: 1.6159911924473596
+      azimuth_rms_deg: 5.419856224774312
+      elevation_rms_deg: 0.6323209702395843
+      range_max_m: 18.253687251867444
+      azimuth_max_deg: 69.40577676160906
+      elevation_max_deg: 6.290617483162046
+      settling_time_s: 94.79999999999676
+      overshoot_pct: 12.281231318265878
       control_effort:
-        roll_deg: 0.8115080986431729
-        airspeed_mps: 0.22400823746640486
+        roll_deg: 0.79587748949312
+        airspeed_mps: 0.2613874455431465
       policy_step_us: null
       failures: 0
-      closest_approach_m: 8.610185914908445
-      mean_return: -1170.8530199998672
-    mean_return: -1170.8530199998672
-weights_sha256: 99a0ec6c5c1313728003358f93b9d6c559625be4ced2945dcb730151c4fb5ccd
+      closest_approach_m: 10.28121352158469
+      mean_return: -1200.6388350405832
+    mean_return: -1200.6388350405832
+weights_sha256: 8c602a8a2dab6c0846196f4efa6833d92a8bd697abe5e8437e5e90bcf66974b0

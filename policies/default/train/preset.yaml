@@ -46,9 +46,11 @@ env:
       airspeed_lead: 3.0
       airspeed_lead_deadband_mps: 0.5
       leader_airspeed_feedforward: 1.0
+      leader_airspeed_feedforward_fade_s: 4.0
       brake_mps2: 1.15
       brake_lag_s: 2.1
       clear_by_turning: true
+      opening_passes_either_side: true
   reward:
     rho_sq: 0.0
     eta_sq_unwrapped: 0.0
