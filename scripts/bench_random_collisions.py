@@ -20,6 +20,7 @@ are the same for both (the env draws them from the seed before the first action)
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from dataclasses import replace
 
@@ -56,9 +57,13 @@ def main() -> None:
     settings = {}
     for item in args.set:
         key, _, value = item.partition("=")
-        if key not in GuidanceGains.__dataclass_fields__ or not value:
+        if key not in {f.name for f in dataclasses.fields(GuidanceGains)} or not value:
             ap.error(f"--set {item}: expected GAIN=VALUE with GAIN one of GuidanceGains' fields")
         settings[key] = yaml.safe_load(value)
+    try:
+        GuidanceGains(**settings)  # a bad value: one line now, not a traceback after the first world
+    except (TypeError, ValueError) as e:
+        ap.error(f"--set: {e}")
     worlds = args.worlds * len(args.seeds) if len(args.worlds) == 1 else args.worlds
     if len(worlds) != len(args.seeds):
         ap.error("--worlds: one value, or one per seed")

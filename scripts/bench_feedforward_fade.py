@@ -1,0 +1,75 @@
+"""The law with a chosen fade of its leader-airspeed feed-forward, over scenarios (JSBSim, EKF).
+
+`eval`'s figures (the SPEC's steady window: the last 60 s) plus the RMS errors after 90 s, which
+also cover the manoeuvres the steady window misses (the spiral's descending orbit). The same
+episodes as ``formation-bridge eval --controller baseline --sim jsbsim --noise paper --seed 0``
+with the same scenario list (each scenario's seed follows its place in the list).
+
+    python scripts/bench_feedforward_fade.py --fade 0 4 8 16 --scenario spiral speed_steps
+    python scripts/bench_feedforward_fade.py --fade 0 4 --scenario spiral --sigma-v 0   # airspeed noise off
+
+docs/guidance.md, "Fading the feed-forward"; ~40 s per scenario and fade for 8 episodes on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from formation_bridge import env as env_module
+from formation_bridge import evaluate
+from formation_bridge.baseline import Baseline, baseline_config
+from formation_bridge.env import EnvConfig
+from formation_bridge.guidance import GuidanceGains
+
+
+def run(fade: float, scenarios: list[str], episodes: int, noise: str) -> list[str]:
+    traces = []
+    episode_metrics = evaluate.episode_metrics
+
+    def keep(t, e_r, e_eta, e_xi, *args, **kw):  # the error traces behind each episode's metrics
+        traces.append((np.array(t), np.array(e_r), np.array(e_eta)))
+        return episode_metrics(t, e_r, e_eta, e_xi, *args, **kw)
+
+    evaluate.episode_metrics = keep
+    try:
+        gains = GuidanceGains(leader_airspeed_feedforward_fade_s=fade)
+        cfg = replace(baseline_config(EnvConfig()), sim="jsbsim", obs_source="sensor")
+        result = evaluate.evaluate_controller(lambda e: Baseline.for_env(e, gains), cfg, scenarios=tuple(scenarios),
+                                              episodes=episodes, seed=0, noise=noise, factory=True, estimator="ekf")
+    finally:
+        evaluate.episode_metrics = episode_metrics
+    lines = []
+    for j, s in enumerate(result["scenarios"]):
+        late = traces[j * episodes:(j + 1) * episodes]
+        e_r = np.concatenate([e[1][e[0] > 90.0] for e in late])
+        e_eta = np.concatenate([e[2][e[0] > 90.0] for e in late])
+        late_r, late_eta = math.sqrt(np.mean(e_r ** 2)), math.degrees(math.sqrt(np.mean(e_eta ** 2)))
+        lines.append(f"fade {fade:4g} s  {s['scenario']:14s} steady {s['range_rms_m']:.3f} m "
+                     f"{s['azimuth_rms_deg']:.3f} deg {s['elevation_rms_deg']:.3f} deg | after 90 s {late_r:.3f} m "
+                     f"{late_eta:.3f} deg | closest {s['closest_approach_m']:.1f} m")
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fade", type=float, nargs="+", default=[0.0, 4.0], help="fade times (s; 0: never fades)")
+    ap.add_argument("--scenario", nargs="+", default=["spiral", "speed_steps"])
+    ap.add_argument("--episodes", type=int, default=8)
+    ap.add_argument("--noise", default="paper")
+    ap.add_argument("--sigma-v", type=float, default=None, help="override the profile's airspeed noise (m/s)")
+    args = ap.parse_args()
+    if args.sigma_v is not None:
+        profile = env_module.sensor_profile
+        env_module.sensor_profile = lambda name: dataclasses.replace(profile(name), sigma_v_mps=args.sigma_v)
+    for fade in args.fade:
+        for line in run(fade, args.scenario, args.episodes, args.noise):
+            print(line, flush=True)
+
+
+if __name__ == "__main__":
+    main()
