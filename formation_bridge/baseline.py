@@ -16,7 +16,7 @@ from formation_bridge.env import EnvConfig, FormationVecEnv
 from formation_bridge.guidance import GuidanceGains, guidance_commands, normalise_action
 from formation_bridge.observations import ROLL_SCALE_RAD
 
-FEATURES = ("rho", "eta_l", "eta_f", "V_l", "V_f", "phi_l", "xi_f", "V_err_l", "V_target_age_l")
+FEATURES = ("rho", "eta_l", "eta_f", "V_l", "V_f", "phi_l", "xi_f", "V_err_l", "V_target_age_l", "omega_l")
 
 BaselineGains = GuidanceGains
 """The baseline's gains are the guidance law's (kept under this name for readers of this module)."""
@@ -47,7 +47,8 @@ class Baseline:
         return cls(env.airspeed_range, env.roll_max_rad, f.range_m, f.eta_l_rad, f.xi_f_rad, gains)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        rho, eta_l, eta_f, v_l, v_f, phi_l_n, xi_f, v_err_l, age_l = np.asarray(obs, dtype=float).T
+        rho, eta_l, eta_f, v_l, v_f, phi_l_n, xi_f, v_err_l, age_l, omega_l = np.asarray(obs, dtype=float).T
         airspeed_cmd, roll_cmd = guidance_commands(1.0 / rho, eta_l, eta_f, xi_f, v_l, v_f, phi_l_n * ROLL_SCALE_RAD,
-                                                   self.r_d, self.eta_l_d, self.xi_f_d, self.gains, v_err_l, age_l)
+                                                   self.r_d, self.eta_l_d, self.xi_f_d, self.gains, v_err_l, age_l,
+                                                   omega_l)
         return normalise_action(airspeed_cmd, roll_cmd, self.airspeed_range, self.roll_max_rad)

@@ -180,7 +180,7 @@ class BaselineController(Controller):
         law = self.law
         return np.array(guidance_action_scalar(*inputs[:7], law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
                                                self.airspeed_range, self.roll_max_rad, inputs.airspeed_error_l,
-                                               inputs.airspeed_target_age_l))
+                                               inputs.airspeed_target_age_l, inputs.turn_rate_l))
 
     def command(self, action: np.ndarray) -> Command:
         a_airspeed, a_roll = float(action[0]), float(action[1])
@@ -233,6 +233,10 @@ class BridgeConfig:
     """Stop after this autopilot time (sim runs)."""
     separation_guard: bool = True
     """A learned controller hands over to the guidance law close to the leader (module doc)."""
+    turn_rates_from_body_rates: bool = True
+    """The estimator propagates both courses with the heading rates of the ATTITUDE body rates
+    (:attr:`~formation_bridge.estimator.EstimatorParams.turn_rates_from_body_rates`); a record
+    without this field predates it (False)."""
     law_gains: GuidanceGains = field(default_factory=GuidanceGains)
     """The guidance law's gains: the baseline controller's, and the separation guard's (recorded in
     bridge.json, so that ``replay`` rebuilds the law that flew)."""
@@ -255,7 +259,8 @@ class BridgeCore:
     def __init__(self, cfg: BridgeConfig, controller: Controller) -> None:
         self.cfg = cfg
         self.controller = controller
-        self.estimator = RelativeEstimator(EstimatorParams.from_profile(cfg.sensor))
+        self.estimator = RelativeEstimator(EstimatorParams.from_profile(
+            cfg.sensor, turn_rates_from_body_rates=cfg.turn_rates_from_body_rates))
         self._estimator_past = [0, 0, 0, 0]
         """Estimator counts of the estimators replaced after an autopilot clock jump back."""
         self.period_s = 1.0 / cfg.control_hz
@@ -473,7 +478,7 @@ class BridgeCore:
         self._clock_jump_s = None
         self.t_s = att.t_s
         self.own.update(roll=att.roll_rad, pitch=att.pitch_rad, yaw=att.yaw_rad)
-        self.estimator.on_attitude(att.t_s, att.roll_rad, att.pitch_rad, att.yaw_rad)
+        self.estimator.on_attitude(att.t_s, att.roll_rad, att.pitch_rad, att.yaw_rad, att.heading_rate_rad_s)
         if "airspeed" in self.own:
             self.estimator.on_vfr_hud(att.t_s, self.own["airspeed"], self.own["climb"])
         self._use_held()
@@ -515,8 +520,10 @@ class BridgeCore:
             if what == "leader":
                 self.last_leader_s = t
                 if kind == "ATTITUDE":
-                    self.leader.update(roll=float(msg.roll), heading=float(msg.yaw))
-                    self.estimator.on_leader_attitude(t, float(msg.roll), float(msg.yaw), float(msg.pitch))
+                    att = mc.decode_attitude(msg)
+                    turn_rate = att.heading_rate_rad_s  # (NaN: the law and the estimator take g tan(phi) / V)
+                    self.leader.update(roll=att.roll_rad, heading=att.yaw_rad, turn_rate=turn_rate)
+                    self.estimator.on_leader_attitude(t, att.roll_rad, att.yaw_rad, att.pitch_rad, turn_rate)
                 elif kind == "VFR_HUD":
                     hud = mc.decode_vfr_hud(msg)
                     self.leader.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps)
@@ -627,7 +634,7 @@ class BridgeCore:
                 e_v = 0.0
         self._airspeed_error_l = e_v
         inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v,
-                           airspeed_target_age_l=age)
+                           airspeed_target_age_l=age, turn_rate_l=ld.get("turn_rate", math.nan))
         controller = self._guarded(est.r)
         try:
             obs = _NO_OBSERVATION

@@ -318,8 +318,10 @@ class FormationVecEnv:
         return obs, {}
 
     def _read_world(self) -> None:
-        """Read both aircraft views once per world change (sensing, reward and observation share them)."""
+        """Read both aircraft views once per world change (sensing, reward and observation share them),
+        and both heading rates (what each autopilot's ATTITUDE carries in its body rates)."""
         self._views = (self.world.leader, self.world.follower)
+        self._turn_rates = self.world.heading_rate_rad_s.copy()
 
     # -- sensing -----------------------------------------------------------------------------
 
@@ -385,17 +387,18 @@ class FormationVecEnv:
         leader, follower = self._views
         rel = self._rel.copy()
         t = (self.steps * self.dt_s).tolist()
-        attitude = self._attitude_f.T.tolist()
+        attitude = np.vstack([self._attitude_f, self._turn_rates[FOLLOWER]]).T.tolist()
         own = np.stack([airspeed_f, follower.climb_mps]).T.tolist()
-        broadcast = np.stack([airspeed_l, leader.climb_mps, leader.phi_rad, self._heading_l, self._theta_l]).T.tolist()
+        broadcast = np.stack([airspeed_l, leader.climb_mps, leader.phi_rad, self._heading_l, self._theta_l,
+                              self._turn_rates[LEADER]]).T.tolist()
         history = self.timing.history
         for i in np.nonzero(feed)[0].tolist():
             e, t_i = self.estimators[i], t[i]
-            v_l, climb_l, phi_l, heading_l, theta_l = broadcast[i]
+            v_l, climb_l, phi_l, heading_l, theta_l, turn_rate_l = broadcast[i]
             e.on_attitude(t_i, *attitude[i])
             e.on_vfr_hud(t_i, *own[i])
             e.on_leader_vfr_hud(t_i, v_l, climb_l)
-            e.on_leader_attitude(t_i, phi_l, heading_l, theta_l)
+            e.on_leader_attitude(t_i, phi_l, heading_l, theta_l, turn_rate_l)
             if self._arrived[i]:
                 slot = int(self._source[i]) % history
                 t_sample = float(self._ring_t[slot, i])
@@ -433,6 +436,7 @@ class FormationVecEnv:
             phi_l=leader.phi_rad, phi_f=follower.phi_rad, climb_l=leader.climb_mps, climb_f=follower.climb_mps,
             r_d=self.r_d, eta_l_d=self.eta_l_d, xi_f_d=self.xi_f_d, prev_action=self.prev_action,
             airspeed_error_l=target_l - v_l, airspeed_target_age_l=self.world.t_s - self._target_since_s,
+            turn_rate_l=self._turn_rates[LEADER],
         )
         return observe(self.config.observation, self._last_inputs)
 

@@ -7,7 +7,9 @@ What it fuses (everything a companion computer has, no GPS; docs/estimator.md)
 - the follower's own attitude ``phi_f, theta_f, psi_f`` (ATTITUDE), airspeed ``V_f`` and climb
   rate ``h_dot_f`` (VFR_HUD);
 - the leader's broadcast airspeed ``V_l``, roll ``phi_l``, climb ``h_dot_l``, heading
-  ``psi_l`` and pitch ``theta_l`` (its own ATTITUDE / VFR_HUD).
+  ``psi_l`` and pitch ``theta_l`` (its own ATTITUDE / VFR_HUD);
+- both aircraft's turn rates, from the body rates their ATTITUDE carries
+  (:func:`formation_bridge.relative.heading_rate`; ``g tan(phi) / V`` where they are absent).
 
 Headings are not courses: banked, the angle of attack turns the airspeed vector off the nose
 to the outside of the turn -- the nose points into it (-1.7 deg in the circle scenario's 16 deg
@@ -35,14 +37,17 @@ State (NED, m and rad; symbols of :mod:`formation_bridge.relative`)
 Process model (between any two event times, inputs held; exact for a steady turn)
 ----------------------------------------------------------------------------------
 In a uniform wind ``d' = v_f - v_l`` (air-relative velocities; the wind cancels). Each
-aircraft flies a coordinated turn ``chi_dot = g tan(phi) / V`` at horizontal airspeed
-``V_h = sqrt(V^2 - h_dot^2)``, so over ``dt`` its horizontal displacement is the chord::
+aircraft turns at ``chi_dot`` -- its heading rate from its body rates, ``(q sin(phi) + r cos(phi))
+/ cos(theta)``, where its ATTITUDE carries them (``turn_rates_from_body_rates``), else the
+coordinated turn ``g tan(phi) / V``, which our 6-DOF airframe flies 0.6 % (level) to 1.6 %
+(climbing) too slow -- at horizontal airspeed ``V_h = sqrt(V^2 - h_dot^2)``, so over ``dt`` its
+horizontal displacement is the chord::
 
     c(V, h_dot, chi, phi, dt) = V_h dt sinc(chi_dot dt / 2) (cos, sin)(chi + chi_dot dt / 2)
 
     d_NE(t + dt)  = d_NE + c_f(psi_f) - c_l(chi_l) + dt (b_a u_l + b_c u_l_right)   ( = d + s_NE )
     d_D(t + dt)   = d_D - (h_dot_f - h_dot_l) dt                                  ( = d + s_D  )
-    chi_l(t + dt) = chi_l + g tan(phi_l) / V_l dt
+    chi_l(t + dt) = chi_l + chi_dot_l dt
     b(t + dt)     = b                                                             (random walk)
 
 with ``u_l = (cos, sin)(chi_mid)``, ``u_l_right = (-sin, cos)(chi_mid)``, Jacobian
@@ -110,6 +115,7 @@ STATE_NAMES = ("d_north_m", "d_east_m", "d_down_m", "chi_l_rad", "b_along_mps", 
 _TWO_PI = 2.0 * math.pi
 _PHI_MAX = math.radians(80.0)  # |roll| used for the turn rate; beyond, tan() is meaningless for us
 _V_MIN = 1.0  # m/s: floor on airspeeds in divisions
+_W_MAX = 2.0  # rad/s: |a measured turn rate| used (115 deg/s; our airframe turns at most ~0.5 rad/s)
 
 
 class NonFiniteInputError(ValueError):
@@ -164,6 +170,9 @@ class EstimatorParams:
     """Prior std of each bias component, m/s."""
     q_bias_m2_s3: float = 1e-4
     """PSD of the bias random walk, m^2/s^3 (0.1 m/s of drift in 100 s)."""
+    turn_rates_from_body_rates: bool = True
+    """Propagate each aircraft's course with the heading rate its ATTITUDE's body rates give, where
+    they are sent (False: ``g tan(phi) / V`` always, the estimator before session 10)."""
 
     @property
     def n_state(self) -> int:
@@ -221,6 +230,11 @@ class Inputs(NamedTuple):
     """Leader roll (broadcast ATTITUDE), rad."""
     climb_l: float
     """Leader climb rate (broadcast VFR_HUD), m/s."""
+    turn_rate_f: float
+    """Follower course rate, rad/s: its heading rate from its own ATTITUDE's body rates, or
+    ``g tan(phi_f) / V_f`` (:meth:`RelativeEstimator.inputs` chooses)."""
+    turn_rate_l: float
+    """Leader course rate, rad/s, likewise from its broadcast ATTITUDE."""
 
 
 class Measurement(NamedTuple):
@@ -369,7 +383,7 @@ def predict(state: EstimatorState, inputs: Inputs, t_s: float, params: Estimator
     """Propagate to time ``t_s`` (>= state.t_s) with ``inputs`` held over the interval.
 
     ``inputs.psi_f`` is the follower's course at the *start* of the interval (``state.t_s``);
-    it turns at ``g tan(phi_f) / V_f`` over the interval, as ``chi_l`` does at the leader's rate.
+    it turns at ``inputs.turn_rate_f`` over the interval, as ``chi_l`` does at ``turn_rate_l``.
 
     The chords of both coordinated turns are exact for constant inputs (module docstring).
     Raises :class:`NonFiniteInputError` (non-finite inputs or time) or
@@ -385,8 +399,7 @@ def predict(state: EstimatorState, inputs: Inputs, t_s: float, params: Estimator
     x = state.xhat.tolist()
     n = len(x)
     chi = x[CHI]
-    w_l = _turn_rate(inputs.airspeed_l, inputs.phi_l)
-    w_f = _turn_rate(inputs.airspeed_f, inputs.phi_f)
+    w_l, w_f = inputs.turn_rate_l, inputs.turn_rate_f
     chord_l = _horizontal_speed(inputs.airspeed_l, inputs.climb_l) * dt * _sinc(0.5 * w_l * dt)
     chord_f = _horizontal_speed(inputs.airspeed_f, inputs.climb_f) * dt * _sinc(0.5 * w_f * dt)
     mid_l = chi + 0.5 * w_l * dt
@@ -672,8 +685,8 @@ def relative(state: EstimatorState, inputs: Inputs) -> EstimatedRelative:
         sigma_eta_f=math.sqrt(max(_quad(P, g_b), 0.0)),
         sigma_xi_f=math.sqrt(max(_quad(P, g_xi), 0.0)),
         r_dot=(d_n * dd_n + d_e * dd_e + d_d * dd_d) / r,
-        eta_l_dot=bearing_dot - _turn_rate(inputs.airspeed_l, inputs.phi_l),
-        eta_f_dot=bearing_dot - _turn_rate(inputs.airspeed_f, inputs.phi_f),
+        eta_l_dot=bearing_dot - inputs.turn_rate_l,
+        eta_f_dot=bearing_dot - inputs.turn_rate_f,
         xi_f_dot=-xi_l_dot,
         chi_l=chi,
     )
@@ -729,6 +742,9 @@ class RelativeEstimator:
         self._airspeed_l = None
         self._climb_l = 0.0
         self._phi_l = 0.0
+        self._rate_f: float | None = None
+        self._rate_l: float | None = None
+        """The two heading rates from the last ATTITUDEs' body rates (None: not sent, or not used)."""
         self._heading_l: float | None = None
         self._att_log: deque[tuple[float, float, float, float]] = deque(maxlen=attitude_history)
         self._counts = [0, 0, 0, 0]
@@ -747,13 +763,16 @@ class RelativeEstimator:
         if self._course_f is None:
             phi, theta, psi = self._attitude
             self._course_f = psi + course_offset_scalar(phi, theta, self._climb_f, self._airspeed_f)
-        return Inputs(self._airspeed_f, self._climb_f, self._attitude[0], self._course_f, self._airspeed_l,
-                      self._phi_l, self._climb_l)
+        phi_f = self._attitude[0]
+        w_f = _turn_rate(self._airspeed_f, phi_f) if self._rate_f is None else self._rate_f
+        w_l = _turn_rate(self._airspeed_l, self._phi_l) if self._rate_l is None else self._rate_l
+        return Inputs(self._airspeed_f, self._climb_f, phi_f, self._course_f, self._airspeed_l,
+                      self._phi_l, self._climb_l, w_f, w_l)
 
     def inputs_at(self, t_s: float) -> Inputs | None:
         """The held inputs with the follower's course carried to ``t_s`` along its turn rate.
 
-        ``psi_f(t) = psi_f(t_att) + g tan(phi_f) / V_f (t - t_att)``: holding the last heading
+        ``psi_f(t) = psi_f(t_att) + chi_dot_f (t - t_att)``: holding the last heading
         instead would bias the predicted relative velocity by ``V_f chi_dot_f`` times the
         attitude's age (0.14 m/s in a 200 m turn with 50 ms old attitude).
         """
@@ -763,7 +782,7 @@ class RelativeEstimator:
         age = t_s - self._attitude_t_s
         if age == 0.0:
             return inputs
-        return inputs._replace(psi_f=inputs.psi_f + _turn_rate(inputs.airspeed_f, inputs.phi_f) * age)
+        return inputs._replace(psi_f=inputs.psi_f + inputs.turn_rate_f * age)
 
     def _ok(self, *values: float) -> bool:
         if _finite(*values):
@@ -779,10 +798,20 @@ class RelativeEstimator:
         if inputs is not None:
             self.state = predict(self.state, inputs, t_s, self.params)
 
-    def on_attitude(self, t_s: float, phi_f: float, theta_f: float, psi_f: float) -> None:
-        """Own ATTITUDE (rad)."""
+    def _rate(self, turn_rate: float | None) -> float | None:
+        """A measured heading rate as used: None (the coordinated turn instead) when not sent,
+        non-finite or not wanted (``params.turn_rates_from_body_rates``); clipped to +-_W_MAX."""
+        if turn_rate is None or not self.params.turn_rates_from_body_rates or not math.isfinite(turn_rate):
+            return None
+        return min(max(turn_rate, -_W_MAX), _W_MAX)
+
+    def on_attitude(self, t_s: float, phi_f: float, theta_f: float, psi_f: float,
+                    turn_rate_f: float | None = None) -> None:
+        """Own ATTITUDE (rad), with the heading rate from its body rates (rad/s,
+        :func:`~formation_bridge.relative.heading_rate`) when it carries them."""
         if not self._ok(t_s, phi_f, theta_f, psi_f):
             return
+        self._rate_f = self._rate(turn_rate_f)
         self._attitude = (phi_f, theta_f, psi_f)
         self._course_f = None
         self._attitude_t_s = t_s
@@ -801,8 +830,10 @@ class RelativeEstimator:
             return
         self._airspeed_l, self._climb_l = airspeed_l, climb_l
 
-    def on_leader_attitude(self, t_s: float, phi_l: float, heading_l: float, theta_l: float | None = None) -> bool:
-        """The leader's ATTITUDE broadcast: roll, yaw and pitch (rad). Returns whether the heading was fused.
+    def on_leader_attitude(self, t_s: float, phi_l: float, heading_l: float, theta_l: float | None = None,
+                           turn_rate_l: float | None = None) -> bool:
+        """The leader's ATTITUDE broadcast: roll, yaw and pitch (rad), and the heading rate from its body
+        rates (rad/s) when it carries them. Returns whether the heading was fused.
 
         With the pitch (and a leader VFR_HUD already received) the yaw becomes a course
         measurement through :func:`~formation_bridge.relative.course_offset_scalar`; without
@@ -815,6 +846,7 @@ class RelativeEstimator:
             heading_l = heading_l + course_offset_scalar(phi_l, theta_l, self._climb_l, self._airspeed_l)
         self.advance(t_s)
         self._phi_l = phi_l
+        self._rate_l = self._rate(turn_rate_l)
         self._heading_l = heading_l
         if self.state is None:
             return False

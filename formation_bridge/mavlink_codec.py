@@ -25,6 +25,8 @@ from typing import NamedTuple  # noqa: E402
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from formation_bridge.relative import heading_rate  # noqa: E402
+
 # -- identities -------------------------------------------------------------------------------------
 
 FOLLOWER_SYSID = 1
@@ -350,10 +352,32 @@ class Attitude(NamedTuple):
     pitch_rad: float
     yaw_rad: float
     """(-pi, pi], + clockwise from north seen from above."""
+    p_rad_s: float = 0.0
+    q_rad_s: float = 0.0
+    r_rad_s: float = 0.0
+    """Body rates (rollspeed, pitchspeed, yawspeed), rad/s."""
+
+    @property
+    def heading_rate_rad_s(self) -> float:
+        """The heading rate these body rates give (:func:`~formation_bridge.relative.heading_rate`);
+        NaN -- not known: the users take ``g tan(phi) / V`` -- when all three rates are exactly 0 (a
+        sender that does not fill them; a real gyro never reads three float zeros), when it is not
+        finite, or above :data:`MAX_HEADING_RATE_RAD_S` (a corrupt or absurd message)."""
+        if self.p_rad_s == 0.0 and self.q_rad_s == 0.0 and self.r_rad_s == 0.0:
+            return math.nan
+        if not math.isfinite(self.roll_rad + self.pitch_rad + self.q_rad_s + self.r_rad_s):
+            return math.nan  # (math.sin(inf) raises)
+        w = heading_rate(self.roll_rad, self.pitch_rad, self.q_rad_s, self.r_rad_s)
+        return w if abs(w) <= MAX_HEADING_RATE_RAD_S else math.nan
+
+
+MAX_HEADING_RATE_RAD_S = 2.0
+"""A heading rate above this (115 deg/s) is not one a fixed-wing flies: the message is not used for it."""
 
 
 def decode_attitude(msg) -> Attitude:
-    return Attitude(msg.time_boot_ms / 1000.0, float(msg.roll), float(msg.pitch), float(msg.yaw))
+    return Attitude(msg.time_boot_ms / 1000.0, float(msg.roll), float(msg.pitch), float(msg.yaw),
+                    float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
 
 
 class VfrHud(NamedTuple):

@@ -42,6 +42,9 @@ class ObsInputs(NamedTuple):
     airspeed_target_age_l: np.ndarray | float = 0.0
     """Time since that target last changed (by more than ``guidance.LEADER_TARGET_STEP_MPS``), s: what
     fades the law's feed-forward of ``airspeed_error_l``; 0 where unknown."""
+    turn_rate_l: np.ndarray | float = math.nan
+    """The leader's heading rate from its broadcast body rates (ATTITUDE; :func:`~formation_bridge.
+    relative.heading_rate`), rad/s; NaN where unknown (the law then takes ``g tan(phi_l) / V_l``)."""
 
 
 class Feature(NamedTuple):
@@ -75,6 +78,8 @@ FEATURES: dict[str, Feature] = {
     "V_f": Feature("m/s", "follower airspeed (own)", lambda o: o.airspeed_f),
     "V_err_l": Feature("m/s", "leader airspeed error: its target minus its airspeed (broadcast)",
                        lambda o: o.airspeed_error_l),
+    "omega_l": Feature("rad/s", "leader heading rate from its broadcast body rates (raw: a law input; NaN "
+                       "where the leader does not send them)", lambda o: o.turn_rate_l),
     "V_target_age_l": Feature("s", "time since the leader's airspeed target last changed (raw and unbounded: "
                               "what the law's feed-forward fades with, not a learning feature)",
                               lambda o: o.airspeed_target_age_l),

@@ -183,6 +183,20 @@ def turn_rate(airspeed: np.ndarray, phi: np.ndarray) -> np.ndarray:
     return G_MPS2 * np.tan(phi) / airspeed
 
 
+def heading_rate(phi, theta, q, r):
+    """Heading rate from the body rates, ``psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)`` (rad/s).
+
+    The 3-2-1 Euler kinematics: exact for any flight, coordinated or not, where :func:`turn_rate`
+    assumes the lift tilted by the roll angle. In a steady turn the air-relative course turns at
+    this rate; our 6-DOF airframe turns 0.6 % slower than ``g tan(phi) / V`` in a level 200 m
+    orbit (pitch 6.4 deg) and 1.6 % slower climbing (pitch 11 deg): the lift is tilted by the bank
+    about the velocity, not by the body roll (docs/estimator.md, "Turn rates"). Arrays or floats
+    (``math`` on floats: the bridge's tick)."""
+    if isinstance(phi, float) and isinstance(theta, float):
+        return (q * math.sin(phi) + r * math.cos(phi)) / math.cos(theta)
+    return (q * np.sin(phi) + r * np.cos(phi)) / np.cos(theta)
+
+
 def relative_rates(
     state: RelativeState,
     airspeed_l: np.ndarray,

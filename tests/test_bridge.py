@@ -34,13 +34,14 @@ def make_core(gains=None, **overrides):
     return BridgeCore(cfg, BaselineController(ENV, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad, gains=gains))
 
 
-def step(core, k, mode=mc.MODE_GUIDED, heartbeat=True, leader=True, fix=True, own_sysid=1):
-    """One 50 ms step of a steady formation: leader north at 24 m/s, follower 30 m behind-left."""
+def step(core, k, mode=mc.MODE_GUIDED, heartbeat=True, leader=True, fix=True, own_sysid=1, leader_attitude=()):
+    """One 50 ms step of a steady formation: leader north at 24 m/s, follower 30 m behind-left
+    (``leader_attitude``: the leader's ATTITUDE roll, pitch, yaw and body rates instead of zeros)."""
     t = 0.05 * k
     out = []
     if leader:
         out += core.on_message(LEADER, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 2, 1))
-        out += core.on_message(LEADER, wire(mc.attitude(t, 0.0, 0.0, 0.0), 2, 1))
+        out += core.on_message(LEADER, wire(mc.attitude(t, *(leader_attitude or (0.0, 0.0, 0.0))), 2, 1))
     if fix:
         out += core.on_message(SENSOR, wire(mc.landing_target_body_frd(t, 30.0, math.radians(45.0), 0.0), 1, 100))
     if heartbeat and k % 20 == 0:
@@ -510,3 +511,29 @@ def test_the_leaders_heartbeat_switches_the_feed_forward(case):
     else:
         np.testing.assert_allclose(diff[41:80], 3.0, atol=2e-4)  # the autopilot's heartbeat still fresh...
         np.testing.assert_allclose(diff[81:], 0.0, atol=2e-4)  # ...and stale from t 4.0 s on
+
+
+def test_the_leaders_body_rates_are_the_laws_and_the_estimators_turn_rate():
+    """A banked leader whose ATTITUDE carries body rates: the law and the estimator take the heading
+    rate they give (float32 on the wire), not ``g tan(phi) / V``; a leader that leaves its rates at
+    zero gives none (NaN: the coordinated turn). The commands differ from the coordinated turn's."""
+    phi, theta, q, r = math.radians(16.0), math.radians(6.0), 0.0331, 0.1149
+
+    def fly(rates, gains=None):
+        core = make_core(gains)
+        seen = []
+        act = core.controller.act
+        core.controller.act = lambda obs, inputs: (seen.append(inputs), act(obs, inputs))[1]
+        run(core, 0, 60, leader_attitude=(phi, theta, 0.0, *rates))
+        return core, seen[-1], core.rows[-1][TELEMETRY_COLUMNS.index("cmd_roll_deg")]
+
+    core, inputs, roll = fly((0.0, q, r))
+    wire_rate = mc.decode_attitude(wire(mc.attitude(0.0, phi, theta, 0.0, 0.0, q, r), 2, 1)).heading_rate_rad_s
+    assert wire_rate == pytest.approx((q * math.sin(phi) + r * math.cos(phi)) / math.cos(theta), rel=1e-6)
+    assert inputs.turn_rate_l == wire_rate and core.estimator.inputs.turn_rate_l == wire_rate
+    core0, inputs0, roll0 = fly((0.0, 0.0, 0.0))
+    assert math.isnan(inputs0.turn_rate_l)
+    assert core0.estimator.inputs.turn_rate_l == pytest.approx(9.80665 * math.tan(phi) / 24.0, rel=1e-6)
+    assert roll != roll0
+    _, _, roll_legacy = fly((0.0, q, r), GuidanceGains(leader_turn_rate_from_body_rates=False))
+    assert roll_legacy != roll

@@ -446,3 +446,25 @@ def test_the_leaders_airspeed_error_fades_with_the_age_of_its_target():
             np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
     with pytest.raises(Exception, match="leader_airspeed_feedforward_fade_s"):
         GuidanceGains(leader_airspeed_feedforward_fade_s=-1.0)
+
+
+def test_the_leaders_measured_turn_rate_replaces_the_coordinated_one():
+    """``omega_l`` enters the law only as the leader's turn rate: a measured rate ``w`` flies exactly
+    what the coordinated turn of the roll ``atan(V_l w / g)`` flies; NaN (not sent) and the gain off
+    (the law before session 10) fly the broadcast roll's ``g tan(phi_l) / V_l``."""
+    x = _random_relative(3000, 11)
+    rng = np.random.default_rng(12)
+    w = rng.uniform(-0.3, 0.3, 3000)
+    w[::7] = np.nan
+    args = [x[k] for k in ("r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d",
+                           "xi_f_d")]
+    g = 9.80665
+    as_roll = dict(x, phi_l=np.where(np.isnan(w), x["phi_l"], np.arctan(x["airspeed_l"] * w / g)))
+    measured = guidance_commands(*args, GuidanceGains(), 0.0, 0.0, w)
+    np.testing.assert_allclose(measured, _commands(as_roll, GuidanceGains()), rtol=0, atol=1e-9)
+    coordinated = _commands(x, GuidanceGains())
+    np.testing.assert_array_equal(guidance_commands(*args, GuidanceGains(leader_turn_rate_from_body_rates=False),
+                                                    0.0, 0.0, w), _commands(x, GuidanceGains(
+                                                        leader_turn_rate_from_body_rates=False)))
+    np.testing.assert_array_equal(np.array(measured)[:, ::7], np.array(coordinated)[:, ::7])
+    assert (np.abs(np.array(measured) - np.array(coordinated))[1] > 1e-3).mean() > 0.5  # it does change the roll

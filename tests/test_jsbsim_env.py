@@ -185,3 +185,29 @@ def test_jsbsim_clock_matches_the_env_clock(control_hz):
     assert info["t_s"][0] == pytest.approx(int(control_hz) / control_hz, abs=1e-9)
     assert twin.follower.aircraft.t_s == pytest.approx(info["t_s"][0], abs=1e-9)
     assert twin.leader.aircraft.t_s == pytest.approx(info["t_s"][0], abs=1e-9)
+
+
+def test_the_body_rates_heading_rate_is_how_the_6dof_aircraft_turns():
+    """In circle_paper's steady orbit the leader's air-relative course turns at the heading rate of
+    its body rates (``world.heading_rate_rad_s``, what its ATTITUDE carries) to 0.02 %, while
+    ``g tan(phi) / V`` overstates it by 0.6 % (pitch 6.4 deg; docs/guidance.md). (The follower is
+    still closing on its slot here.)"""
+    from dataclasses import replace
+
+    from formation_bridge.baseline import Baseline, baseline_config
+
+    cfg = replace(baseline_config(JSBSIM), obs_source="truth", scenarios=("circle_paper",))
+    env = FormationVecEnv(cfg, 1, seed=0, autoreset=False)
+    law = Baseline.for_env(env)
+    obs, _ = env.reset()
+    chi, rate, coordinated = [], [], []
+    for _ in range(int(40.0 / env.dt_s)):
+        obs, *_ = env.step(law(obs))
+        x = env.world.x[:, :, 0]
+        chi.append(x[CHI_].copy())
+        rate.append(env.world.heading_rate_rad_s[:, 0].copy())
+        coordinated.append(9.80665 * np.tan(x[PHI_]) / x[V_])
+    late = slice(int(20.0 / env.dt_s), None)  # the leader's start transient is over by 20 s
+    actual = np.gradient(np.unwrap(np.array(chi), axis=0), env.dt_s, axis=0)[late, LEADER].mean()
+    assert np.array(rate)[late, LEADER].mean() / actual == pytest.approx(1.0, abs=2e-4)
+    assert np.array(coordinated)[late, LEADER].mean() / actual == pytest.approx(1.006, abs=1e-3)

@@ -102,6 +102,7 @@ def test_telemetry_messages():
     m = round_trip(mc.attitude(1.5, 0.2, -0.05, 4.0, 0.01, 0.02, 0.03), 1, 1)
     a = mc.decode_attitude(m)
     assert a.t_s == 1.5 and a.roll_rad == pytest.approx(0.2) and a.yaw_rad == pytest.approx(4.0 - 2 * math.pi)
+    assert (a.p_rad_s, a.q_rad_s, a.r_rad_s) == pytest.approx((0.01, 0.02, 0.03))
     m = round_trip(mc.vfr_hud(24.5, 25.0, math.radians(359.7), 0.55, 312.5, -0.4), 1, 1)
     v = mc.decode_vfr_hud(m)
     assert v.airspeed_mps == pytest.approx(24.5) and m.heading == 0 and m.throttle == 55
@@ -207,3 +208,16 @@ def test_one_frame_fast_path_equals_pymavlink_parser(signed, dialect):
         assert [m.to_dict() for m in got if m.get_type() != "BAD_DATA"] == \
                [m.to_dict() for m in want if m.get_type() != "BAD_DATA"]
         assert _parser_state(fast) == _parser_state(slow), data
+
+
+def test_attitude_gives_the_heading_rate_of_its_body_rates():
+    """psi_dot = (q sin(phi) + r cos(phi)) / cos(theta) through a real parse (float32 on the wire); a
+    sender that leaves the rates at zero, a non-finite or an absurd rate give none (NaN)."""
+    phi, theta, q, r = 0.28, 0.11, 0.033, 0.114
+    a = mc.decode_attitude(round_trip(mc.attitude(1.0, phi, theta, 0.5, -0.013, q, r), 1, 1))
+    assert a.heading_rate_rad_s == pytest.approx((q * math.sin(phi) + r * math.cos(phi)) / math.cos(theta), rel=1e-6)
+    assert math.isnan(mc.decode_attitude(round_trip(mc.attitude(1.0, phi, theta, 0.5), 1, 1)).heading_rate_rad_s)
+    assert math.isnan(mc.Attitude(1.0, phi, theta, 0.5, 0.0, math.nan, r).heading_rate_rad_s)
+    assert math.isnan(mc.Attitude(1.0, math.inf, theta, 0.5, 0.0, q, r).heading_rate_rad_s)
+    assert math.isnan(mc.Attitude(1.0, phi, theta, 0.5, 0.0, 0.0, 3.0).heading_rate_rad_s)  # > 2 rad/s
+    assert mc.Attitude(1.0, 0.0, 0.0, 0.5, 0.0, 0.0, -1.9).heading_rate_rad_s == -1.9

@@ -71,7 +71,8 @@ def test_bridge_controller_flies_the_composed_action(tmp_path):
     inputs = env._last_inputs
     one = ObsInputs(*(float(v[0]) for v in inputs[:13]), prev_action=inputs.prev_action[0:1],
                     airspeed_error_l=float(inputs.airspeed_error_l[0]),
-                    airspeed_target_age_l=float(inputs.airspeed_target_age_l[0]))  # the bridge's tick passes floats
+                    airspeed_target_age_l=float(inputs.airspeed_target_age_l[0]),
+                    turn_rate_l=float(inputs.turn_rate_l[0]))  # the bridge's tick passes floats
     baseline = BaselineController.__new__(BaselineController)
     baseline.law = Baseline(env.airspeed_range, env.roll_max_rad, env.r_d[0], env.eta_l_d[0], env.xi_f_d[0])
     baseline.airspeed_range, baseline.roll_max_rad = env.airspeed_range, env.roll_max_rad
@@ -90,15 +91,18 @@ def test_scalar_law_equals_the_array_law():
                   phi_l=rng.uniform(-0.7, 0.7, n), phi_f=np.zeros(n), climb_l=np.zeros(n), climb_f=np.zeros(n),
                   r_d=rng.uniform(10, 60, n), eta_l_d=rng.uniform(0, 2 * np.pi, n), xi_f_d=rng.uniform(-0.3, 0.3, n),
                   prev_action=np.zeros((n, 2)), airspeed_error_l=rng.uniform(-8, 8, n),
-                  airspeed_target_age_l=rng.uniform(0, 20, n))
+                  airspeed_target_age_l=rng.uniform(0, 20, n),
+                  # a measured turn rate on most worlds, none (NaN: the coordinated turn) on a tenth
+                  turn_rate_l=np.where(rng.uniform(size=n) < 0.1, np.nan, rng.uniform(-0.4, 0.4, n)))
     for gains in (GuidanceGains(), GuidanceGains(leader_airspeed_feedforward=0.0),
                   GuidanceGains(leader_airspeed_feedforward=0.6, airspeed_lead=1.0),
-                  GuidanceGains(leader_airspeed_feedforward_fade_s=0.0)):
+                  GuidanceGains(leader_airspeed_feedforward_fade_s=0.0),
+                  GuidanceGains(leader_turn_rate_from_body_rates=False)):
         array = guidance_action(o, (17.5, 34.0), np.radians(45.0), gains)
         scalar = np.array([guidance_action_scalar(*(float(getattr(o, k)[i]) for k in (
             "r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")),
-            gains, (17.5, 34.0), np.radians(45.0), float(o.airspeed_error_l[i]), float(o.airspeed_target_age_l[i]))
-            for i in range(n)])
+            gains, (17.5, 34.0), np.radians(45.0), float(o.airspeed_error_l[i]), float(o.airspeed_target_age_l[i]),
+            float(o.turn_rate_l[i])) for i in range(n)])
         np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
 
 
@@ -172,7 +176,8 @@ def test_the_bridges_one_world_path_equals_the_env_path(tmp_path, anchor):
         for i in range(env.n):
             one = ObsInputs(*(float(v[i]) for v in inputs[:13]), prev_action=inputs.prev_action[i:i + 1],
                             airspeed_error_l=float(inputs.airspeed_error_l[i]),
-                            airspeed_target_age_l=float(inputs.airspeed_target_age_l[i]))
+                            airspeed_target_age_l=float(inputs.airspeed_target_age_l[i]),
+                            turn_rate_l=float(inputs.turn_rate_l[i]))
             np.testing.assert_allclose(observe_one(every, one)[0], full[i], rtol=1e-6, atol=1e-6)
             obs_one = observe_one(names, one)
             np.testing.assert_allclose(obs_one[0], obs[i], rtol=1e-6, atol=1e-6)
