@@ -28,7 +28,7 @@ def baseline_config(config: EnvConfig) -> EnvConfig:
 
 
 class Baseline:
-    """Callable controller: observations (N, 9) of :data:`FEATURES` -> actions in [-1, 1] (N, 2)."""
+    """Callable controller: observations (N, 10) of :data:`FEATURES` -> actions in [-1, 1] (N, 2)."""
 
     def __init__(self, airspeed_range: tuple[float, float], roll_max_rad: float, r_d: float, eta_l_d: float,
                  xi_f_d: float, gains: BaselineGains | None = None) -> None:

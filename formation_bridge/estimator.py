@@ -105,7 +105,7 @@ from typing import NamedTuple
 import numpy as np
 
 from formation_bridge.airframe import G_MPS2
-from formation_bridge.relative import course_offset_scalar
+from formation_bridge.relative import MAX_HEADING_RATE_RAD_S, course_offset_scalar
 from formation_bridge.sensors import SensorProfile
 
 DN, DE, DD, CHI, BA, BC = range(6)
@@ -115,7 +115,6 @@ STATE_NAMES = ("d_north_m", "d_east_m", "d_down_m", "chi_l_rad", "b_along_mps", 
 _TWO_PI = 2.0 * math.pi
 _PHI_MAX = math.radians(80.0)  # |roll| used for the turn rate; beyond, tan() is meaningless for us
 _V_MIN = 1.0  # m/s: floor on airspeeds in divisions
-_W_MAX = 2.0  # rad/s: |a measured turn rate| used (115 deg/s; our airframe turns at most ~0.5 rad/s)
 
 
 class NonFiniteInputError(ValueError):
@@ -800,10 +799,12 @@ class RelativeEstimator:
 
     def _rate(self, turn_rate: float | None) -> float | None:
         """A measured heading rate as used: None (the coordinated turn instead) when not sent,
-        non-finite or not wanted (``params.turn_rates_from_body_rates``); clipped to +-_W_MAX."""
-        if turn_rate is None or not self.params.turn_rates_from_body_rates or not math.isfinite(turn_rate):
+        non-finite, above :data:`~formation_bridge.relative.MAX_HEADING_RATE_RAD_S` or not wanted
+        (``params.turn_rates_from_body_rates``)."""
+        if (turn_rate is None or not self.params.turn_rates_from_body_rates
+                or not abs(turn_rate) <= MAX_HEADING_RATE_RAD_S):  # (NaN compares False)
             return None
-        return min(max(turn_rate, -_W_MAX), _W_MAX)
+        return turn_rate
 
     def on_attitude(self, t_s: float, phi_f: float, theta_f: float, psi_f: float,
                     turn_rate_f: float | None = None) -> None:

@@ -25,7 +25,7 @@ from typing import NamedTuple  # noqa: E402
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from formation_bridge.relative import heading_rate  # noqa: E402
+from formation_bridge.relative import measured_heading_rate  # noqa: E402
 
 # -- identities -------------------------------------------------------------------------------------
 
@@ -359,20 +359,10 @@ class Attitude(NamedTuple):
 
     @property
     def heading_rate_rad_s(self) -> float:
-        """The heading rate these body rates give (:func:`~formation_bridge.relative.heading_rate`);
-        NaN -- not known: the users take ``g tan(phi) / V`` -- when all three rates are exactly 0 (a
-        sender that does not fill them; a real gyro never reads three float zeros), when it is not
-        finite, or above :data:`MAX_HEADING_RATE_RAD_S` (a corrupt or absurd message)."""
-        if self.p_rad_s == 0.0 and self.q_rad_s == 0.0 and self.r_rad_s == 0.0:
-            return math.nan
-        if not math.isfinite(self.roll_rad + self.pitch_rad + self.q_rad_s + self.r_rad_s):
-            return math.nan  # (math.sin(inf) raises)
-        w = heading_rate(self.roll_rad, self.pitch_rad, self.q_rad_s, self.r_rad_s)
-        return w if abs(w) <= MAX_HEADING_RATE_RAD_S else math.nan
-
-
-MAX_HEADING_RATE_RAD_S = 2.0
-"""A heading rate above this (115 deg/s) is not one a fixed-wing flies: the message is not used for it."""
+        """The heading rate these body rates give, NaN where they give none
+        (:func:`~formation_bridge.relative.measured_heading_rate`: all three exactly 0, not finite,
+        above 2 rad/s)."""
+        return measured_heading_rate(self.roll_rad, self.pitch_rad, self.p_rad_s, self.q_rad_s, self.r_rad_s)
 
 
 def decode_attitude(msg) -> Attitude:

@@ -197,6 +197,25 @@ def heading_rate(phi, theta, q, r):
     return (q * np.sin(phi) + r * np.cos(phi)) / np.cos(theta)
 
 
+MAX_HEADING_RATE_RAD_S = 2.0
+"""A heading rate above this (115 deg/s) is not one a fixed-wing flies: not used as a turn rate."""
+
+
+def measured_heading_rate(phi: float, theta: float, p: float, q: float, r: float) -> float:
+    """The heading rate an ATTITUDE's body rates give, as the law and the estimator use it (floats):
+    NaN -- not known, the users take ``g tan(phi) / V`` -- when all three rates are exactly 0 (a
+    sender that does not fill them; a real gyro never reads three float zeros, and JSBSim starts
+    every aircraft with them), when it is not finite, or above :data:`MAX_HEADING_RATE_RAD_S` (a
+    corrupt or absurd message). One rule for the bridge (``mavlink_codec.Attitude``) and the
+    simulated worlds (``jsbsim_world``), so that both give the law the same input."""
+    if p == 0.0 and q == 0.0 and r == 0.0:
+        return math.nan
+    if not math.isfinite(phi + theta + q + r):
+        return math.nan  # (math.sin(inf) raises)
+    w = heading_rate(phi, theta, q, r)
+    return w if abs(w) <= MAX_HEADING_RATE_RAD_S else math.nan
+
+
 def relative_rates(
     state: RelativeState,
     airspeed_l: np.ndarray,

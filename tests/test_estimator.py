@@ -420,7 +420,7 @@ def test_a_missing_or_absurd_body_rate_falls_back_to_the_coordinated_turn():
     est.on_leader_vfr_hud(0.0, 24.0, 0.0)
     coordinated = 9.80665 * math.tan(0.3) / 24.0
     for rate, expected in ((None, coordinated), (math.nan, coordinated), (math.inf, coordinated), (0.1, 0.1),
-                           (50.0, 2.0), (-50.0, -2.0)):
+                           (-2.0, -2.0), (50.0, coordinated), (-2.01, coordinated)):
         est.on_attitude(0.0, 0.3, 0.0, 0.0, rate)
         est.on_leader_attitude(0.0, 0.3, 0.0, 0.0, rate)
         assert est.inputs.turn_rate_f == est.inputs.turn_rate_l == pytest.approx(expected), rate

@@ -200,6 +200,9 @@ def test_the_body_rates_heading_rate_is_how_the_6dof_aircraft_turns():
     env = FormationVecEnv(cfg, 1, seed=0, autoreset=False)
     law = Baseline.for_env(env)
     obs, _ = env.reset()
+    # JSBSim starts every aircraft with zero body rates: no rate, as the bridge reads such an ATTITUDE
+    # (the law and the EKF take g tan(phi) / V for that first tick)
+    assert np.isnan(env.world.heading_rate_rad_s).all() and np.isnan(env._last_inputs.turn_rate_l).all()
     chi, rate, coordinated = [], [], []
     for _ in range(int(40.0 / env.dt_s)):
         obs, *_ = env.step(law(obs))
