@@ -62,6 +62,7 @@ from formation_bridge.errors import InputError
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
 from formation_bridge.guidance import LEADER_TARGET_STEP_MPS, GuidanceGains, guidance_action_scalar
 from formation_bridge.observations import ObsInputs, formation_altitude_setpoint, observe_one
+from formation_bridge.relative import MIN_AIRSPEED_MPS, turn_rate_about_velocity
 from formation_bridge.sensors import SensorProfile
 
 AUTOPILOT, SENSOR, LEADER = "autopilot", "sensor", "leader"
@@ -233,10 +234,10 @@ class BridgeConfig:
     """Stop after this autopilot time (sim runs)."""
     separation_guard: bool = True
     """A learned controller hands over to the guidance law close to the leader (module doc)."""
-    turn_rates_from_body_rates: bool = True
-    """The estimator propagates both courses with the heading rates of the ATTITUDE body rates
-    (:attr:`~formation_bridge.estimator.EstimatorParams.turn_rates_from_body_rates`); a record
-    without this field predates it (False)."""
+    turn_rates_about_velocity: bool = True
+    """The estimator propagates both courses at the coordinated turn banked about each airspeed
+    vector (:attr:`~formation_bridge.estimator.EstimatorParams.turn_rates_about_velocity`); a
+    record without this field predates it (False)."""
     law_gains: GuidanceGains = field(default_factory=GuidanceGains)
     """The guidance law's gains: the baseline controller's, and the separation guard's (recorded in
     bridge.json, so that ``replay`` rebuilds the law that flew)."""
@@ -260,7 +261,7 @@ class BridgeCore:
         self.cfg = cfg
         self.controller = controller
         self.estimator = RelativeEstimator(EstimatorParams.from_profile(
-            cfg.sensor, turn_rates_from_body_rates=cfg.turn_rates_from_body_rates))
+            cfg.sensor, turn_rates_about_velocity=cfg.turn_rates_about_velocity))
         self._estimator_past = [0, 0, 0, 0]
         """Estimator counts of the estimators replaced after an autopilot clock jump back."""
         self.period_s = 1.0 / cfg.control_hz
@@ -478,7 +479,7 @@ class BridgeCore:
         self._clock_jump_s = None
         self.t_s = att.t_s
         self.own.update(roll=att.roll_rad, pitch=att.pitch_rad, yaw=att.yaw_rad)
-        self.estimator.on_attitude(att.t_s, att.roll_rad, att.pitch_rad, att.yaw_rad, att.heading_rate_rad_s)
+        self.estimator.on_attitude(att.t_s, att.roll_rad, att.pitch_rad, att.yaw_rad)
         if "airspeed" in self.own:
             self.estimator.on_vfr_hud(att.t_s, self.own["airspeed"], self.own["climb"])
         self._use_held()
@@ -521,9 +522,8 @@ class BridgeCore:
                 self.last_leader_s = t
                 if kind == "ATTITUDE":
                     att = mc.decode_attitude(msg)
-                    turn_rate = att.heading_rate_rad_s  # (NaN: the law and the estimator take g tan(phi) / V)
-                    self.leader.update(roll=att.roll_rad, heading=att.yaw_rad, turn_rate=turn_rate)
-                    self.estimator.on_leader_attitude(t, att.roll_rad, att.yaw_rad, att.pitch_rad, turn_rate)
+                    self.leader.update(roll=att.roll_rad, pitch=att.pitch_rad, heading=att.yaw_rad)
+                    self.estimator.on_leader_attitude(t, att.roll_rad, att.yaw_rad, att.pitch_rad)
                 elif kind == "VFR_HUD":
                     hud = mc.decode_vfr_hud(msg)
                     self.leader.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps)
@@ -633,8 +633,13 @@ class BridgeCore:
             if not abs(e_v) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
                 e_v = 0.0
         self._airspeed_error_l = e_v
+        # the leader's turn banked about its airspeed vector (roll, pitch, climb: values are finite here);
+        # none below a flying airspeed: the law's own g tan(phi) / V then fails on it and the tick is skipped
+        pitch_l = ld.get("pitch", math.nan)
+        turn_rate_l = (turn_rate_about_velocity(values[6], pitch_l, values[8], values[4])
+                       if math.isfinite(pitch_l) and values[4] >= MIN_AIRSPEED_MPS else math.nan)
         inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v,
-                           airspeed_target_age_l=age, turn_rate_l=ld.get("turn_rate", math.nan))
+                           airspeed_target_age_l=age, turn_rate_l=turn_rate_l)
         controller = self._guarded(est.r)
         try:
             obs = _NO_OBSERVATION

@@ -70,7 +70,7 @@ from formation_bridge.observations import (
     observe,
 )
 from formation_bridge.observations import observation_size as _observation_size
-from formation_bridge.relative import course_offset, formation_offset_ned, relative_state
+from formation_bridge.relative import course_offset, formation_offset_ned, relative_state, turn_rates_about_velocity
 from formation_bridge.rewards import PAPER_REWARD, RewardConfig, RewardInputs, reward
 from formation_bridge.scenarios import ProgramTable, Scenario, load_scenario, random_scenario, sample_program, validate
 from formation_bridge.sensors import (
@@ -318,10 +318,8 @@ class FormationVecEnv:
         return obs, {}
 
     def _read_world(self) -> None:
-        """Read both aircraft views once per world change (sensing, reward and observation share them),
-        and both heading rates (what each autopilot's ATTITUDE carries in its body rates)."""
+        """Read both aircraft views once per world change (sensing, reward and observation share them)."""
         self._views = (self.world.leader, self.world.follower)
-        self._turn_rates = self.world.heading_rate_rad_s.copy()
 
     # -- sensing -----------------------------------------------------------------------------
 
@@ -387,18 +385,17 @@ class FormationVecEnv:
         leader, follower = self._views
         rel = self._rel.copy()
         t = (self.steps * self.dt_s).tolist()
-        attitude = np.vstack([self._attitude_f, self._turn_rates[FOLLOWER]]).T.tolist()
+        attitude = self._attitude_f.T.tolist()
         own = np.stack([airspeed_f, follower.climb_mps]).T.tolist()
-        broadcast = np.stack([airspeed_l, leader.climb_mps, leader.phi_rad, self._heading_l, self._theta_l,
-                              self._turn_rates[LEADER]]).T.tolist()
+        broadcast = np.stack([airspeed_l, leader.climb_mps, leader.phi_rad, self._heading_l, self._theta_l]).T.tolist()
         history = self.timing.history
         for i in np.nonzero(feed)[0].tolist():
             e, t_i = self.estimators[i], t[i]
-            v_l, climb_l, phi_l, heading_l, theta_l, turn_rate_l = broadcast[i]
+            v_l, climb_l, phi_l, heading_l, theta_l = broadcast[i]
             e.on_attitude(t_i, *attitude[i])
             e.on_vfr_hud(t_i, *own[i])
             e.on_leader_vfr_hud(t_i, v_l, climb_l)
-            e.on_leader_attitude(t_i, phi_l, heading_l, theta_l, turn_rate_l)
+            e.on_leader_attitude(t_i, phi_l, heading_l, theta_l)
             if self._arrived[i]:
                 slot = int(self._source[i]) % history
                 t_sample = float(self._ring_t[slot, i])
@@ -436,7 +433,10 @@ class FormationVecEnv:
             phi_l=leader.phi_rad, phi_f=follower.phi_rad, climb_l=leader.climb_mps, climb_f=follower.climb_mps,
             r_d=self.r_d, eta_l_d=self.eta_l_d, xi_f_d=self.xi_f_d, prev_action=self.prev_action,
             airspeed_error_l=target_l - v_l, airspeed_target_age_l=self.world.t_s - self._target_since_s,
-            turn_rate_l=self._turn_rates[LEADER],
+            # its turn banked about its airspeed vector, from what it broadcasts (roll, pitch, climb,
+            # airspeed as observed), as the bridge computes it; the kinematic world: pitch = flight path
+            turn_rate_l=turn_rates_about_velocity(leader.phi_rad, self.world.theta_rad[LEADER] if self._jsbsim
+                                                  else leader.gamma_rad, leader.climb_mps, v_l),
         )
         return observe(self.config.observation, self._last_inputs)
 

@@ -8,8 +8,8 @@ What it fuses (everything a companion computer has, no GPS; docs/estimator.md)
   rate ``h_dot_f`` (VFR_HUD);
 - the leader's broadcast airspeed ``V_l``, roll ``phi_l``, climb ``h_dot_l``, heading
   ``psi_l`` and pitch ``theta_l`` (its own ATTITUDE / VFR_HUD);
-- both aircraft's turn rates, from the body rates their ATTITUDE carries
-  (:func:`formation_bridge.relative.heading_rate`; ``g tan(phi) / V`` where they are absent).
+- both aircraft's turn rates: the coordinated turn banked about each airspeed vector, from
+  roll, pitch and climb (:func:`formation_bridge.relative.turn_rate_about_velocity`).
 
 Headings are not courses: banked, the angle of attack turns the airspeed vector off the nose
 to the outside of the turn -- the nose points into it (-1.7 deg in the circle scenario's 16 deg
@@ -37,10 +37,10 @@ State (NED, m and rad; symbols of :mod:`formation_bridge.relative`)
 Process model (between any two event times, inputs held; exact for a steady turn)
 ----------------------------------------------------------------------------------
 In a uniform wind ``d' = v_f - v_l`` (air-relative velocities; the wind cancels). Each
-aircraft turns at ``chi_dot`` -- its heading rate from its body rates, ``(q sin(phi) + r cos(phi))
-/ cos(theta)``, where its ATTITUDE carries them (``turn_rates_from_body_rates``), else the
-coordinated turn ``g tan(phi) / V``, which our 6-DOF airframe flies 0.6 % (level) to 1.6 %
-(climbing) too slow -- at horizontal airspeed ``V_h = sqrt(V^2 - h_dot^2)``, so over ``dt`` its
+aircraft turns at ``chi_dot`` -- the coordinated turn banked about its airspeed vector, ``g tan(mu)
+/ V`` with ``mu`` from its roll, pitch and climb (``turn_rates_about_velocity``; without the pitch,
+or switched off, ``g tan(phi) / V``, which our 6-DOF airframe flies 0.6 % (level) to 1.6 %
+(climbing) too slow) -- at horizontal airspeed ``V_h = sqrt(V^2 - h_dot^2)``, so over ``dt`` its
 horizontal displacement is the chord::
 
     c(V, h_dot, chi, phi, dt) = V_h dt sinc(chi_dot dt / 2) (cos, sin)(chi + chi_dot dt / 2)
@@ -105,7 +105,7 @@ from typing import NamedTuple
 import numpy as np
 
 from formation_bridge.airframe import G_MPS2
-from formation_bridge.relative import MAX_HEADING_RATE_RAD_S, course_offset_scalar
+from formation_bridge.relative import course_offset_scalar, turn_rate_about_velocity
 from formation_bridge.sensors import SensorProfile
 
 DN, DE, DD, CHI, BA, BC = range(6)
@@ -169,9 +169,10 @@ class EstimatorParams:
     """Prior std of each bias component, m/s."""
     q_bias_m2_s3: float = 1e-4
     """PSD of the bias random walk, m^2/s^3 (0.1 m/s of drift in 100 s)."""
-    turn_rates_from_body_rates: bool = True
-    """Propagate each aircraft's course with the heading rate its ATTITUDE's body rates give, where
-    they are sent (False: ``g tan(phi) / V`` always, the estimator before session 10)."""
+    turn_rates_about_velocity: bool = True
+    """Propagate each aircraft's course at the coordinated turn banked about its airspeed vector
+    (roll, pitch and climb; the leader's where its pitch is broadcast), not about its nose (False:
+    ``g tan(phi) / V`` always, the estimator before session 10)."""
 
     @property
     def n_state(self) -> int:
@@ -230,10 +231,10 @@ class Inputs(NamedTuple):
     climb_l: float
     """Leader climb rate (broadcast VFR_HUD), m/s."""
     turn_rate_f: float
-    """Follower course rate, rad/s: its heading rate from its own ATTITUDE's body rates, or
+    """Follower course rate, rad/s: ``turn_rate_about_velocity`` of its own attitude and climb, or
     ``g tan(phi_f) / V_f`` (:meth:`RelativeEstimator.inputs` chooses)."""
     turn_rate_l: float
-    """Leader course rate, rad/s, likewise from its broadcast ATTITUDE."""
+    """Leader course rate, rad/s, likewise from its broadcast roll, pitch and climb."""
 
 
 class Measurement(NamedTuple):
@@ -308,6 +309,12 @@ def _sinc(x: float) -> float:
 def _turn_rate(airspeed: float, phi: float) -> float:
     phi = min(max(phi, -_PHI_MAX), _PHI_MAX)
     return G_MPS2 * math.tan(phi) / max(airspeed, _V_MIN)
+
+
+def _turn_rate_about_velocity(phi: float, theta: float, climb: float, airspeed: float) -> float:
+    """:func:`~formation_bridge.relative.turn_rate_about_velocity` with the roll limited as in
+    :func:`_turn_rate` (a held absurd attitude never becomes an absurd rate)."""
+    return turn_rate_about_velocity(min(max(phi, -_PHI_MAX), _PHI_MAX), theta, climb, max(airspeed, _V_MIN))
 
 
 def _horizontal_speed(airspeed: float, climb: float) -> float:
@@ -741,9 +748,8 @@ class RelativeEstimator:
         self._airspeed_l = None
         self._climb_l = 0.0
         self._phi_l = 0.0
-        self._rate_f: float | None = None
-        self._rate_l: float | None = None
-        """The two heading rates from the last ATTITUDEs' body rates (None: not sent, or not used)."""
+        self._theta_l: float | None = None
+        """The leader's broadcast pitch (None: not sent), for its turn rate."""
         self._heading_l: float | None = None
         self._att_log: deque[tuple[float, float, float, float]] = deque(maxlen=attitude_history)
         self._counts = [0, 0, 0, 0]
@@ -762,9 +768,13 @@ class RelativeEstimator:
         if self._course_f is None:
             phi, theta, psi = self._attitude
             self._course_f = psi + course_offset_scalar(phi, theta, self._climb_f, self._airspeed_f)
-        phi_f = self._attitude[0]
-        w_f = _turn_rate(self._airspeed_f, phi_f) if self._rate_f is None else self._rate_f
-        w_l = _turn_rate(self._airspeed_l, self._phi_l) if self._rate_l is None else self._rate_l
+        phi_f, theta_f, _ = self._attitude
+        if self.params.turn_rates_about_velocity:
+            w_f = _turn_rate_about_velocity(phi_f, theta_f, self._climb_f, self._airspeed_f)
+            w_l = (_turn_rate(self._airspeed_l, self._phi_l) if self._theta_l is None
+                   else _turn_rate_about_velocity(self._phi_l, self._theta_l, self._climb_l, self._airspeed_l))
+        else:
+            w_f, w_l = _turn_rate(self._airspeed_f, phi_f), _turn_rate(self._airspeed_l, self._phi_l)
         return Inputs(self._airspeed_f, self._climb_f, phi_f, self._course_f, self._airspeed_l,
                       self._phi_l, self._climb_l, w_f, w_l)
 
@@ -797,22 +807,10 @@ class RelativeEstimator:
         if inputs is not None:
             self.state = predict(self.state, inputs, t_s, self.params)
 
-    def _rate(self, turn_rate: float | None) -> float | None:
-        """A measured heading rate as used: None (the coordinated turn instead) when not sent,
-        non-finite, above :data:`~formation_bridge.relative.MAX_HEADING_RATE_RAD_S` or not wanted
-        (``params.turn_rates_from_body_rates``)."""
-        if (turn_rate is None or not self.params.turn_rates_from_body_rates
-                or not abs(turn_rate) <= MAX_HEADING_RATE_RAD_S):  # (NaN compares False)
-            return None
-        return turn_rate
-
-    def on_attitude(self, t_s: float, phi_f: float, theta_f: float, psi_f: float,
-                    turn_rate_f: float | None = None) -> None:
-        """Own ATTITUDE (rad), with the heading rate from its body rates (rad/s,
-        :func:`~formation_bridge.relative.heading_rate`) when it carries them."""
+    def on_attitude(self, t_s: float, phi_f: float, theta_f: float, psi_f: float) -> None:
+        """Own ATTITUDE (rad)."""
         if not self._ok(t_s, phi_f, theta_f, psi_f):
             return
-        self._rate_f = self._rate(turn_rate_f)
         self._attitude = (phi_f, theta_f, psi_f)
         self._course_f = None
         self._attitude_t_s = t_s
@@ -831,10 +829,8 @@ class RelativeEstimator:
             return
         self._airspeed_l, self._climb_l = airspeed_l, climb_l
 
-    def on_leader_attitude(self, t_s: float, phi_l: float, heading_l: float, theta_l: float | None = None,
-                           turn_rate_l: float | None = None) -> bool:
-        """The leader's ATTITUDE broadcast: roll, yaw and pitch (rad), and the heading rate from its body
-        rates (rad/s) when it carries them. Returns whether the heading was fused.
+    def on_leader_attitude(self, t_s: float, phi_l: float, heading_l: float, theta_l: float | None = None) -> bool:
+        """The leader's ATTITUDE broadcast: roll, yaw and pitch (rad). Returns whether the heading was fused.
 
         With the pitch (and a leader VFR_HUD already received) the yaw becomes a course
         measurement through :func:`~formation_bridge.relative.course_offset_scalar`; without
@@ -847,7 +843,7 @@ class RelativeEstimator:
             heading_l = heading_l + course_offset_scalar(phi_l, theta_l, self._climb_l, self._airspeed_l)
         self.advance(t_s)
         self._phi_l = phi_l
-        self._rate_l = self._rate(turn_rate_l)
+        self._theta_l = theta_l
         self._heading_l = heading_l
         if self.state is None:
             return False

@@ -9,8 +9,9 @@ Working in axes aligned with the leader's course (x along it, y to its right):
 
 - follower position ``d = h (cos eta_l, sin eta_l)``, ``h = r cos xi_f``; the set-point
   ``d* = h_d (cos eta_l_d, sin eta_l_d)``; error ``e = d - d*``;
-- the virtual point moves with the leader, which turns at ``omega_l``: its heading rate from its
-  broadcast body rates where it sends them, else ``g tan(phi_l) / V_l`` (its broadcast roll):
+- the virtual point moves with the leader, which turns at ``omega_l``: the coordinated turn banked
+  about its airspeed vector, from its broadcast roll, pitch and climb (``turn_rate_l``; else
+  ``g tan(phi_l) / V_l``, its broadcast roll):
   ``v* = (V_l, 0) + omega_l z x d* = (V_l - omega_l d*_y, omega_l d*_x)``;
 - commanded velocity ``v_c = v* - k_p sat(e)`` (the correction saturated at ``v_max``);
 - airspeed command ``|v_c|``, overdriven against the flight controller's airspeed lag: beyond a
@@ -170,13 +171,13 @@ class GuidanceGains:
     it (False), 1,323 of 17,107 random turned states took a closing course where an opening one
     needed a smaller turn (session 8's review)."""
 
-    leader_turn_rate_from_body_rates: bool = True
-    """The leader's turn rate ``omega_l`` from its broadcast body rates (ATTITUDE:
-    ``(q sin(phi) + r cos(phi)) / cos(theta)``, :func:`~formation_bridge.relative.heading_rate`)
-    where the input carries one (``turn_rate_l`` finite), instead of ``g tan(phi_l) / V_l``: the
-    6-DOF leader turns 0.6 % slower than that level and 1.6 % climbing, and the noise of the
-    broadcast airspeed reaches it (docs/guidance.md, "The leader's turn rate"). False: always the
-    coordinated turn (the law before session 10)."""
+    leader_turn_rate_about_velocity: bool = True
+    """The leader's turn rate ``omega_l`` is the input's ``turn_rate_l`` where finite: the coordinated
+    turn banked about its airspeed vector, from its broadcast roll, pitch, climb and airspeed
+    (:func:`~formation_bridge.relative.turn_rate_about_velocity`), instead of the roll's
+    ``g tan(phi_l) / V_l``, which the 6-DOF leader flies 0.6 % too slow level and 1.6 % climbing
+    (docs/guidance.md, "The leader's turn rate"). False: always ``g tan(phi_l) / V_l`` (the law
+    before session 10)."""
 
     def __post_init__(self) -> None:
         require(self.brake_mps2 >= 0, "brake_mps2", f"must be >= 0 (got {self.brake_mps2})")
@@ -427,11 +428,11 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
 
 LEGACY_GAIN_DEFAULTS = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0, "clear_by_turning": False,
                         "leader_airspeed_feedforward_fade_s": 0.0, "opening_passes_either_side": False,
-                        "leader_turn_rate_from_body_rates": False}
+                        "leader_turn_rate_about_velocity": False}
 """What the law flew before a gain existed: a policy manifest or bridge record that does not name
 one of these gains was made with this value (the airspeed lead came in session 5, the leader's
 airspeed feed-forward in session 7, turning to clear in session 8, the feed-forward's fading and
-the opening courses' side in session 9, the leader's turn rate from its body rates in session 10);
+the opening courses' side in session 9, the leader's turn rate about its velocity in session 10);
 a newer gain goes here too."""
 
 
@@ -441,13 +442,13 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
     """Airspeed (m/s) and roll (rad) commands, arrays broadcast to a common shape (N,);
     ``airspeed_error_l``: the leader's broadcast airspeed error (target - airspeed, m/s);
     ``airspeed_target_age_l``: the time since that target last changed (s; fades the feed-forward);
-    ``turn_rate_l``: the leader's heading rate from its body rates (rad/s; NaN where not known)."""
+    ``turn_rate_l``: the leader's turn rate about its velocity (rad/s; NaN where not known)."""
     h = r * np.cos(xi_f)
     h_d = r_d * np.cos(xi_f_d)
     d_x, d_y = h * np.cos(eta_l), h * np.sin(eta_l)
     s_x, s_y = h_d * np.cos(eta_l_d), h_d * np.sin(eta_l_d)
     omega_l = G_MPS2 * np.tan(phi_l) / airspeed_l
-    if gains.leader_turn_rate_from_body_rates:
+    if gains.leader_turn_rate_about_velocity:
         omega_l = np.where(np.isfinite(turn_rate_l), turn_rate_l, omega_l)
     v_x, v_y = airspeed_l - omega_l * s_y, omega_l * s_x
     c_x, c_y = gains.k_position_per_s * (d_x - s_x), gains.k_position_per_s * (d_y - s_y)
@@ -490,7 +491,7 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
     h, h_d = r * math.cos(xi_f), r_d * math.cos(xi_f_d)
     s_x, s_y = h_d * math.cos(eta_l_d), h_d * math.sin(eta_l_d)
     d_x, d_y = h * math.cos(eta_l), h * math.sin(eta_l)
-    if gains.leader_turn_rate_from_body_rates and math.isfinite(turn_rate_l):
+    if gains.leader_turn_rate_about_velocity and math.isfinite(turn_rate_l):
         omega_l = turn_rate_l
     else:
         omega_l = G_MPS2 * math.tan(phi_l) / airspeed_l

@@ -14,8 +14,7 @@ Same interface as :class:`~formation_bridge.kinematic.KinematicWorld`, so
   :class:`~formation_bridge.kinematic.AircraftView` s built from JSBSim truth (exact NED
   positions and air-relative velocity vectors); ``theta_rad`` / ``psi_rad`` (2, N) hold the
   real pitch and heading for the sensor model (which the kinematic world approximates by
-  gamma and chi), ``heading_rate_rad_s`` (2, N) the heading rates from the body rates (NaN where
-  there are none: at a reset).
+  gamma and chi).
 - ``failed`` (N,) flags worlds whose episode ended inside JSBSim (NaN, stall, ground
   contact; reason in ``end_reason``). A failed world keeps its last finite state until it is
   placed again.
@@ -41,7 +40,6 @@ import numpy as np
 from formation_bridge.airframe import Airframe
 from formation_bridge.autopilot import Setpoints
 from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, AircraftView
-from formation_bridge.relative import measured_heading_rate
 from formation_bridge.scenarios import ProgramTable
 from formation_bridge.sim import DEFAULT_ORIGIN, AircraftState, InitialState, NedOrigin
 from formation_bridge.twin import AutopilotTrim, PilotedAircraft, TwinSim
@@ -156,10 +154,6 @@ class JSBSimWorld:
         self.x[V_] = airframe.envelope.airspeed_min_mps  # placeholder until placed
         self.theta_rad = np.zeros((2, n_worlds))
         self.psi_rad = np.zeros((2, n_worlds))
-        self.heading_rate_rad_s = np.full((2, n_worlds), np.nan)
-        """Heading rates from the body rates, as the bridge takes them from each autopilot's ATTITUDE
-        (:func:`~formation_bridge.relative.measured_heading_rate`; NaN at a reset, where JSBSim
-        starts with zero body rates)."""
         self.t_s = np.zeros(n_worlds)
         self.wind_ned = np.zeros((3, n_worlds))
         self.altitude_cmd_m = np.zeros(n_worlds)
@@ -258,8 +252,6 @@ class JSBSimWorld:
             self._vel_air[k, i] = s.air_velocity_ned_mps
             self.theta_rad[k, i] = s.theta_rad
             self.psi_rad[k, i] = s.psi_rad
-            self.heading_rate_rad_s[k, i] = measured_heading_rate(s.phi_rad, s.theta_rad, s.p_rad_s, s.q_rad_s,
-                                                                  s.r_rad_s)
 
     # -- reading -------------------------------------------------------------------------
 

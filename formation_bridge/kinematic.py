@@ -211,11 +211,6 @@ class KinematicWorld:
         self.t_s = self.t_s + self.dt_s
 
     @property
-    def heading_rate_rad_s(self) -> np.ndarray:
-        """(2, N) heading rates: this world's aircraft fly coordinated turns, ``g tan(phi) / V``."""
-        return G_MPS2 * np.tan(self.x[PHI_]) / self.x[V_]
-
-    @property
     def leader(self) -> AircraftView:
         return view(self.x, LEADER)
 

@@ -25,8 +25,6 @@ from typing import NamedTuple  # noqa: E402
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from formation_bridge.relative import measured_heading_rate  # noqa: E402
-
 # -- identities -------------------------------------------------------------------------------------
 
 FOLLOWER_SYSID = 1
@@ -356,13 +354,6 @@ class Attitude(NamedTuple):
     q_rad_s: float = 0.0
     r_rad_s: float = 0.0
     """Body rates (rollspeed, pitchspeed, yawspeed), rad/s."""
-
-    @property
-    def heading_rate_rad_s(self) -> float:
-        """The heading rate these body rates give, NaN where they give none
-        (:func:`~formation_bridge.relative.measured_heading_rate`: all three exactly 0, not finite,
-        above 2 rad/s)."""
-        return measured_heading_rate(self.roll_rad, self.pitch_rad, self.p_rad_s, self.q_rad_s, self.r_rad_s)
 
 
 def decode_attitude(msg) -> Attitude:

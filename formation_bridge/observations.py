@@ -43,8 +43,9 @@ class ObsInputs(NamedTuple):
     """Time since that target last changed (by more than ``guidance.LEADER_TARGET_STEP_MPS``), s: what
     fades the law's feed-forward of ``airspeed_error_l``; 0 where unknown."""
     turn_rate_l: np.ndarray | float = math.nan
-    """The leader's heading rate from its broadcast body rates (ATTITUDE; :func:`~formation_bridge.
-    relative.heading_rate`), rad/s; NaN where unknown (the law then takes ``g tan(phi_l) / V_l``)."""
+    """The leader's turn rate about its airspeed vector from its broadcast roll, pitch, climb and
+    airspeed (:func:`~formation_bridge.relative.turn_rate_about_velocity`), rad/s; NaN where unknown
+    (the law then takes ``g tan(phi_l) / V_l``)."""
 
 
 class Feature(NamedTuple):
@@ -78,8 +79,8 @@ FEATURES: dict[str, Feature] = {
     "V_f": Feature("m/s", "follower airspeed (own)", lambda o: o.airspeed_f),
     "V_err_l": Feature("m/s", "leader airspeed error: its target minus its airspeed (broadcast)",
                        lambda o: o.airspeed_error_l),
-    "omega_l": Feature("rad/s", "leader heading rate from its broadcast body rates (raw: a law input; NaN "
-                       "where the leader does not send them)", lambda o: o.turn_rate_l),
+    "omega_l": Feature("rad/s", "leader turn rate about its velocity, from its broadcast roll, pitch and climb "
+                       "(raw, NaN where unknown: a law input, not a learning feature)", lambda o: o.turn_rate_l),
     "V_target_age_l": Feature("s", "time since the leader's airspeed target last changed (raw and unbounded: "
                               "what the law's feed-forward fades with, not a learning feature)",
                               lambda o: o.airspeed_target_age_l),

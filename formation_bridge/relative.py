@@ -183,37 +183,47 @@ def turn_rate(airspeed: np.ndarray, phi: np.ndarray) -> np.ndarray:
     return G_MPS2 * np.tan(phi) / airspeed
 
 
-def heading_rate(phi, theta, q, r):
-    """Heading rate from the body rates, ``psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)`` (rad/s).
+def turn_rate_about_velocity(phi: float, theta: float, climb_mps: float, airspeed_mps: float) -> float:
+    """Course rate of a coordinated turn banked ``mu`` about the airspeed vector, ``g tan(mu) / V``
+    (rad/s, one aircraft, ``math``), from the Euler roll and pitch and the climb rate, zero sideslip.
 
-    The 3-2-1 Euler kinematics: exact for any flight, coordinated or not, where :func:`turn_rate`
-    assumes the lift tilted by the roll angle. In a steady turn the air-relative course turns at
-    this rate; our 6-DOF airframe turns 0.6 % slower than ``g tan(phi) / V`` in a level 200 m
-    orbit (pitch 6.4 deg) and 1.6 % slower climbing (pitch 11 deg): the lift is tilted by the bank
-    about the velocity, not by the body roll (docs/estimator.md, "Turn rates"). Arrays or floats
-    (``math`` on floats: the bridge's tick)."""
-    if isinstance(phi, float) and isinstance(theta, float):
-        return (q * math.sin(phi) + r * math.cos(phi)) / math.cos(theta)
-    return (q * np.sin(phi) + r * np.cos(phi)) / np.cos(theta)
+    :func:`turn_rate` takes the body's roll for that bank; the lift is tilted about the *velocity*,
+    which lies at the angle of attack ``alpha`` below the nose: ``sin(mu) cos(gamma) = cos(theta)
+    sin(phi)``, ``cos(mu) cos(gamma) = cos(theta) cos(phi) cos(alpha) + sin(theta) sin(alpha)``, with
+    ``alpha`` as in :func:`course_offset` (``sin(gamma) = climb / V``). Our 6-DOF airframe turns at
+    0.994 of ``g tan(phi) / V`` in a level 200 m orbit (alpha 6.6 deg) and 0.984 climbing; this
+    rate is within 0.1 % of the course's in both, and follows the roll through turn entries as
+    ``g tan(phi) / V`` does (docs/guidance.md, "The leader's turn rate"). Equal to
+    :func:`turn_rate` wings level and with no angle of attack (the kinematic world: theta = gamma),
+    and where :func:`course_offset` returns 0 (airspeed under :data:`MIN_AIRSPEED_MPS`, a climb
+    rate not below the airspeed)."""
+    v = max(airspeed_mps, 1.0)
+    if not (airspeed_mps >= MIN_AIRSPEED_MPS and abs(climb_mps) < airspeed_mps):
+        return G_MPS2 * math.tan(phi) / v
+    sin_gamma = min(max(climb_mps / v, -1.0), 1.0)
+    a, b = -math.sin(theta), math.cos(theta) * math.cos(phi)
+    alpha = math.atan2(b, a) - math.acos(min(max(-sin_gamma / max(math.hypot(a, b), 1e-12), -1.0), 1.0))
+    alpha = min(max(alpha, ALPHA_LIMITS_RAD[0]), ALPHA_LIMITS_RAD[1])
+    cos_t = math.cos(theta)
+    den = cos_t * math.cos(phi) * math.cos(alpha) + math.sin(theta) * math.sin(alpha)
+    if not den > 0.0:  # beyond 90 deg of bank about the velocity: not a turn this formula describes
+        return G_MPS2 * math.tan(phi) / v
+    tan_mu = min(max(cos_t * math.sin(phi) / den, -_TAN_BANK_MAX), _TAN_BANK_MAX)
+    return G_MPS2 * tan_mu / v
 
 
-MAX_HEADING_RATE_RAD_S = 2.0
-"""A heading rate above this (115 deg/s) is not one a fixed-wing flies: not used as a turn rate."""
+_TAN_BANK_MAX = math.tan(math.radians(80.0))
+"""|tan(mu)| used by :func:`turn_rate_about_velocity` (80 deg: beyond, a message is not a turn we fly)."""
 
 
-def measured_heading_rate(phi: float, theta: float, p: float, q: float, r: float) -> float:
-    """The heading rate an ATTITUDE's body rates give, as the law and the estimator use it (floats):
-    NaN -- not known, the users take ``g tan(phi) / V`` -- when all three rates are exactly 0 (a
-    sender that does not fill them; a real gyro never reads three float zeros, and JSBSim starts
-    every aircraft with them), when it is not finite, or above :data:`MAX_HEADING_RATE_RAD_S` (a
-    corrupt or absurd message). One rule for the bridge (``mavlink_codec.Attitude``) and the
-    simulated worlds (``jsbsim_world``), so that both give the law the same input."""
-    if p == 0.0 and q == 0.0 and r == 0.0:
-        return math.nan
-    if not math.isfinite(phi + theta + q + r):
-        return math.nan  # (math.sin(inf) raises)
-    w = heading_rate(phi, theta, q, r)
-    return w if abs(w) <= MAX_HEADING_RATE_RAD_S else math.nan
+def turn_rates_about_velocity(phi, theta, climb_mps, airspeed_mps) -> np.ndarray:
+    """:func:`turn_rate_about_velocity` for arrays (the env's worlds; element by element, so equal to
+    the bridge's to the bit)."""
+    phi, theta, climb, v = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (phi, theta, climb_mps,
+                                                                                      airspeed_mps)))
+    out = [turn_rate_about_velocity(*row) for row in zip(phi.ravel().tolist(), theta.ravel().tolist(),
+                                                          climb.ravel().tolist(), v.ravel().tolist(), strict=True)]
+    return np.array(out, dtype=float).reshape(phi.shape)
 
 
 def relative_rates(

@@ -198,7 +198,7 @@ def config_from_record(record: dict[str, Any], source: str) -> BridgeConfig:
         kw["sensor"] = SensorProfile(**record["sensor"])
         if "streams_s" in kw:
             kw["streams_s"] = {int(k): float(v) for k, v in kw["streams_s"].items()}
-        kw.setdefault("turn_rates_from_body_rates", False)  # a record without it predates it
+        kw.setdefault("turn_rates_about_velocity", False)  # a record without it predates it
         # a record without the law's gains predates them: the law then had no airspeed lead
         kw["law_gains"] = (GuidanceGains(**{**LEGACY_GAIN_DEFAULTS, **record["law_gains"]}) if "law_gains" in record
                            else PRE_LEAD_GAINS)

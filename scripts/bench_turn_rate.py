@@ -1,8 +1,8 @@
-"""The leader's turn rate from its body rates, or from ``g tan(phi) / V``: the law and the EKF, A/B.
+"""Turn rates banked about the velocity, or ``g tan(phi) / V``: the law and the EKF, A/B.
 
-Variants: ``none`` (both the law and the estimator take the coordinated turn: before session 10),
-``law`` (the law's ``omega_l`` from the body rates only), ``ekf`` (the estimator's course rates
-only), ``both`` (today's default). `eval`'s figures (the SPEC's steady window: the last 60 s), the
+Variants: ``none`` (both the law and the estimator take ``g tan(phi) / V``: before session 10),
+``law`` (the law's ``omega_l`` about the leader's velocity only), ``ekf`` (the estimator's course
+rates only), ``both`` (today's default). `eval`'s figures (the SPEC's steady window: the last 60 s), the
 RMS errors after 90 s, and the mean (signed) range and azimuth errors after 90 s, which show a bias
 the RMS hides. The same episodes as ``formation-bridge eval --controller baseline --sim jsbsim
 --noise paper --seed 0`` with the same scenario list.
@@ -29,7 +29,7 @@ from formation_bridge.estimator import EstimatorParams
 from formation_bridge.guidance import GuidanceGains
 
 VARIANTS = {"none": (False, False), "law": (True, False), "ekf": (False, True), "both": (True, True)}
-"""variant -> (the law's leader_turn_rate_from_body_rates, the estimator's turn_rates_from_body_rates)."""
+"""variant -> (the law's leader_turn_rate_about_velocity, the estimator's turn_rates_about_velocity)."""
 
 
 def run(variant: str, scenarios: list[str], episodes: int, noise: str, obs: str) -> list[str]:
@@ -44,11 +44,11 @@ def run(variant: str, scenarios: list[str], episodes: int, noise: str, obs: str)
     class Params(EstimatorParams):  # the env builds its filters' parameters with from_profile
         @classmethod
         def from_profile(cls, profile, **overrides):
-            return from_profile(profile, **{"turn_rates_from_body_rates": ekf_rates, **overrides})
+            return from_profile(profile, **{"turn_rates_about_velocity": ekf_rates, **overrides})
 
     evaluate.episode_metrics, env_module.EstimatorParams = keep, Params
     try:
-        gains = GuidanceGains(leader_turn_rate_from_body_rates=law_rates)
+        gains = GuidanceGains(leader_turn_rate_about_velocity=law_rates)
         cfg = replace(baseline_config(EnvConfig()), sim="jsbsim", obs_source=obs)
         result = evaluate.evaluate_controller(lambda e: Baseline.for_env(e, gains), cfg, scenarios=tuple(scenarios),
                                               episodes=episodes, seed=0, noise=noise, factory=True,

@@ -513,27 +513,26 @@ def test_the_leaders_heartbeat_switches_the_feed_forward(case):
         np.testing.assert_allclose(diff[81:], 0.0, atol=2e-4)  # ...and stale from t 4.0 s on
 
 
-def test_the_leaders_body_rates_are_the_laws_and_the_estimators_turn_rate():
-    """A banked leader whose ATTITUDE carries body rates: the law and the estimator take the heading
-    rate they give (float32 on the wire), not ``g tan(phi) / V``; a leader that leaves its rates at
-    zero gives none (NaN: the coordinated turn). The commands differ from the coordinated turn's."""
-    phi, theta, q, r = math.radians(16.0), math.radians(6.0), 0.0331, 0.1149
+def test_the_leaders_broadcast_pitch_turns_its_turn_rate_about_its_velocity():
+    """A banked leader broadcasting its pitch: the law and the estimator take its turn banked about the
+    airspeed vector (``relative.turn_rate_about_velocity`` of its roll, pitch, climb and airspeed,
+    float32 on the wire), not ``g tan(phi) / V``; the commands differ from the legacy law's."""
+    from formation_bridge.relative import turn_rate_about_velocity
 
-    def fly(rates, gains=None):
+    phi, theta = math.radians(16.0), math.radians(6.4)
+
+    def fly(gains=None):
         core = make_core(gains)
         seen = []
         act = core.controller.act
         core.controller.act = lambda obs, inputs: (seen.append(inputs), act(obs, inputs))[1]
-        run(core, 0, 60, leader_attitude=(phi, theta, 0.0, *rates))
+        run(core, 0, 60, leader_attitude=(phi, theta, 0.0))
         return core, seen[-1], core.rows[-1][TELEMETRY_COLUMNS.index("cmd_roll_deg")]
 
-    core, inputs, roll = fly((0.0, q, r))
-    wire_rate = mc.decode_attitude(wire(mc.attitude(0.0, phi, theta, 0.0, 0.0, q, r), 2, 1)).heading_rate_rad_s
-    assert wire_rate == pytest.approx((q * math.sin(phi) + r * math.cos(phi)) / math.cos(theta), rel=1e-6)
-    assert inputs.turn_rate_l == wire_rate and core.estimator.inputs.turn_rate_l == wire_rate
-    core0, inputs0, roll0 = fly((0.0, 0.0, 0.0))
-    assert math.isnan(inputs0.turn_rate_l)
-    assert core0.estimator.inputs.turn_rate_l == pytest.approx(9.80665 * math.tan(phi) / 24.0, rel=1e-6)
-    assert roll != roll0
-    _, _, roll_legacy = fly((0.0, q, r), GuidanceGains(leader_turn_rate_from_body_rates=False))
-    assert roll_legacy != roll
+    core, inputs, roll = fly()
+    on_wire = mc.decode_attitude(wire(mc.attitude(0.0, phi, theta, 0.0), 2, 1))
+    expected = turn_rate_about_velocity(on_wire.roll_rad, on_wire.pitch_rad, 0.0, 24.0)
+    assert inputs.turn_rate_l == expected and core.estimator.inputs.turn_rate_l == expected
+    assert 0.99 < expected / (9.80665 * math.tan(on_wire.roll_rad) / 24.0) < 0.995
+    _, inputs_legacy, roll_legacy = fly(GuidanceGains(leader_turn_rate_about_velocity=False))
+    assert inputs_legacy.turn_rate_l == expected and roll_legacy != roll  # the same input, not used

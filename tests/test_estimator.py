@@ -379,16 +379,21 @@ def test_headings_become_courses_in_banked_turns_with_angle_of_attack(with_pitch
         assert err_l == pytest.approx(offset, abs=0.1) and err_f < 0.05, (err_l, err_f)
 
 
-@pytest.mark.parametrize("use_rates", [True, False])
-def test_body_rates_turn_the_prediction_at_the_true_rate(use_rates):
-    """Both aircraft turn 1.6 % slower than ``g tan(phi) / V``, as our 6-DOF airframe does climbing,
-    and their ATTITUDEs carry the true heading rates. From a noise-free fix, 5 s of prediction: with
-    the rates the estimate lands on the true circles; told to ignore them
-    (``turn_rates_from_body_rates=False``) exactly on the coordinated turns' circles instead."""
-    g, ratio, chi0 = 9.80665, 0.984, 0.3
+@pytest.mark.parametrize("about_velocity", [True, False])
+def test_turns_banked_about_the_velocity_are_predicted_at_their_rate(about_velocity):
+    """Both aircraft in steady level turns at an angle of attack (6.6 deg, as our airframe orbits):
+    each turns at ``g tan(mu) / V``, ``mu`` its bank about its airspeed vector, 0.7 % slower than
+    ``g tan(phi) / V``. From a noise-free fix, 5 s of prediction lands on the true circles with
+    ``turn_rates_about_velocity``; without it, exactly on the circles of ``g tan(phi) / V``."""
+    from formation_bridge.relative import course_offset_scalar, turn_rate_about_velocity
+
+    g, alpha, chi0 = 9.80665, math.radians(6.6), 0.3
     legs = {"l": (np.array([0.0, 0.0, -300.0]), 24.0, math.radians(16.3)),
             "f": (np.array([-21.0, -21.0, -300.0]), 21.0, math.radians(12.0))}
-    rates = {who: (ratio * g * math.tan(phi) / v, g * math.tan(phi) / v) for who, (_, v, phi) in legs.items()}
+    theta = {who: math.atan(math.tan(alpha) * math.cos(phi)) for who, (_, _, phi) in legs.items()}  # level: gamma 0
+    rates = {who: (turn_rate_about_velocity(phi, theta[who], 0.0, v), g * math.tan(phi) / v)
+             for who, (_, v, phi) in legs.items()}
+    assert 0.99 < rates["l"][0] / rates["l"][1] < 0.995  # the physics the test is about
 
     def pos(who, w, t):
         p0, v, _ = legs[who]
@@ -396,32 +401,31 @@ def test_body_rates_turn_the_prediction_at_the_true_rate(use_rates):
                                       0.0])
 
     (p0_l, v_l, phi_l), (p0_f, v_f, phi_f) = legs["l"], legs["f"]
-    est = RelativeEstimator(EstimatorParams.from_profile(sensor_profile("none"), turn_rates_from_body_rates=use_rates))
-    est.on_attitude(0.0, phi_f, 0.0, chi0, rates["f"][0])  # pitch 0: heading = course
+    psi = {who: chi0 - course_offset_scalar(legs[who][2], theta[who], 0.0, legs[who][1]) for who in legs}
+    params = EstimatorParams.from_profile(sensor_profile("none"), turn_rates_about_velocity=about_velocity)
+    est = RelativeEstimator(params)
     est.on_vfr_hud(0.0, v_f, 0.0)
+    est.on_attitude(0.0, phi_f, theta["f"], psi["f"])
     est.on_leader_vfr_hud(0.0, v_l, 0.0)
-    est.on_leader_attitude(0.0, phi_l, chi0, 0.0, rates["l"][0])
-    m = measure_body(p0_l, p0_f, phi_f, 0.0, chi0)
+    est.on_leader_attitude(0.0, phi_l, psi["l"], theta["l"])
+    m = measure_body(p0_l, p0_f, phi_f, theta["f"], psi["f"])
     assert est.on_measurement(0.0, 0.0, float(m.range_m), float(m.azimuth_rad), float(m.elevation_rad))
     est.estimate(5.0)
-    k = 0 if use_rates else 1
+    k = 0 if about_velocity else 1
     w_l, w_f = rates["l"][k], rates["f"][k]
     np.testing.assert_allclose(est.state.xhat[:3], pos("f", w_f, 5.0) - pos("l", w_l, 5.0), atol=1e-6)
     assert est.state.xhat[3] == pytest.approx(chi0 + w_l * 5.0)
     assert (est.inputs.turn_rate_l, est.inputs.turn_rate_f) == pytest.approx((w_l, w_f))
-    # the true and the coordinated circles are 0.1 m apart after 5 s: the test tells them apart
+    # the two sets of circles are 0.1 m apart after 5 s: the test tells them apart
     true, coordinated = (pos("f", rates["f"][j], 5) - pos("l", rates["l"][j], 5) for j in (0, 1))
     assert np.linalg.norm(true - coordinated) > 0.05, true - coordinated
 
 
-def test_a_missing_or_absurd_body_rate_falls_back_to_the_coordinated_turn():
+def test_without_the_leaders_pitch_its_turn_is_taken_about_the_nose():
     est = RelativeEstimator(EstimatorParams.from_profile(sensor_profile("none")))
     est.on_vfr_hud(0.0, 24.0, 0.0)
+    est.on_attitude(0.0, 0.3, 0.1, 0.0)
     est.on_leader_vfr_hud(0.0, 24.0, 0.0)
-    coordinated = 9.80665 * math.tan(0.3) / 24.0
-    for rate, expected in ((None, coordinated), (math.nan, coordinated), (math.inf, coordinated), (0.1, 0.1),
-                           (-2.0, -2.0), (50.0, coordinated), (-2.01, coordinated)):
-        est.on_attitude(0.0, 0.3, 0.0, 0.0, rate)
-        est.on_leader_attitude(0.0, 0.3, 0.0, 0.0, rate)
-        assert est.inputs.turn_rate_f == est.inputs.turn_rate_l == pytest.approx(expected), rate
-    assert est.stats.ignored_non_finite == 0  # the attitude was used; only its rate was not
+    est.on_leader_attitude(0.0, 0.3, 0.0)  # the older interface: no pitch
+    assert est.inputs.turn_rate_l == pytest.approx(9.80665 * math.tan(0.3) / 24.0)
+    assert est.inputs.turn_rate_f < 0.999 * est.inputs.turn_rate_l  # own pitch 0.1 rad: about the velocity

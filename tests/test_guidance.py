@@ -449,9 +449,9 @@ def test_the_leaders_airspeed_error_fades_with_the_age_of_its_target():
 
 
 def test_the_leaders_measured_turn_rate_replaces_the_coordinated_one():
-    """``omega_l`` enters the law only as the leader's turn rate: a measured rate ``w`` flies exactly
-    what the coordinated turn of the roll ``atan(V_l w / g)`` flies; NaN (not sent) and the gain off
-    (the law before session 10) fly the broadcast roll's ``g tan(phi_l) / V_l``."""
+    """``omega_l`` enters the law only as the leader's turn rate: a given rate ``w`` (``turn_rate_l``)
+    flies exactly what the coordinated turn of the roll ``atan(V_l w / g)`` flies; NaN (not known) and
+    the gain off (the law before session 10) fly the broadcast roll's ``g tan(phi_l) / V_l``."""
     x = _random_relative(3000, 11)
     rng = np.random.default_rng(12)
     w = rng.uniform(-0.3, 0.3, 3000)
@@ -463,8 +463,8 @@ def test_the_leaders_measured_turn_rate_replaces_the_coordinated_one():
     measured = guidance_commands(*args, GuidanceGains(), 0.0, 0.0, w)
     np.testing.assert_allclose(measured, _commands(as_roll, GuidanceGains()), rtol=0, atol=1e-9)
     coordinated = _commands(x, GuidanceGains())
-    np.testing.assert_array_equal(guidance_commands(*args, GuidanceGains(leader_turn_rate_from_body_rates=False),
+    np.testing.assert_array_equal(guidance_commands(*args, GuidanceGains(leader_turn_rate_about_velocity=False),
                                                     0.0, 0.0, w), _commands(x, GuidanceGains(
-                                                        leader_turn_rate_from_body_rates=False)))
+                                                        leader_turn_rate_about_velocity=False)))
     np.testing.assert_array_equal(np.array(measured)[:, ::7], np.array(coordinated)[:, ::7])
     assert (np.abs(np.array(measured) - np.array(coordinated))[1] > 1e-3).mean() > 0.5  # it does change the roll

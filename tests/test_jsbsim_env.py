@@ -187,11 +187,11 @@ def test_jsbsim_clock_matches_the_env_clock(control_hz):
     assert twin.leader.aircraft.t_s == pytest.approx(info["t_s"][0], abs=1e-9)
 
 
-def test_the_body_rates_heading_rate_is_how_the_6dof_aircraft_turns():
-    """In circle_paper's steady orbit the leader's air-relative course turns at the heading rate of
-    its body rates (``world.heading_rate_rad_s``, what its ATTITUDE carries) to 0.02 %, while
-    ``g tan(phi) / V`` overstates it by 0.6 % (pitch 6.4 deg; docs/guidance.md). (The follower is
-    still closing on its slot here.)"""
+def test_the_6dof_leader_turns_banked_about_its_velocity():
+    """In circle_paper's steady orbit the leader's air-relative course turns at the coordinated turn
+    banked about its airspeed vector (``relative.turn_rate_about_velocity`` of its roll, pitch and
+    climb, the observation's ``turn_rate_l``) to 0.15 %, while ``g tan(phi) / V`` overstates it by
+    0.6 % (pitch 6.4 deg; docs/guidance.md). (The follower is still closing on its slot here.)"""
     from dataclasses import replace
 
     from formation_bridge.baseline import Baseline, baseline_config
@@ -200,17 +200,14 @@ def test_the_body_rates_heading_rate_is_how_the_6dof_aircraft_turns():
     env = FormationVecEnv(cfg, 1, seed=0, autoreset=False)
     law = Baseline.for_env(env)
     obs, _ = env.reset()
-    # JSBSim starts every aircraft with zero body rates: no rate, as the bridge reads such an ATTITUDE
-    # (the law and the EKF take g tan(phi) / V for that first tick)
-    assert np.isnan(env.world.heading_rate_rad_s).all() and np.isnan(env._last_inputs.turn_rate_l).all()
     chi, rate, coordinated = [], [], []
     for _ in range(int(40.0 / env.dt_s)):
         obs, *_ = env.step(law(obs))
-        x = env.world.x[:, :, 0]
-        chi.append(x[CHI_].copy())
-        rate.append(env.world.heading_rate_rad_s[:, 0].copy())
+        x = env.world.x[:, LEADER, 0]
+        chi.append(x[CHI_])
+        rate.append(env._last_inputs.turn_rate_l[0])
         coordinated.append(9.80665 * np.tan(x[PHI_]) / x[V_])
     late = slice(int(20.0 / env.dt_s), None)  # the leader's start transient is over by 20 s
-    actual = np.gradient(np.unwrap(np.array(chi), axis=0), env.dt_s, axis=0)[late, LEADER].mean()
-    assert np.array(rate)[late, LEADER].mean() / actual == pytest.approx(1.0, abs=2e-4)
-    assert np.array(coordinated)[late, LEADER].mean() / actual == pytest.approx(1.006, abs=1e-3)
+    actual = np.gradient(np.unwrap(np.array(chi)), env.dt_s)[late].mean()
+    assert np.mean(rate[late]) / actual == pytest.approx(1.0, abs=1.5e-3)
+    assert np.mean(coordinated[late]) / actual == pytest.approx(1.006, abs=1e-3)

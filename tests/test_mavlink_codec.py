@@ -209,15 +209,3 @@ def test_one_frame_fast_path_equals_pymavlink_parser(signed, dialect):
                [m.to_dict() for m in want if m.get_type() != "BAD_DATA"]
         assert _parser_state(fast) == _parser_state(slow), data
 
-
-def test_attitude_gives_the_heading_rate_of_its_body_rates():
-    """psi_dot = (q sin(phi) + r cos(phi)) / cos(theta) through a real parse (float32 on the wire); a
-    sender that leaves the rates at zero, a non-finite or an absurd rate give none (NaN)."""
-    phi, theta, q, r = 0.28, 0.11, 0.033, 0.114
-    a = mc.decode_attitude(round_trip(mc.attitude(1.0, phi, theta, 0.5, -0.013, q, r), 1, 1))
-    assert a.heading_rate_rad_s == pytest.approx((q * math.sin(phi) + r * math.cos(phi)) / math.cos(theta), rel=1e-6)
-    assert math.isnan(mc.decode_attitude(round_trip(mc.attitude(1.0, phi, theta, 0.5), 1, 1)).heading_rate_rad_s)
-    assert math.isnan(mc.Attitude(1.0, phi, theta, 0.5, 0.0, math.nan, r).heading_rate_rad_s)
-    assert math.isnan(mc.Attitude(1.0, math.inf, theta, 0.5, 0.0, q, r).heading_rate_rad_s)
-    assert math.isnan(mc.Attitude(1.0, phi, theta, 0.5, 0.0, 0.0, 3.0).heading_rate_rad_s)  # > 2 rad/s
-    assert mc.Attitude(1.0, 0.0, 0.0, 0.5, 0.0, 0.0, -1.9).heading_rate_rad_s == -1.9

@@ -225,19 +225,19 @@ def test_the_law_gains_travel_through_bridge_json_and_older_records_get_the_law_
 
 
 def test_the_estimators_turn_rates_travel_through_bridge_json_and_older_records_keep_theirs():
-    """``turn_rates_from_body_rates`` is in bridge.json; a record without it predates it (False), and
+    """``turn_rates_about_velocity`` is in bridge.json; a record without it predates it (False), and
     the core ``replay`` rebuilds from it builds its estimator so."""
     from formation_bridge.bridge import BaselineController, BridgeCore, make_bridge
     from formation_bridge.replay import config_from_record
 
     core = make_bridge(None, "circle_paper").core
     record = json.loads(json.dumps(core.config_record()))
-    assert record["turn_rates_from_body_rates"] is True and core.estimator.params.turn_rates_from_body_rates
-    del record["turn_rates_from_body_rates"]
+    assert record["turn_rates_about_velocity"] is True and core.estimator.params.turn_rates_about_velocity
+    del record["turn_rates_about_velocity"]
     cfg = config_from_record(record, "bridge.json")
-    assert cfg.turn_rates_from_body_rates is False
+    assert cfg.turn_rates_about_velocity is False
     old = BridgeCore(cfg, BaselineController(cfg.envelope, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad))
-    assert old.estimator.params.turn_rates_from_body_rates is False
+    assert old.estimator.params.turn_rates_about_velocity is False
 
 
 def _recorded_run(tmp_path, name: str, policy_dir, law_gains=None) -> Path:

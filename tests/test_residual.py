@@ -97,7 +97,7 @@ def test_scalar_law_equals_the_array_law():
     for gains in (GuidanceGains(), GuidanceGains(leader_airspeed_feedforward=0.0),
                   GuidanceGains(leader_airspeed_feedforward=0.6, airspeed_lead=1.0),
                   GuidanceGains(leader_airspeed_feedforward_fade_s=0.0),
-                  GuidanceGains(leader_turn_rate_from_body_rates=False)):
+                  GuidanceGains(leader_turn_rate_about_velocity=False)):
         array = guidance_action(o, (17.5, 34.0), np.radians(45.0), gains)
         scalar = np.array([guidance_action_scalar(*(float(getattr(o, k)[i]) for k in (
             "r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")),
