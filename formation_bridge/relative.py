@@ -194,9 +194,10 @@ def turn_rate_about_velocity(phi: float, theta: float, climb_mps: float, airspee
     0.994 of ``g tan(phi) / V`` in a level 200 m orbit (alpha 6.6 deg) and 0.984 climbing; this
     rate is within 0.1 % of the course's in both, and follows the roll through turn entries as
     ``g tan(phi) / V`` does (docs/guidance.md, "The leader's turn rate"). Equal to
-    :func:`turn_rate` wings level and with no angle of attack (the kinematic world: theta = gamma),
-    and where :func:`course_offset` returns 0 (airspeed under :data:`MIN_AIRSPEED_MPS`, a climb
-    rate not below the airspeed)."""
+    :func:`turn_rate` with no angle of attack (theta = gamma: the kinematic world, up to the
+    airspeed noise in ``climb / V``); ``g tan(phi) / max(V, 1)`` where :func:`course_offset` returns
+    0 (airspeed under :data:`MIN_AIRSPEED_MPS`, a climb rate not below the airspeed; the bridge
+    passes no rate below that airspeed) and beyond 90 deg of bank about the velocity."""
     v = max(airspeed_mps, 1.0)
     if not (airspeed_mps >= MIN_AIRSPEED_MPS and abs(climb_mps) < airspeed_mps):
         return G_MPS2 * math.tan(phi) / v

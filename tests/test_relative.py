@@ -210,3 +210,45 @@ def test_course_offset_recovers_the_airspeed_direction_of_a_zero_sideslip_attitu
     # banked right with the nose up: the airspeed vector is left of the nose, ~ -alpha sin(phi)
     off = course_offset_scalar(np.radians(16.3), np.radians(6.6), 0.0, 24.0)
     assert np.degrees(off) == pytest.approx(-6.6 * np.sin(np.radians(16.3)), rel=0.05)
+
+
+def test_turn_rate_about_velocity_is_the_bank_of_the_lift_about_the_velocity():
+    """Built from the rotation matrices, not the formula: the body frame from 3-2-1 Euler angles, the
+    airspeed vector at the angle of attack below the nose (zero sideslip), the lift perpendicular to
+    it in the plane of symmetry; its bank ``mu`` about the velocity gives ``g tan(mu) / V``. Right
+    bank turns right; with the pitch on the flight path (no angle of attack) it is ``g tan(phi) / V``."""
+    from formation_bridge.relative import turn_rate_about_velocity, turn_rates_about_velocity
+
+    def rot(phi, theta, psi):  # body -> NED
+        cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+        rz = np.array([[cp, -sp, 0], [sp, cp, 0], [0, 0, 1]])
+        ry = np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
+        rx = np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]])
+        return rz @ ry @ rx
+
+    rng = np.random.default_rng(3)
+    g, v = 9.80665, 24.0
+    rows, expected = [], []
+    for _ in range(300):
+        phi, theta, psi = rng.uniform(-1.0, 1.0), rng.uniform(-0.4, 0.4), rng.uniform(-3, 3)
+        alpha = rng.uniform(-0.2, 0.4)
+        r = rot(phi, theta, psi)
+        vel = r @ np.array([np.cos(alpha), 0.0, np.sin(alpha)])  # unit, NED
+        lift = r @ np.array([np.sin(alpha), 0.0, -np.cos(alpha)])
+        right = np.cross([0.0, 0.0, 1.0], vel)  # horizontal, to the right of the track
+        right /= np.linalg.norm(right)
+        up = np.cross(right, vel)  # perpendicular to the velocity in its vertical plane, upward (NED: z down)
+        mu = math.atan2(lift @ right, lift @ up)
+        if abs(mu) > math.radians(75):
+            continue
+        climb = -v * vel[2]
+        rows.append((phi, theta, climb, v))
+        expected.append(g * math.tan(mu) / v)
+    assert len(rows) > 250  # (the skip above is for the 80 deg clamp's margin, not most of the sample)
+    got = np.array([turn_rate_about_velocity(*row) for row in rows])
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(turn_rates_about_velocity(*np.array(rows).T), got)
+    assert turn_rate_about_velocity(0.3, 0.05, 0.0, v) > 0 > turn_rate_about_velocity(-0.3, 0.05, 0.0, v)
+    gamma = 0.07
+    assert turn_rate_about_velocity(0.3, gamma, v * math.sin(gamma), v) == pytest.approx(g * math.tan(0.3) / v,
+                                                                                         rel=1e-12)
