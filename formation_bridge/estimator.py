@@ -742,8 +742,9 @@ class RelativeEstimator:
         self.state: EstimatorState | None = None
         self._airspeed_f = self._climb_f = None
         self._attitude: tuple[float, float, float] | None = None
-        self._course_f: float | None = None
-        """The follower's course from the held attitude and VFR_HUD (recomputed when either changes)."""
+        self._inputs: Inputs | None = None
+        """:attr:`inputs` as last built (the follower's course and both turn rates cost trigonometry):
+        cleared by every message that changes one of them."""
         self._attitude_t_s = 0.0
         self._airspeed_l = None
         self._climb_l = 0.0
@@ -763,20 +764,21 @@ class RelativeEstimator:
     @property
     def inputs(self) -> Inputs | None:
         """The held inputs (heading as last received), or None until own attitude and both airspeeds arrived."""
+        if self._inputs is not None:
+            return self._inputs
         if self._attitude is None or self._airspeed_f is None or self._airspeed_l is None:
             return None
-        if self._course_f is None:
-            phi, theta, psi = self._attitude
-            self._course_f = psi + course_offset_scalar(phi, theta, self._climb_f, self._airspeed_f)
-        phi_f, theta_f, _ = self._attitude
+        phi_f, theta_f, psi_f = self._attitude
+        course_f = psi_f + course_offset_scalar(phi_f, theta_f, self._climb_f, self._airspeed_f)
         if self.params.turn_rates_about_velocity:
             w_f = _turn_rate_about_velocity(phi_f, theta_f, self._climb_f, self._airspeed_f)
             w_l = (_turn_rate(self._airspeed_l, self._phi_l) if self._theta_l is None
                    else _turn_rate_about_velocity(self._phi_l, self._theta_l, self._climb_l, self._airspeed_l))
         else:
             w_f, w_l = _turn_rate(self._airspeed_f, phi_f), _turn_rate(self._airspeed_l, self._phi_l)
-        return Inputs(self._airspeed_f, self._climb_f, phi_f, self._course_f, self._airspeed_l,
-                      self._phi_l, self._climb_l, w_f, w_l)
+        self._inputs = Inputs(self._airspeed_f, self._climb_f, phi_f, course_f, self._airspeed_l,
+                              self._phi_l, self._climb_l, w_f, w_l)
+        return self._inputs
 
     def inputs_at(self, t_s: float) -> Inputs | None:
         """The held inputs with the follower's course carried to ``t_s`` along its turn rate.
@@ -812,7 +814,7 @@ class RelativeEstimator:
         if not self._ok(t_s, phi_f, theta_f, psi_f):
             return
         self._attitude = (phi_f, theta_f, psi_f)
-        self._course_f = None
+        self._inputs = None
         self._attitude_t_s = t_s
         self._att_log.append((t_s, phi_f, theta_f, psi_f))
 
@@ -821,13 +823,14 @@ class RelativeEstimator:
         if not self._ok(t_s, airspeed_f, climb_f):
             return
         self._airspeed_f, self._climb_f = airspeed_f, climb_f
-        self._course_f = None
+        self._inputs = None
 
     def on_leader_vfr_hud(self, t_s: float, airspeed_l: float, climb_l: float) -> None:
         """The leader's VFR_HUD broadcast: airspeed (m/s), climb (m/s)."""
         if not self._ok(t_s, airspeed_l, climb_l):
             return
         self._airspeed_l, self._climb_l = airspeed_l, climb_l
+        self._inputs = None
 
     def on_leader_attitude(self, t_s: float, phi_l: float, heading_l: float, theta_l: float | None = None) -> bool:
         """The leader's ATTITUDE broadcast: roll, yaw and pitch (rad). Returns whether the heading was fused.
@@ -844,6 +847,7 @@ class RelativeEstimator:
         self.advance(t_s)
         self._phi_l = phi_l
         self._theta_l = theta_l
+        self._inputs = None
         self._heading_l = heading_l
         if self.state is None:
             return False

@@ -144,14 +144,24 @@ def course_offset(phi, theta, climb_mps, airspeed_mps):
 
 def course_offset_scalar(phi: float, theta: float, climb_mps: float, airspeed_mps: float) -> float:
     """:func:`course_offset` for one aircraft in ``math`` (the estimator's per-message path)."""
-    if not (airspeed_mps >= MIN_AIRSPEED_MPS and abs(climb_mps) < airspeed_mps):
+    alpha = _alpha_scalar(phi, theta, climb_mps, airspeed_mps)
+    if alpha is None:
         return 0.0
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    return math.atan2(-math.sin(phi) * sa, math.cos(theta) * ca + math.sin(theta) * math.cos(phi) * sa)
+
+
+def _alpha_scalar(phi: float, theta: float, climb_mps: float, airspeed_mps: float) -> float | None:
+    """The angle of attack of zero sideslip that puts the airspeed vector on the flight path
+    ``sin(gamma) = climb / V`` (:func:`course_offset`), clipped to :data:`ALPHA_LIMITS_RAD`; None where
+    the inputs say nothing physical (airspeed under :data:`MIN_AIRSPEED_MPS`, a climb rate not
+    below the airspeed)."""
+    if not (airspeed_mps >= MIN_AIRSPEED_MPS and abs(climb_mps) < airspeed_mps):
+        return None
     sin_gamma = min(max(climb_mps / max(airspeed_mps, 1.0), -1.0), 1.0)
     a, b = -math.sin(theta), math.cos(theta) * math.cos(phi)
     alpha = math.atan2(b, a) - math.acos(min(max(-sin_gamma / max(math.hypot(a, b), 1e-12), -1.0), 1.0))
-    alpha = min(max(alpha, ALPHA_LIMITS_RAD[0]), ALPHA_LIMITS_RAD[1])
-    sa, ca = math.sin(alpha), math.cos(alpha)
-    return math.atan2(-math.sin(phi) * sa, math.cos(theta) * ca + math.sin(theta) * math.cos(phi) * sa)
+    return min(max(alpha, ALPHA_LIMITS_RAD[0]), ALPHA_LIMITS_RAD[1])
 
 
 def relative_state(p_leader, v_leader, p_follower, v_follower) -> RelativeState:
@@ -199,12 +209,9 @@ def turn_rate_about_velocity(phi: float, theta: float, climb_mps: float, airspee
     0 (airspeed under :data:`MIN_AIRSPEED_MPS`, a climb rate not below the airspeed; the bridge
     passes no rate below that airspeed) and beyond 90 deg of bank about the velocity."""
     v = max(airspeed_mps, 1.0)
-    if not (airspeed_mps >= MIN_AIRSPEED_MPS and abs(climb_mps) < airspeed_mps):
+    alpha = _alpha_scalar(phi, theta, climb_mps, airspeed_mps)
+    if alpha is None:
         return G_MPS2 * math.tan(phi) / v
-    sin_gamma = min(max(climb_mps / v, -1.0), 1.0)
-    a, b = -math.sin(theta), math.cos(theta) * math.cos(phi)
-    alpha = math.atan2(b, a) - math.acos(min(max(-sin_gamma / max(math.hypot(a, b), 1e-12), -1.0), 1.0))
-    alpha = min(max(alpha, ALPHA_LIMITS_RAD[0]), ALPHA_LIMITS_RAD[1])
     cos_t = math.cos(theta)
     den = cos_t * math.cos(phi) * math.cos(alpha) + math.sin(theta) * math.sin(alpha)
     if not den > 0.0:  # beyond 90 deg of bank about the velocity: not a turn this formula describes
