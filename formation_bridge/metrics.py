@@ -8,6 +8,10 @@ All functions are pure. Inputs are one episode's arrays sampled every control st
   earliest time after which the state stays in the band to the end (None if never).
 - ``success``: settled by ``settle_by_s`` and no crash/NaN/stall/envelope violation.
 - Steady state: the last ``steady_window_s``: RMS and max of |e_r|, |e_eta|, |e_xi|.
+- Post-settle: RMS of the same errors from ``settle_by_s`` to the end (NaN if the episode ends
+  first): every manoeuvre after the time an episode must have settled by, where the steady
+  window sees only its last ``steady_window_s`` (a scenario's leader may do its hardest part
+  before that window opens).
 - ``overshoot_pct``: largest excursion of e_r past zero after its first zero crossing, in %
   of |e_r(0)| (0 if it never crosses).
 - ``control_effort``: RMS of the per-step change of each command (roll in deg, airspeed m/s).
@@ -43,6 +47,10 @@ class EpisodeMetrics(NamedTuple):
     """Crash, NaN, stall, lost leader or envelope violation."""
     closest_approach_m: float = float("nan")
     """Smallest range to the leader over the episode (NaN when no range series was given)."""
+    post_settle_range_rms_m: float = float("nan")
+    """RMS range error from ``settle_by_s`` to the end (NaN if the episode ends before it)."""
+    post_settle_azimuth_rms_deg: float = float("nan")
+    post_settle_elevation_rms_deg: float = float("nan")
 
 
 def in_band(e_r: np.ndarray, e_eta: np.ndarray, e_xi: np.ndarray) -> np.ndarray:
@@ -92,6 +100,7 @@ def episode_metrics(
     band = in_band(e_r, e_eta, e_xi)
     settle = settling_time(t_s, band)
     steady = t_s >= (t_s[-1] - steady_window_s + 1e-9) if len(t_s) else np.zeros(0, bool)
+    post = t_s >= settle_by_s - 1e-9
     success = (not failed) and settle is not None and settle <= settle_by_s
     return EpisodeMetrics(
         success=bool(success),
@@ -107,6 +116,9 @@ def episode_metrics(
         control_effort_airspeed_mps=_rms(np.diff(airspeed_cmd_mps)) if len(airspeed_cmd_mps) > 1 else 0.0,
         failed=bool(failed),
         closest_approach_m=float(np.min(range_m)) if range_m is not None and len(range_m) else float("nan"),
+        post_settle_range_rms_m=_rms(e_r[post]),
+        post_settle_azimuth_rms_deg=math.degrees(_rms(e_eta[post])),
+        post_settle_elevation_rms_deg=math.degrees(_rms(e_xi[post])),
     )
 
 
@@ -128,8 +140,9 @@ def _pooled_rms(values: list[float]) -> float | None:
 def aggregate(scenario: str, episodes: list[EpisodeMetrics], policy_step_us: float | None) -> dict[str, Any]:
     """One SPEC ``scenarios[]`` entry: success rate, pooled RMS, worst max, median settling/overshoot.
 
-    RMS values pool the episodes' mean squares; maxima take the worst episode; settling time
-    and overshoot are medians (over the episodes that settled, for the settling time).
+    RMS values pool the episodes' mean squares (the post-settle ones over the episodes that
+    reached ``settle_by_s``); maxima take the worst episode; settling time and overshoot are
+    medians (over the episodes that settled, for the settling time).
     """
     def worst(name: str) -> float | None:
         vals = [getattr(m, name) for m in episodes if math.isfinite(getattr(m, name))]
@@ -154,4 +167,9 @@ def aggregate(scenario: str, episodes: list[EpisodeMetrics], policy_step_us: flo
         "policy_step_us": policy_step_us,
         "failures": int(sum(m.failed for m in episodes)),
         "closest_approach_m": _least([m.closest_approach_m for m in episodes]),
+        "post_settle": {
+            "range_rms_m": _pooled_rms([m.post_settle_range_rms_m for m in episodes]),
+            "azimuth_rms_deg": _pooled_rms([m.post_settle_azimuth_rms_deg for m in episodes]),
+            "elevation_rms_deg": _pooled_rms([m.post_settle_elevation_rms_deg for m in episodes]),
+        },
     }

@@ -40,6 +40,7 @@ def test_eval_json_follows_the_spec(policy_dir):
         assert KEYS <= set(entry)
         assert entry["episodes"] == 2
         assert set(entry["control_effort"]) == {"roll_deg", "airspeed_mps"}
+        assert set(entry["post_settle"]) == {"range_rms_m", "azimuth_rms_deg", "elevation_rms_deg"}
     assert KEYS - {"scenario"} <= set(out["overall"])
     assert out["overall"]["episodes"] == 4
     assert out["overall"]["policy_step_us"] > 0

@@ -67,3 +67,24 @@ def test_closest_approach_is_the_least_range_over_episodes():
     assert ms[0].closest_approach_m == pytest.approx(10.0, abs=1e-12)
     assert ms[1].closest_approach_m == pytest.approx(25.0, abs=1e-12)
     assert aggregate("x", ms, None)["closest_approach_m"] == ms[0].closest_approach_m
+
+
+def test_post_settle_rms_covers_settle_by_to_the_end():
+    # a 2 m error from 30 s to 50 s, then 0.5 m: the steady window (last 20 s) sees only the 0.5 m,
+    # the post-settle window (t >= 30 s) sees 20 s of 2 m and 50 s of 0.5 m
+    t = np.arange(0, 100, 0.05)
+    e_r = np.where(t < 30, 50.0, np.where(t < 50, 2.0, 0.5))
+    e_eta = np.where(t < 50, math.radians(1.0), 0.0)
+    zeros = np.zeros_like(t)
+    m = episode_metrics(t, e_r, e_eta, zeros, zeros, zeros, settle_by_s=30, steady_window_s=20)
+    assert m.range_rms_m == pytest.approx(0.5)
+    assert m.post_settle_range_rms_m == pytest.approx(math.sqrt((20 * 4 + 50 * 0.25) / 70))
+    assert m.post_settle_azimuth_rms_deg == pytest.approx(math.sqrt(20 / 70))
+    assert m.post_settle_elevation_rms_deg == 0.0
+    # an episode that ends before settle_by_s has no post-settle window: NaN, and null once pooled
+    short = episode_metrics(t[t < 20], e_r[t < 20], e_eta[t < 20], zeros[t < 20], zeros[t < 20], zeros[t < 20],
+                            settle_by_s=30, steady_window_s=20)
+    assert math.isnan(short.post_settle_range_rms_m)
+    assert aggregate("x", [short], None)["post_settle"]["range_rms_m"] is None
+    pooled = aggregate("x", [m, short], None)["post_settle"]
+    assert pooled["range_rms_m"] == pytest.approx(m.post_settle_range_rms_m)  # over the episode that has one
