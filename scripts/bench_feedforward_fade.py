@@ -1,7 +1,8 @@
 """The law with a chosen fade of its leader-airspeed feed-forward, over scenarios (JSBSim, EKF).
 
-`eval`'s figures (the SPEC's steady window: the last 60 s) plus the RMS errors after 90 s, which
-also cover the manoeuvres the steady window misses (the spiral's descending orbit). The same
+`eval`'s figures: the SPEC's steady window (the last 60 s) and the RMS errors from settle_by_s
+(90 s in every shipped scenario) to the end, ``post_settle``, which also covers the manoeuvres the
+steady window misses (the spiral's descending orbit). The same
 episodes as ``formation-bridge eval --controller baseline --sim jsbsim --noise paper --seed 0``
 with the same scenario list (each scenario's seed follows its place in the list).
 
@@ -15,10 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 from dataclasses import replace
-
-import numpy as np
 
 from formation_bridge import env as env_module
 from formation_bridge import evaluate
@@ -28,30 +26,17 @@ from formation_bridge.guidance import GuidanceGains
 
 
 def run(fade: float, scenarios: list[str], episodes: int, noise: str) -> list[str]:
-    traces = []
-    episode_metrics = evaluate.episode_metrics
-
-    def keep(t, e_r, e_eta, e_xi, *args, **kw):  # the error traces behind each episode's metrics
-        traces.append((np.array(t), np.array(e_r), np.array(e_eta)))
-        return episode_metrics(t, e_r, e_eta, e_xi, *args, **kw)
-
-    evaluate.episode_metrics = keep
-    try:
-        gains = GuidanceGains(leader_airspeed_feedforward_fade_s=fade)
-        cfg = replace(baseline_config(EnvConfig()), sim="jsbsim", obs_source="sensor")
-        result = evaluate.evaluate_controller(lambda e: Baseline.for_env(e, gains), cfg, scenarios=tuple(scenarios),
-                                              episodes=episodes, seed=0, noise=noise, factory=True, estimator="ekf")
-    finally:
-        evaluate.episode_metrics = episode_metrics
+    gains = GuidanceGains(leader_airspeed_feedforward_fade_s=fade)
+    cfg = replace(baseline_config(EnvConfig()), sim="jsbsim", obs_source="sensor")
+    result = evaluate.evaluate_controller(lambda e: Baseline.for_env(e, gains), cfg, scenarios=tuple(scenarios),
+                                          episodes=episodes, seed=0, noise=noise, factory=True, estimator="ekf")
     lines = []
-    for j, s in enumerate(result["scenarios"]):
-        late = traces[j * episodes:(j + 1) * episodes]
-        e_r = np.concatenate([e[1][e[0] > 90.0] for e in late])
-        e_eta = np.concatenate([e[2][e[0] > 90.0] for e in late])
-        late_r, late_eta = math.sqrt(np.mean(e_r ** 2)), math.degrees(math.sqrt(np.mean(e_eta ** 2)))
+    for s in result["scenarios"]:
+        post = s["post_settle"]
         lines.append(f"fade {fade:4g} s  {s['scenario']:14s} steady {s['range_rms_m']:.3f} m "
-                     f"{s['azimuth_rms_deg']:.3f} deg {s['elevation_rms_deg']:.3f} deg | after 90 s {late_r:.3f} m "
-                     f"{late_eta:.3f} deg | closest {s['closest_approach_m']:.1f} m")
+                     f"{s['azimuth_rms_deg']:.3f} deg {s['elevation_rms_deg']:.3f} deg | after settle_by_s "
+                     f"{post['range_rms_m']:.3f} m {post['azimuth_rms_deg']:.3f} deg | "
+                     f"closest {s['closest_approach_m']:.1f} m")
     return lines
 
 
