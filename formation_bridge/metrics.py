@@ -95,12 +95,16 @@ def episode_metrics(
     steady_window_s: float,
     failed: bool = False,
     range_m: np.ndarray | None = None,
+    post_settle_from_s: float | None = None,
 ) -> EpisodeMetrics:
+    """The SPEC metrics of one episode (module docstring); the post-settle window starts at
+    ``post_settle_from_s`` (None: ``settle_by_s``; ``sim`` passes the scenario's own when a short
+    ``--duration`` moves ``settle_by_s`` to the end)."""
     t_s = np.asarray(t_s, dtype=float)
     band = in_band(e_r, e_eta, e_xi)
     settle = settling_time(t_s, band)
     steady = t_s >= (t_s[-1] - steady_window_s + 1e-9) if len(t_s) else np.zeros(0, bool)
-    post = t_s >= settle_by_s - 1e-9
+    post = t_s >= (settle_by_s if post_settle_from_s is None else post_settle_from_s) - 1e-9
     success = (not failed) and settle is not None and settle <= settle_by_s
     return EpisodeMetrics(
         success=bool(success),

@@ -344,7 +344,7 @@ def summarize(scn, truth: dict[str, np.ndarray], fc_done: dict, bridge: dict, wh
         t, truth["e_r_m"][keep], np.radians(truth["e_eta_deg"][keep]), np.radians(truth["e_xi_deg"][keep]),
         np.radians(truth["roll_sp_deg"][keep]), truth["airspeed_sp_mps"][keep],
         settle_by_s=min(scn.settle_by_s, duration), steady_window_s=min(scn.steady_window_s, duration),
-        failed=bool(fc_done.get("failed")), range_m=truth["r_m"][keep])
+        failed=bool(fc_done.get("failed")), range_m=truth["r_m"][keep], post_settle_from_s=scn.settle_by_s)
     entry = aggregate(scn.name, [metrics], bridge.get("step_us_median"))
     overall = dict(entry)
     overall.pop("scenario")

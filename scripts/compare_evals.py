@@ -17,13 +17,15 @@ either (a median settling time that never came) is not counted.
 
 The default metrics are the SPEC's three steady-state RMS figures, 21 over the seven shipped
 scenarios; a dotted name reaches a nested figure (``post_settle.range_rms_m``). Lower is better
-for every metric except ``success_rate``, which is counted the other way round.
+for every metric except ``success_rate``, ``closest_approach_m`` and ``mean_return``, which are
+counted the other way round. A figure that is missing, null or not finite is not counted.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -33,7 +35,7 @@ class BadInput(Exception):
 
 
 RMS_METRICS = ("range_rms_m", "azimuth_rms_deg", "elevation_rms_deg")
-HIGHER_IS_BETTER = {"success_rate"}
+HIGHER_IS_BETTER = {"success_rate", "closest_approach_m", "mean_return"}
 UNITS = {"range_rms_m": "m", "azimuth_rms_deg": "°", "elevation_rms_deg": "°", "range_max_m": "m",
          "azimuth_max_deg": "°", "elevation_max_deg": "°", "settling_time_s": "s", "overshoot_pct": "%",
          "success_rate": "", "closest_approach_m": "m", "roll_deg": "°", "airspeed_mps": "m/s"}
@@ -61,7 +63,9 @@ def figure(entry: dict, metric: str) -> float | None:
         if not isinstance(value, dict) or key not in value:
             return None
         value = value[key]
-    return value if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return None
+    return value
 
 
 def verdict(ref: float | None, other: float | None, decimals: int, metric: str) -> str | None:
@@ -140,9 +144,10 @@ def markdown(cmp: dict) -> str:
 
 def parse_spec(spec: str) -> tuple[str, list[Path]]:
     name, sep, files = spec.partition("=")
-    if not sep or not name or not files:
+    paths = [Path(f) for f in files.split(",") if f]
+    if not sep or not name or not paths:
         raise BadInput(f"{spec!r}: expected NAME=FILE[,FILE...]")
-    return name, [Path(f) for f in files.split(",") if f]
+    return name, paths
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -170,7 +175,13 @@ def _run(args: argparse.Namespace) -> int:
     ref = args.ref or next(iter(results))
     if ref not in results:
         raise BadInput(f"--ref {ref!r} is not one of {', '.join(results)}")
+    if args.decimals < 0:
+        raise BadInput(f"--decimals {args.decimals}: must be 0 or more")
     cmp = compare(results, ref, args.metric, args.decimals)
+    for m in args.metric:
+        if all(v[m] is None for row in cmp["table"].values() for v in row.values()):
+            raise BadInput(f"--metric {m}: no result has this figure (a typo? e.g. range_rms_m, "
+                           "post_settle.azimuth_rms_deg)")
     print(json.dumps(cmp, indent=1) if args.json else markdown(cmp))
     return 0
 

@@ -77,3 +77,18 @@ def test_a_dotted_metric_reaches_a_nested_figure_and_a_missing_one_is_not_counte
                      "a", ["post_settle.range_rms_m"], 2)
     assert cmp["against_reference"]["b"]["counts"] == {"lead": 1, "tie": 0, "trail": 0}
     assert cmp["against_reference"]["c"]["counts"] == {"lead": 0, "tie": 0, "trail": 0}
+
+
+def test_closest_approach_counts_upwards_and_non_finite_figures_are_skipped():
+    ref = {"s": dict(_entry("s", 1, 1, 1), closest_approach_m=20.0)}
+    nearer = {"s": dict(_entry("s", float("nan"), 1, 1), closest_approach_m=5.0)}
+    cmp = ce.compare({"ref": ref, "nearer": nearer}, "ref", ["closest_approach_m", "range_rms_m"], 2)
+    assert cmp["against_reference"]["nearer"]["counts"] == {"lead": 0, "tie": 0, "trail": 1}
+
+
+def test_cli_rejects_a_metric_no_result_has_and_negative_decimals(tmp_path):
+    a = _write(tmp_path / "a.json", _entry("circle", 0.40, 0.25, 0.05))
+    for extra in (["--metric", "range_rms"], ["--decimals", "-1"]):
+        proc = subprocess.run([sys.executable, str(_SCRIPT), f"law={a}", f"ours={a}", *extra],
+                              capture_output=True, text=True)
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, (extra, proc.stderr)

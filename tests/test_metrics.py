@@ -88,3 +88,17 @@ def test_post_settle_rms_covers_settle_by_to_the_end():
     assert aggregate("x", [short], None)["post_settle"]["range_rms_m"] is None
     pooled = aggregate("x", [m, short], None)["post_settle"]
     assert pooled["range_rms_m"] == pytest.approx(m.post_settle_range_rms_m)  # over the episode that has one
+
+
+def test_post_settle_window_includes_the_sample_at_settle_by_and_pools_episodes():
+    t = np.array([0.0, 10.0, 20.0, 30.0, 40.0])  # a sample exactly at settle_by_s = 20
+    zeros = np.zeros_like(t)
+    a = episode_metrics(t, np.array([9.0, 9.0, 3.0, 0.0, 0.0]), zeros, zeros, zeros, zeros,
+                        settle_by_s=20, steady_window_s=10)
+    assert a.post_settle_range_rms_m == pytest.approx(math.sqrt(9 / 3))  # 3, 0, 0: the 20 s sample counts
+    b = episode_metrics(t, np.full_like(t, 2.0), zeros, zeros, zeros, zeros, settle_by_s=20, steady_window_s=10)
+    assert aggregate("x", [a, b], None)["post_settle"]["range_rms_m"] == pytest.approx(math.sqrt((3 + 4) / 2))
+    # its own start when given (sim with a --duration shorter than the scenario's settle_by_s)
+    c = episode_metrics(t, np.full_like(t, 2.0), zeros, zeros, zeros, zeros, settle_by_s=20, steady_window_s=10,
+                        post_settle_from_s=90)
+    assert math.isnan(c.post_settle_range_rms_m) and c.success == b.success
