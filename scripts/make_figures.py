@@ -68,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
         d = ROOT / "policies" / name
         if d.is_dir():
             pol = load_policy(d)
-            controllers[name] = (pol.act, pol.env_config(), False)
+            # behind the scenario's own sensor, as eval and sim score it (not the one it trained behind)
+            controllers[name] = (pol.act, replace(pol.env_config(), sensor=None), False)
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for name in ("default", "paper"):

@@ -58,6 +58,23 @@ def test_eval_is_deterministic(policy_dir):
     assert ja == jb
 
 
+@pytest.mark.slow
+def test_a_policy_is_scored_behind_the_scenarios_own_sensor(policy_dir):
+    """Without --noise a scenario's own sensor applies (circle_paper's is `paper`), not the one the
+    policy trained behind (the default preset's `estimate`): as `sim` and the bridge fly it."""
+    def scored(*extra):
+        proc = _eval("--policy", str(policy_dir), "--scenario", "circle_paper", "--episodes", "2", "--json", *extra)
+        assert proc.returncode == 0, proc.stderr
+        entries = json.loads(proc.stdout)["scenarios"]
+        for e in entries:
+            e.pop("policy_step_us")
+        return entries
+
+    own = scored()
+    assert own == scored("--noise", "paper")
+    assert own != scored("--noise", "estimate")
+
+
 @pytest.mark.parametrize("args, phrase", [
     (["--policy", "/nonexistent"], "no such policy directory"),
     (["--policy", ".", "--scenario", "nowhere"], ""),
