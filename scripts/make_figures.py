@@ -5,7 +5,8 @@
 - ``fig6_returns.png``: episode return over training episodes (from each policy's
   train/metrics.csv), with a 10-episode moving mean;
 - ``fig7_trajectory_<policy>.png``: top-down trajectory on one episode of the scenario, leader in
-  red, follower in blue (kinematic world, the scenario's noise);
+  red, follower in blue (kinematic world, the scenario's sensor through the EKF, as ``eval`` and
+  the bridge fly it);
 - ``fig8_commands_<policy>.png``: the airspeed and roll commands over time, with the range and
   azimuth errors.
 """
@@ -40,7 +41,9 @@ def returns(policy_dir: Path) -> np.ndarray:
 
 
 def rollout(controller, config: EnvConfig, scenario: str, seed: int, factory: bool) -> dict[str, np.ndarray]:
-    cfg = replace(config, scenarios=(scenario,), episode_steps=None)
+    # through the relative-state EKF, as `eval` (its default) and the bridge see the sensor
+    cfg = replace(config, scenarios=(scenario,), episode_steps=None,
+                  estimator="ekf" if config.obs_source == "sensor" else "none")
     env = FormationVecEnv(cfg, 1, seed=seed, autoreset=False)
     act = controller(env) if factory else controller
     obs, _ = env.reset()

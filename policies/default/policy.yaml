@@ -145,6 +145,7 @@ env:
       brake_lag_s: 2.1
       clear_by_turning: true
       opening_passes_either_side: true
+      leader_turn_rate_about_velocity: true
   reward:
     rho_sq: 0.0
     eta_sq_unwrapped: 0.0
@@ -208,183 +209,219 @@ train:
   torch_threads: 1
 seed: 0
 global_step: 160000
-git_commit: 70f622a2c53db5b1010614dc09fb1d50c41b6fa9
+git_commit: f5c16ba1225001f7042fc824b966a5131c7a82e3
 metrics:
-  train_wall_s: 729.4
+  train_wall_s: 248.6
   train_episodes: 64
-  final_episode_return: -1764.0847192612268
-  mean_return_last_10: -1649.5249054468982
+  final_episode_return: -1722.1030443613588
+  mean_return_last_10: -1652.6353054394344
   eval:
     scenarios:
     - scenario: circle_paper
       episodes: 8
       success_rate: 1.0
-      range_rms_m: 0.04683480955592814
-      azimuth_rms_deg: 0.07296713519915027
-      elevation_rms_deg: 0.02069399328388068
-      range_max_m: 0.12764730038994543
-      azimuth_max_deg: 0.23841933648667388
-      elevation_max_deg: 0.07696454289395138
-      settling_time_s: 23.850000000000204
-      overshoot_pct: 6.814375428218039
+      range_rms_m: 0.05315600609545566
+      azimuth_rms_deg: 0.15565481268178907
+      elevation_rms_deg: 0.02072487315016835
+      range_max_m: 0.1297170826782228
+      azimuth_max_deg: 0.33857482753075147
+      elevation_max_deg: 0.07744551404680239
+      settling_time_s: 23.6500000000002
+      overshoot_pct: 6.573379369961393
       control_effort:
-        roll_deg: 0.6499273609143128
-        airspeed_mps: 0.19663209502444423
+        roll_deg: 0.6506343024518564
+        airspeed_mps: 0.20709732020030444
       policy_step_us: null
       failures: 0
-      closest_approach_m: 10.54481473205064
-      mean_return: -786.1805402842101
+      closest_approach_m: 10.603674339372155
+      post_settle:
+        range_rms_m: 0.0589289930708311
+        azimuth_rms_deg: 0.1642757859357581
+        elevation_rms_deg: 0.02018348662607567
+      mean_return: -809.0264531892177
       airspeed_clamp_fraction: 0.0
     - scenario: figure8
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 0.684808901114367
-      azimuth_rms_deg: 5.22643701734726
-      elevation_rms_deg: 0.720436500751684
-      range_max_m: 5.138051714828432
-      azimuth_max_deg: 21.60526760659571
-      elevation_max_deg: 2.6594173983703016
+      range_rms_m: 0.6611216952762473
+      azimuth_rms_deg: 5.1827327346574315
+      elevation_rms_deg: 0.7173074121436236
+      range_max_m: 5.075592851164089
+      azimuth_max_deg: 21.402266182643935
+      elevation_max_deg: 2.647528939762975
       settling_time_s: null
-      overshoot_pct: 24.23689579155542
+      overshoot_pct: 24.423364079205854
       control_effort:
-        roll_deg: 1.3590777957911027
-        airspeed_mps: 0.282350522084902
+        roll_deg: 1.6501459680416442
+        airspeed_mps: 0.2923006964014804
       policy_step_us: null
       failures: 0
-      closest_approach_m: 10.410815359774034
-      mean_return: -1617.809761028498
+      closest_approach_m: 10.297484510756657
+      post_settle:
+        range_rms_m: 0.6346778440905948
+        azimuth_rms_deg: 3.425649994053794
+        elevation_rms_deg: 0.09449194219691308
+      mean_return: -1626.0988657098465
       airspeed_clamp_fraction: 0.0
     - scenario: racetrack
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 1.906953858157719
-      azimuth_rms_deg: 6.641094319066175
-      elevation_rms_deg: 0.5150140335819177
-      range_max_m: 5.710164500208329
-      azimuth_max_deg: 19.643738205204322
-      elevation_max_deg: 1.5246508798721696
-      settling_time_s: 105.02499999999617
-      overshoot_pct: 16.929428821838595
+      range_rms_m: 1.8542179812946558
+      azimuth_rms_deg: 6.517887404016779
+      elevation_rms_deg: 0.507940138443997
+      range_max_m: 5.58168541473367
+      azimuth_max_deg: 19.267733258778264
+      elevation_max_deg: 1.5091081736683818
+      settling_time_s: 104.89999999999618
+      overshoot_pct: 16.882297936885948
       control_effort:
-        roll_deg: 0.6187549191265692
-        airspeed_mps: 0.28574215225656374
+        roll_deg: 0.6089595008626115
+        airspeed_mps: 0.28601727079965666
       policy_step_us: null
       failures: 0
-      closest_approach_m: 12.968576324014819
-      mean_return: -1717.820889277883
+      closest_approach_m: 13.116573957190397
+      post_settle:
+        range_rms_m: 2.5388597554226355
+        azimuth_rms_deg: 8.649395952345095
+        elevation_rms_deg: 0.5861840378017521
+      mean_return: -1701.4764652004833
       airspeed_clamp_fraction: 0.0
     - scenario: speed_steps
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 0.6077500348332947
-      azimuth_rms_deg: 1.1054754810382768
-      elevation_rms_deg: 0.6402679416870899
-      range_max_m: 1.9680341766054603
-      azimuth_max_deg: 3.554885860179269
-      elevation_max_deg: 1.911149974969257
-      settling_time_s: 94.74999999999676
-      overshoot_pct: 9.210396178434141
+      range_rms_m: 0.6389062725634155
+      azimuth_rms_deg: 1.109781271188287
+      elevation_rms_deg: 0.6364940351814372
+      range_max_m: 2.0613038435931514
+      azimuth_max_deg: 3.525976969140228
+      elevation_max_deg: 1.9023137087484956
+      settling_time_s: 95.12499999999673
+      overshoot_pct: 9.13408461486426
       control_effort:
-        roll_deg: 0.5029774752549635
-        airspeed_mps: 0.29887848955278934
+        roll_deg: 0.4862654757669161
+        airspeed_mps: 0.29745633075723626
       policy_step_us: null
       failures: 0
-      closest_approach_m: 12.170817944620588
-      mean_return: -1026.1588575685355
+      closest_approach_m: 12.16525202595546
+      post_settle:
+        range_rms_m: 0.901329645073753
+        azimuth_rms_deg: 1.5661980187758173
+        elevation_rms_deg: 0.8987342808053158
+      mean_return: -1024.135642891085
       airspeed_clamp_fraction: 0.0
     - scenario: spiral
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 0.24369947819993718
-      azimuth_rms_deg: 1.84471632903775
-      elevation_rms_deg: 0.6098651563087675
-      range_max_m: 0.9421060055417669
-      azimuth_max_deg: 5.05302024249162
-      elevation_max_deg: 4.362638312692515
-      settling_time_s: 116.9999999999955
-      overshoot_pct: 1.495882297894752
+      range_rms_m: 0.3316100904160345
+      azimuth_rms_deg: 1.7816326456527758
+      elevation_rms_deg: 0.6074043482652484
+      range_max_m: 1.1445556056017736
+      azimuth_max_deg: 4.914637512130258
+      elevation_max_deg: 4.343527840972535
+      settling_time_s: 117.0749999999955
+      overshoot_pct: 1.6535941818231037
       control_effort:
-        roll_deg: 0.5849564997870551
-        airspeed_mps: 0.22246941660297745
+        roll_deg: 0.5752423990086288
+        airspeed_mps: 0.22466347815113294
       policy_step_us: null
       failures: 0
-      closest_approach_m: 19.480658719876
-      mean_return: -1006.1976085502024
+      closest_approach_m: 19.796660600385323
+      post_settle:
+        range_rms_m: 0.45533860460457626
+        azimuth_rms_deg: 2.51609529476584
+        elevation_rms_deg: 0.8356650145175609
+      mean_return: -984.3012329426497
       airspeed_clamp_fraction: 0.0
     - scenario: circle_stacked
       episodes: 8
       success_rate: 1.0
-      range_rms_m: 0.04560884793234608
-      azimuth_rms_deg: 0.08347515417022411
-      elevation_rms_deg: 0.02138009841488068
-      range_max_m: 0.11380513138008297
-      azimuth_max_deg: 0.1864535822467502
-      elevation_max_deg: 0.07769013093880754
-      settling_time_s: 22.22500000000018
-      overshoot_pct: 1.9776921322817356
+      range_rms_m: 0.04152404369315808
+      azimuth_rms_deg: 0.12216381558196131
+      elevation_rms_deg: 0.02050473030346949
+      range_max_m: 0.12471565839661025
+      azimuth_max_deg: 0.22857968781145357
+      elevation_max_deg: 0.06645817453341772
+      settling_time_s: 22.10000000000018
+      overshoot_pct: 1.8682003892856769
       control_effort:
-        roll_deg: 1.0374185242571674
-        airspeed_mps: 0.20023347291415655
+        roll_deg: 1.0674206476277959
+        airspeed_mps: 0.20091905676391486
       policy_step_us: null
       failures: 0
-      closest_approach_m: 10.28121352158469
-      mean_return: -728.5153552100869
+      closest_approach_m: 10.259721830286544
+      post_settle:
+        range_rms_m: 0.040752797250918515
+        azimuth_rms_deg: 0.12057535777270775
+        elevation_rms_deg: 0.019260789020021794
+      mean_return: -734.5120594097824
       airspeed_clamp_fraction: 0.0
     - scenario: random
       episodes: 8
       success_rate: 0.25
-      range_rms_m: 3.325587285246712
-      azimuth_rms_deg: 11.61944266392202
-      elevation_rms_deg: 1.0263773200619228
-      range_max_m: 18.253687251867444
-      azimuth_max_deg: 69.40577676160906
-      elevation_max_deg: 6.290617483162046
-      settling_time_s: 107.69999999999602
-      overshoot_pct: 16.54012454558301
+      range_rms_m: 3.3438706096119915
+      azimuth_rms_deg: 11.513422979151851
+      elevation_rms_deg: 1.030750017783557
+      range_max_m: 18.476201234728265
+      azimuth_max_deg: 69.39934895475324
+      elevation_max_deg: 6.266177318057966
+      settling_time_s: 107.67499999999603
+      overshoot_pct: 16.44352528907113
       control_effort:
-        roll_deg: 0.6379183461598847
-        airspeed_mps: 0.2954993281879433
+        roll_deg: 0.6250179877256418
+        airspeed_mps: 0.29442706813025143
       policy_step_us: null
       failures: 0
-      closest_approach_m: 11.729044311745287
-      mean_return: -1584.6665300820393
+      closest_approach_m: 11.523798765271735
+      post_settle:
+        range_rms_m: 3.2358711238258016
+        azimuth_rms_deg: 10.05306211238518
+        elevation_rms_deg: 1.009673678726593
+      mean_return: -1578.6971408857737
       airspeed_clamp_fraction: 0.0
     - scenario: random
       episodes: 8
       success_rate: 0.25
-      range_rms_m: 2.300745536917586
-      azimuth_rms_deg: 4.891846259707948
-      elevation_rms_deg: 0.7603656815642639
-      range_max_m: 16.43714332054661
-      azimuth_max_deg: 28.213806181888707
-      elevation_max_deg: 3.730921588979511
+      range_rms_m: 2.2567638991352323
+      azimuth_rms_deg: 4.788007400324775
+      elevation_rms_deg: 0.7562017060129531
+      range_max_m: 16.22819827936729
+      azimuth_max_deg: 27.40737854682395
+      elevation_max_deg: 3.7310115827059005
       settling_time_s: 101.74999999999636
-      overshoot_pct: 9.682765522781233
+      overshoot_pct: 9.612123749411559
       control_effort:
-        roll_deg: 0.5802367523157566
-        airspeed_mps: 0.28340484881741723
+        roll_deg: 0.565831214084122
+        airspeed_mps: 0.2816643039041752
       policy_step_us: null
       failures: 0
-      closest_approach_m: 13.56285667945339
-      mean_return: -1137.761138323211
+      closest_approach_m: 13.771801720632709
+      post_settle:
+        range_rms_m: 3.0770354532454975
+        azimuth_rms_deg: 5.9213981120408885
+        elevation_rms_deg: 0.7994362827374891
+      mean_return: -1132.01873553025
       airspeed_clamp_fraction: 0.0
     overall:
       episodes: 64
       success_rate: 0.3125
-      range_rms_m: 1.6159911924473596
-      azimuth_rms_deg: 5.419856224774312
-      elevation_rms_deg: 0.6323209702395843
-      range_max_m: 18.253687251867444
-      azimuth_max_deg: 69.40577676160906
-      elevation_max_deg: 6.290617483162046
-      settling_time_s: 94.79999999999676
-      overshoot_pct: 12.281231318265878
+      range_rms_m: 1.6074971404626028
+      azimuth_rms_deg: 5.35341573373068
+      elevation_rms_deg: 0.6306479198551856
+      range_max_m: 18.476201234728265
+      azimuth_max_deg: 69.39934895475324
+      elevation_max_deg: 6.266177318057966
+      settling_time_s: 95.8499999999967
+      overshoot_pct: 11.888756283207663
       control_effort:
-        roll_deg: 0.79587748949312
-        airspeed_mps: 0.2613874455431465
+        roll_deg: 0.8612995705906166
+        airspeed_mps: 0.26350506859016143
       policy_step_us: null
       failures: 0
-      closest_approach_m: 10.28121352158469
-      mean_return: -1200.6388350405832
-    mean_return: -1200.6388350405832
-weights_sha256: 8c602a8a2dab6c0846196f4efa6833d92a8bd697abe5e8437e5e90bcf66974b0
+      closest_approach_m: 10.259721830286544
+      post_settle:
+        range_rms_m: 1.864554092962433
+        azimuth_rms_deg: 5.379351475504124
+        elevation_rms_deg: 0.6631287050879979
+      mean_return: -1198.7833244698859
+    mean_return: -1198.7833244698859
+weights_sha256: d9cec24b11bced232c619f8507648bfdd0ded73fff6d26fb147874ecca2399f5

@@ -51,6 +51,7 @@ env:
       brake_lag_s: 2.1
       clear_by_turning: true
       opening_passes_either_side: true
+      leader_turn_rate_about_velocity: true
   reward:
     rho_sq: 0.0
     eta_sq_unwrapped: 0.0
