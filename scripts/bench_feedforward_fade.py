@@ -30,12 +30,15 @@ def run(fade: float, scenarios: list[str], episodes: int, noise: str) -> list[st
     cfg = replace(baseline_config(EnvConfig()), sim="jsbsim", obs_source="sensor")
     result = evaluate.evaluate_controller(lambda e: Baseline.for_env(e, gains), cfg, scenarios=tuple(scenarios),
                                           episodes=episodes, seed=0, noise=noise, factory=True, estimator="ekf")
+    def f(v):  # a figure no episode produced (e.g. none reached settle_by_s) is null in the JSON
+        return "—" if v is None else f"{v:.3f}"
+
     lines = []
     for s in result["scenarios"]:
         post = s["post_settle"]
         lines.append(f"fade {fade:4g} s  {s['scenario']:14s} steady {s['range_rms_m']:.3f} m "
                      f"{s['azimuth_rms_deg']:.3f} deg {s['elevation_rms_deg']:.3f} deg | after settle_by_s "
-                     f"{post['range_rms_m']:.3f} m {post['azimuth_rms_deg']:.3f} deg | "
+                     f"{f(post['range_rms_m'])} m {f(post['azimuth_rms_deg'])} deg | "
                      f"closest {s['closest_approach_m']:.1f} m")
     return lines
 

@@ -5,8 +5,9 @@
 - ``fig6_returns.png``: episode return over training episodes (from each policy's
   train/metrics.csv), with a 10-episode moving mean;
 - ``fig7_trajectory_<policy>.png``: top-down trajectory on one episode of the scenario, leader in
-  red, follower in blue (kinematic world, the scenario's sensor through the EKF, as ``eval`` and
-  the bridge fly it);
+  red, follower in blue (kinematic world; a controller that observes a sensor sees the scenario's
+  through the EKF, as ``eval`` scores it and the bridge flies it; ``policies/paper``, trained on
+  truth, observes truth, as ``eval`` scores it without ``--noise``);
 - ``fig8_commands_<policy>.png``: the airspeed and roll commands over time, with the range and
   azimuth errors.
 """
