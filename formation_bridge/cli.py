@@ -187,10 +187,6 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if tuple(config.observation) != policy.features:
             raise InputError(f"manifest env.observation {list(config.observation)} differs from observation.features "
                              f"{list(policy.features)}", source=f"{args.policy}/policy.yaml")
-        # The manifest's sensor is the one it trained behind (the default preset's `estimate`); a
-        # scenario is scored behind its own sensor (noise, rate, dropouts, latency), as `sim` and
-        # the bridge fly it, unless --noise names another.
-        config = replace(config, sensor=None)
     if args.sim == "jsbsim":
         config = replace(config, sim="jsbsim")
     airframe = load_airframe(config.airframe)

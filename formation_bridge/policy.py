@@ -202,13 +202,17 @@ class Policy:
     def env_config(self, source: str | None = None):
         """The manifest's ``env`` as an :class:`~formation_bridge.env.EnvConfig` (what to evaluate it
         in), its base law's gains those this policy flies: a manifest from before a gain existed
-        keeps the law it was trained on (``__init__``), not today's default for that gain."""
+        keeps the law it was trained on (``__init__``), not today's default for that gain. The
+        sensor it trained behind (the ``default`` preset's ``estimate``) is dropped: a scenario is
+        scored behind its own sensor (noise, rate, dropouts, latency), as ``sim`` and the bridge
+        fly it, unless the caller names one (``eval --noise``)."""
         from dataclasses import replace
 
         from formation_bridge.config import from_dict
         from formation_bridge.env import EnvConfig
 
         config = from_dict(EnvConfig, self.manifest.get("env", {}), source=source or f"{self.source}: env")
+        config = replace(config, sensor=None)
         if self.base_gains is not None:
             config = replace(config, action=replace(config.action, base_gains=self.base_gains))
         return config

@@ -132,14 +132,20 @@ def course_offset(phi, theta, climb_mps, airspeed_mps):
     Zero, too, where the inputs say nothing physical: airspeed under :data:`MIN_AIRSPEED_MPS` or a
     climb rate not below it. Arrays broadcast; see :func:`course_offset_scalar` for one aircraft."""
     phi, theta = np.asarray(phi, dtype=float), np.asarray(theta, dtype=float)
+    alpha, valid = _alpha(phi, theta, climb_mps, airspeed_mps)
+    offset = np.arctan2(-np.sin(phi) * np.sin(alpha),
+                        np.cos(theta) * np.cos(alpha) + np.sin(theta) * np.cos(phi) * np.sin(alpha))
+    return np.where(valid, offset, 0.0)
+
+
+def _alpha(phi: np.ndarray, theta: np.ndarray, climb_mps, airspeed_mps) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_alpha_scalar` for arrays: the clipped angle of attack, and where it means something
+    (False where the scalar version returns None)."""
     climb, airspeed = np.asarray(climb_mps, dtype=float), np.asarray(airspeed_mps, dtype=float)
     sin_gamma = np.clip(climb / np.maximum(airspeed, 1.0), -1.0, 1.0)
     a, b = -np.sin(theta), np.cos(theta) * np.cos(phi)
     alpha = np.arctan2(b, a) - np.arccos(np.clip(-sin_gamma / np.maximum(np.hypot(a, b), 1e-12), -1.0, 1.0))
-    alpha = np.clip(alpha, *ALPHA_LIMITS_RAD)
-    offset = np.arctan2(-np.sin(phi) * np.sin(alpha),
-                        np.cos(theta) * np.cos(alpha) + np.sin(theta) * np.cos(phi) * np.sin(alpha))
-    return np.where((airspeed >= MIN_AIRSPEED_MPS) & (np.abs(climb) < airspeed), offset, 0.0)
+    return np.clip(alpha, *ALPHA_LIMITS_RAD), (airspeed >= MIN_AIRSPEED_MPS) & (np.abs(climb) < airspeed)
 
 
 def course_offset_scalar(phi: float, theta: float, climb_mps: float, airspeed_mps: float) -> float:
@@ -225,13 +231,18 @@ _TAN_BANK_MAX = math.tan(math.radians(80.0))
 
 
 def turn_rates_about_velocity(phi, theta, climb_mps, airspeed_mps) -> np.ndarray:
-    """:func:`turn_rate_about_velocity` for arrays (the env's worlds; element by element, so equal to
-    the bridge's to the bit)."""
-    phi, theta, climb, v = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (phi, theta, climb_mps,
-                                                                                      airspeed_mps)))
-    out = [turn_rate_about_velocity(*row) for row in zip(phi.ravel().tolist(), theta.ravel().tolist(),
-                                                          climb.ravel().tolist(), v.ravel().tolist(), strict=True)]
-    return np.array(out, dtype=float).reshape(phi.shape)
+    """:func:`turn_rate_about_velocity` for arrays (the env's worlds, every step: vectorised, where
+    a Python loop over 1,024 worlds cost 5 ms a step), the same fall-backs element by element."""
+    phi, theta, climb, airspeed = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (phi, theta, climb_mps,
+                                                                                             airspeed_mps)))
+    v = np.maximum(airspeed, 1.0)
+    alpha, valid = _alpha(phi, theta, climb, airspeed)
+    cos_t = np.cos(theta)
+    den = cos_t * np.cos(phi) * np.cos(alpha) + np.sin(theta) * np.sin(alpha)
+    banked = valid & (den > 0.0)
+    tan_mu = np.clip(cos_t * np.sin(phi) / np.where(banked, den, 1.0), -_TAN_BANK_MAX, _TAN_BANK_MAX)
+    with np.errstate(invalid="ignore"):  # tan(+-inf): NaN, as the scalar version gives
+        return np.where(banked, G_MPS2 * tan_mu / v, G_MPS2 * np.tan(phi) / v)
 
 
 def relative_rates(

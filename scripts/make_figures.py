@@ -72,8 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         d = ROOT / "policies" / name
         if d.is_dir():
             pol = load_policy(d)
-            # behind the scenario's own sensor, as eval and sim score it (not the one it trained behind)
-            controllers[name] = (pol.act, replace(pol.env_config(), sensor=None), False)
+            controllers[name] = (pol.act, pol.env_config(), False)  # (behind the scenario's own sensor)
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for name in ("default", "paper"):

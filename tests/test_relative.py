@@ -247,7 +247,15 @@ def test_turn_rate_about_velocity_is_the_bank_of_the_lift_about_the_velocity():
     assert len(rows) > 250  # (the skip above is for the 80 deg clamp's margin, not most of the sample)
     got = np.array([turn_rate_about_velocity(*row) for row in rows])
     np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(turn_rates_about_velocity(*np.array(rows).T), got)
+    # the array version (numpy's trigonometry, vectorised) agrees with the scalar one (libm) to a few ulps,
+    # fall-backs included: under MIN_AIRSPEED_MPS, a climb not below the airspeed, beyond 90 deg of bank
+    # about the velocity, the 80 deg clamp, a non-finite roll
+    odd = [(0.3, 0.05, 0.0, 3.0), (0.3, 0.05, 30.0, 24.0), (2.5, 0.1, 0.0, 24.0), (1.5, -0.3, 0.0, 24.0),
+           (math.nan, 0.05, 0.0, 24.0), (0.0, 0.0, 0.0, 24.0)]
+    all_rows = rows + odd
+    scalar = np.array([turn_rate_about_velocity(*row) for row in all_rows])
+    np.testing.assert_allclose(turn_rates_about_velocity(*np.array(all_rows).T), scalar, rtol=1e-14, atol=1e-15)
+    np.testing.assert_array_equal(np.isnan(turn_rates_about_velocity(*np.array(all_rows).T)), np.isnan(scalar))
     assert turn_rate_about_velocity(0.3, 0.05, 0.0, v) > 0 > turn_rate_about_velocity(-0.3, 0.05, 0.0, v)
     gamma = 0.07
     assert turn_rate_about_velocity(0.3, gamma, v * math.sin(gamma), v) == pytest.approx(g * math.tan(0.3) / v,
