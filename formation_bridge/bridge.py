@@ -234,10 +234,6 @@ class BridgeConfig:
     """Stop after this autopilot time (sim runs)."""
     separation_guard: bool = True
     """A learned controller hands over to the guidance law close to the leader (module doc)."""
-    turn_rates_about_velocity: bool = True
-    """The estimator propagates both courses at the coordinated turn banked about each airspeed
-    vector (:attr:`~formation_bridge.estimator.EstimatorParams.turn_rates_about_velocity`); a
-    record without this field predates it (False)."""
     law_gains: GuidanceGains = field(default_factory=GuidanceGains)
     """The guidance law's gains: the baseline controller's, and the separation guard's (recorded in
     bridge.json, so that ``replay`` rebuilds the law that flew)."""
@@ -254,14 +250,18 @@ TELEMETRY_COLUMNS = (
     "cmd_roll_deg", "cmd_airspeed_mps", "cmd_altitude_m", "step_us")
 
 
+CONFIG_FORMAT = "formation_bridge.bridge/2"
+"""The format of :meth:`BridgeCore.config_record` (``bridge.json`` "config"): ``replay`` refuses
+another, since it could not rebuild the bridge that flew."""
+
+
 class BridgeCore:
     """Received messages in, messages to send out; no clock, no sockets (see module docstring)."""
 
     def __init__(self, cfg: BridgeConfig, controller: Controller) -> None:
         self.cfg = cfg
         self.controller = controller
-        self.estimator = RelativeEstimator(EstimatorParams.from_profile(
-            cfg.sensor, turn_rates_about_velocity=cfg.turn_rates_about_velocity))
+        self.estimator = RelativeEstimator(EstimatorParams.from_profile(cfg.sensor))
         self._estimator_past = [0, 0, 0, 0]
         """Estimator counts of the estimators replaced after an autopilot clock jump back."""
         self.period_s = 1.0 / cfg.control_hz
@@ -757,7 +757,7 @@ class BridgeCore:
         field named like a key or secret, are left out."""
         import dataclasses
 
-        out: dict[str, Any] = {}
+        out: dict[str, Any] = {"format": CONFIG_FORMAT}
         for f in dataclasses.fields(self.cfg):
             value = getattr(self.cfg, f.name)
             if any(word in f.name for word in ("key", "secret", "password")):

@@ -169,10 +169,6 @@ class EstimatorParams:
     """Prior std of each bias component, m/s."""
     q_bias_m2_s3: float = 1e-4
     """PSD of the bias random walk, m^2/s^3 (0.1 m/s of drift in 100 s)."""
-    turn_rates_about_velocity: bool = True
-    """Propagate each aircraft's course at the coordinated turn banked about its airspeed vector
-    (roll, pitch and climb; the leader's where its pitch is broadcast), not about its nose (False:
-    ``g tan(phi) / V`` always, the estimator before session 10)."""
 
     @property
     def n_state(self) -> int:
@@ -770,12 +766,11 @@ class RelativeEstimator:
             return None
         phi_f, theta_f, psi_f = self._attitude
         course_f = psi_f + course_offset_scalar(phi_f, theta_f, self._climb_f, self._airspeed_f)
-        if self.params.turn_rates_about_velocity:
-            w_f = _turn_rate_about_velocity(phi_f, theta_f, self._climb_f, self._airspeed_f)
-            w_l = (_turn_rate(self._airspeed_l, self._phi_l) if self._theta_l is None
-                   else _turn_rate_about_velocity(self._phi_l, self._theta_l, self._climb_l, self._airspeed_l))
-        else:
-            w_f, w_l = _turn_rate(self._airspeed_f, phi_f), _turn_rate(self._airspeed_l, self._phi_l)
+        # each course turns at the coordinated turn banked about its airspeed vector (the leader's
+        # about its nose while its pitch has not been broadcast)
+        w_f = _turn_rate_about_velocity(phi_f, theta_f, self._climb_f, self._airspeed_f)
+        w_l = (_turn_rate(self._airspeed_l, self._phi_l) if self._theta_l is None
+               else _turn_rate_about_velocity(self._phi_l, self._theta_l, self._climb_l, self._airspeed_l))
         self._inputs = Inputs(self._airspeed_f, self._climb_f, phi_f, course_f, self._airspeed_l,
                               self._phi_l, self._climb_l, w_f, w_l)
         return self._inputs

@@ -47,14 +47,13 @@ slot behind it flies straight back through the leader. So the law keeps a sphere
   the leader and more than 30 deg off its tail passes astern (it cannot outrun the leader to pass
   ahead; a JSBSim figure-8 follower that tried collided);
 - if only the actual path enters (the command already falls back, the aircraft has not yet),
-  the follower turns (``clear_by_turning``, session 8): it flies the course nearest its own whose
+  the follower turns: it flies the course nearest its own whose
   straight relative path *at its present airspeed* stays clear for ``lookahead_s``, passing on
   the side below unless the other side needs a turn 30 deg smaller (a course whose relative path
-  opens from the leader passes on neither side: no margin), at the commanded speed. (Before
-  it, and with ``clear_by_turning`` off, a side-step was added: ``u`` plus the actual closing rate
-  along the normal to the line of sight. That can ask for a speed the aircraft cannot reach --
-  ~11 m/s slower than the leader -- and its course then points the wrong way: a follower on the
-  inside of a leader reversing its turn towards it unbanked into the leader's path.) The side:
+  opens from the leader passes on neither side: no margin), at the commanded speed. (A
+  side-step at the actual closing rate can ask for a speed the aircraft cannot reach -- ~11 m/s
+  slower than the leader -- and a follower on the inside of a leader reversing its turn towards
+  it then unbanks into the leader's path: docs/guidance.md.) The side:
   the one the command passes (it must not undo the law's own sideways intent; a command within
   ~15 deg of the line of sight takes the actual path's side);
 - inside the circle: ``u``'s sideways part is kept, it moves outwards at least at ``|u|``, and a
@@ -94,9 +93,7 @@ rate-limits its speed demand), but not the last bits of a target computed from t
 
 
 def fade_factor(age_s, fade_s: float):
-    """``exp(-age / fade)`` (arrays or floats); 1 with ``fade_s`` 0 (no fading)."""
-    if fade_s == 0.0:
-        return 1.0
+    """``exp(-age / fade)`` (arrays or floats), ``fade_s`` > 0."""
     if isinstance(age_s, float):
         return math.exp(-max(age_s, 0.0) / fade_s)
     return np.exp(-np.maximum(age_s, 0.0) / fade_s)
@@ -126,8 +123,8 @@ class GuidanceGains:
     """The airspeed command overdrives the speed change the law wants: with the gap
     ``g = |v_c| - V_f`` and the dead-band ``d``, ``|v_c| + (lead - 1) sign(g) max(|g| - d, 0)``. The flight
     controller's airspeed follows its command as a lag of ~2.1 s (docs/calibration.md); overdriven
-    by ``lead`` it closes the gap ~``lead`` times sooner, until thrust or drag limit it. 1: the
-    plain command ``|v_c|`` (docs/guidance.md, "Airspeed lead")."""
+    by ``lead`` it closes the gap ~``lead`` times sooner, until thrust or drag limit it (docs/guidance.md,
+    "Airspeed lead")."""
     airspeed_lead_deadband_mps: float = 0.5
     """No overdrive within this gap (m/s): the gap's noise (the two airspeeds' sensor noise, 0.14
     m/s RMS under the shipped profiles) would otherwise reach the command ``lead`` times over."""
@@ -137,8 +134,7 @@ class GuidanceGains:
     NAV_CONTROLLER_OUTPUT.aspd_error), added to the airspeed command after the lead: a speed change
     the leader has been commanded reaches the follower's command at once, not ~2 s later through
     the leader's airspeed. The two airframes then speed up or slow down together (both thrust- or
-    drag-limited). 0: off (the law on the broadcast airspeed alone; what a policy trained before
-    it flies). A leader that does not broadcast it sends nothing: e_V = 0 (docs/guidance.md)."""
+    drag-limited). A leader that does not broadcast it sends nothing: e_V = 0 (docs/guidance.md)."""
 
     leader_airspeed_feedforward_fade_s: float = 4.0
     """The feed-forward fades with the age of the leader's target, ``exp(-age / fade)``, age = time
@@ -147,37 +143,15 @@ class GuidanceGains:
     still there long after is one it cannot fly away -- a drag-limited leader descending 2 m/s sits
     ~1 m/s above its target for as long as it descends, and the unfaded feed-forward held the
     follower 4.4 deg off its azimuth for the whole descending orbit of the spiral (docs/guidance.md,
-    "Fading the feed-forward"). 0: never fades (the law before session 9)."""
+    "Fading the feed-forward")."""
 
     brake_mps2: float = 1.15
     """The closing speed on the leader is capped at what the airframe can shed before the keep-out
     circle: ``c`` with ``c brake_lag_s + c^2 / (2 brake) = dist - R_h`` -- its airspeed slews at
     ~1.15 m/s^2 after a ~2.1 s lag (docs/calibration.md: ``accel_max_mps2``, ``airspeed_tau_s``);
-    0: no cap."""
+    0: no cap (the collision cone's geometry alone)."""
     brake_lag_s: float = 2.1
     """The reaction time in the braking distance above (the airspeed's time constant)."""
-
-    clear_by_turning: bool = True
-    """When only the *actual* path enters the keep-out circle, turn: fly the course nearest the
-    follower's own whose straight relative path at its present airspeed stays clear for
-    ``lookahead_s`` (its airspeed sheds ~1 m/s^2, its course turns at up to ~20 deg/s), instead of
-    side-stepping at the closing rate, which may need a speed it cannot reach (a follower on the
-    inside of a leader reversing its turn towards it, asked to drop back at 11 m/s, unbanked into
-    the leader's path: docs/guidance.md). False: the side-step (the law before session 8)."""
-
-    opening_passes_either_side: bool = True
-    """In the course search of ``clear_by_turning``, a course whose relative path *opens* from the
-    leader (moves away: ``d . u >= 0``) passes on neither side and pays no other-side penalty: before
-    it (False), 1,323 of 17,107 random turned states took a closing course where an opening one
-    needed a smaller turn (session 8's review)."""
-
-    leader_turn_rate_about_velocity: bool = True
-    """The leader's turn rate ``omega_l`` is the input's ``turn_rate_l`` where finite: the coordinated
-    turn banked about its airspeed vector, from its broadcast roll, pitch, climb and airspeed
-    (:func:`~formation_bridge.relative.turn_rate_about_velocity`), instead of the roll's
-    ``g tan(phi_l) / V_l``, which the 6-DOF leader flies 0.6 % too slow level and 1.6 % climbing
-    (docs/guidance.md, "The leader's turn rate"). False: always ``g tan(phi_l) / V_l`` (the law
-    before session 10)."""
 
     def __post_init__(self) -> None:
         require(self.brake_mps2 >= 0, "brake_mps2", f"must be >= 0 (got {self.brake_mps2})")
@@ -187,9 +161,9 @@ class GuidanceGains:
         require(math.isfinite(self.airspeed_lead), "airspeed_lead", f"must be finite (got {self.airspeed_lead})")
         require(math.isfinite(self.leader_airspeed_feedforward) and self.leader_airspeed_feedforward >= 0,
                 "leader_airspeed_feedforward", f"must be finite and >= 0 (got {self.leader_airspeed_feedforward})")
-        require(math.isfinite(self.leader_airspeed_feedforward_fade_s) and self.leader_airspeed_feedforward_fade_s >= 0,
+        require(math.isfinite(self.leader_airspeed_feedforward_fade_s) and self.leader_airspeed_feedforward_fade_s > 0,
                 "leader_airspeed_feedforward_fade_s",
-                f"must be finite and >= 0 (got {self.leader_airspeed_feedforward_fade_s})")
+                f"must be finite and > 0 (got {self.leader_airspeed_feedforward_fade_s})")
         for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s",
                      "airspeed_lead"):
             require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
@@ -221,23 +195,23 @@ def closing_cap(room, gains: GuidanceGains):
 
 
 TURN_STEP_RAD = math.radians(2.0)
-"""Resolution of the course search of ``clear_by_turning``."""
+"""Resolution of the course search of :func:`turn_to_clear`."""
 _TURN_ORDER = np.array([0] + [k * sgn for k in range(1, 91) for sgn in (1, -1)], dtype=float)
 """The course offsets searched, nearest first (+k before -k), in TURN_STEP_RAD."""
 OTHER_SIDE_RAD = math.radians(30.0)
-"""``clear_by_turning`` passes the leader on the law's side (the command's, or astern) unless the
+"""The course search of :func:`turn_to_clear` passes the leader on the law's side (the command's, or astern) unless the
 other side needs a turn this much smaller: a small margin for the law's intent (an overtaking
 follower dead behind has two near-equal turns, and one that picked the other side chattered into the
 leader), not so large that it forces a 52 deg turn astern when a 4 deg one clears ahead."""
 _TURN_ORDER_LIST = _TURN_ORDER.tolist()
 
 
-def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side, opening_free=True):
+def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side):
     """The follower's course (unit vector, leader axes) nearest its own whose straight relative
     path at its present speed, ``|a + f|``, stays out of the circle ``r_h2`` for ``horizon`` s --
     a course passing the leader on the other side than ``side`` (+1: the normal to the line of
     sight to its left, as in :func:`avoid_leader`) counts :data:`OTHER_SIDE_RAD` farther, unless
-    (``opening_free``) its path opens from the leader (none clear: the one passing farthest);
+    its path opens from the leader (none clear: the one passing farthest);
     arrays (N,). ``f``: the leader frame's velocity at the follower, ``a``: the follower's actual
     velocity relative to it."""
     d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side = np.broadcast_arrays(
@@ -251,26 +225,24 @@ def turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, horizon, side, opening_fre
     d_x, d_y = d_x[..., None], d_y[..., None]
     gap2 = _clearance2(d_x, d_y, u_x, u_y, horizon)
     other = np.where(d_x * u_y - d_y * u_x >= 0.0, 1.0, -1.0) != side[..., None]
-    if opening_free:
-        other &= d_x * u_x + d_y * u_y < 0.0
+    other &= d_x * u_x + d_y * u_y < 0.0
     cost = np.abs(_TURN_ORDER) + np.where(other, OTHER_SIDE_RAD / TURN_STEP_RAD, 0.0)
     clear = gap2 >= r_h2[..., None]
     k = np.where(clear.any(axis=-1), np.argmin(np.where(clear, cost, np.inf), axis=-1), np.argmax(gap2, axis=-1))
     return np.take_along_axis(c, k[..., None], -1)[..., 0], np.take_along_axis(s, k[..., None], -1)[..., 0]
 
 
-def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: GuidanceGains, f_x=None, f_y=None):
+def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: GuidanceGains, f_x, f_y):
     """The commanded relative velocity ``(u_x, u_y)`` (leader frame, m/s) capped at the braking
     distance and turned away from the leader where the straight path from ``(d_x, d_y)`` --
     commanded, or actual ``(a_x, a_y)`` (the follower's airspeed lags its command by seconds) --
     would enter the keep-out sphere (see the module doc), and where it was changed (a mask:
     capped or turned); arrays. ``z``: the follower's height above the leader; ``goal_dist``: its
     distance to the set-point. Never a faster closing rate on the leader than commanded, except
-    where ``gains.clear_by_turning`` turns (only the actual path enters): that course comes from
+    where it turns (only the actual path enters): that course comes from
     the follower's present airspeed, not from the command, and is flown at the commanded speed,
     so its closing rate in the command's terms may exceed the command's (the aircraft's own
-    closing rate is what it lowers). ``f``: the leader frame's velocity at the follower (needed by
-    ``gains.clear_by_turning``; without it the side-step)."""
+    closing rate is what it lowers). ``f``: the leader frame's velocity at the follower."""
     big_r = np.minimum(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
     dist = np.maximum(np.hypot(d_x, d_y), 1e-9)
@@ -306,7 +278,7 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     # the command's own path enters: its projection on the tangent (the smallest change; positive
     # inside the cone, and never closing faster than the command)
     along = np.maximum(u_x * t_x + u_y * t_y, 0.0)  # (the astern tangent can point away from u: then hold)
-    # only the actual path enters (the command already falls back): side-step at the actual closing rate
+    # the actual closing rate (inside the circle the follower side-steps at it)
     step = np.maximum(-(a_x * p_x + a_y * p_y), 0.0)
     # inside: keep the sideways part, move outwards at least at the command's speed
     out = np.maximum(radial, np.hypot(u_x, u_y)) - radial
@@ -316,19 +288,18 @@ def avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal_dist, r_d, gains: Guidanc
     side_a = np.where(np.abs(cross_a) > 1e-6 * np.hypot(a_x, a_y), np.sign(cross_a), np.where(p_y >= 0.0, 1.0, -1.0))
     in_x = u_x + out * p_x - step * side_a * p_y
     in_y = u_y + out * p_y + step * side_a * p_x
-    side_x, side_y = u_x + step * n_x, u_y + step * n_y
-    if gains.clear_by_turning and f_x is not None:
-        # only the actual path enters: turn onto the nearest course that clears, at the commanded speed
-        turn = conflict & ~inside & ~by_command
-        if np.any(turn):  # (the course search only for the worlds that turn)
-            d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side, u_x, u_y, side_x, side_y, turn = np.broadcast_arrays(
-                d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side, u_x, u_y, side_x, side_y, turn)
-            c, s = turn_to_clear(d_x[turn], d_y[turn], f_x[turn], f_y[turn], a_x[turn], a_y[turn], r_h2[turn],
-                                 gains.lookahead_s, side[turn], gains.opening_passes_either_side)
-            speed_c = np.hypot(u_x[turn] + f_x[turn], u_y[turn] + f_y[turn])
-            side_x, side_y = side_x.copy(), side_y.copy()
-            side_x[turn] = speed_c * c - f_x[turn]
-            side_y[turn] = speed_c * s - f_y[turn]
+    # only the actual path enters: turn onto the nearest course that clears, at the commanded speed
+    side_x, side_y = np.broadcast_arrays(u_x, u_y)
+    turn = conflict & ~inside & ~by_command
+    if np.any(turn):  # (the course search only for the worlds that turn)
+        d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side, u_x, u_y, side_x, side_y, turn = np.broadcast_arrays(
+            d_x, d_y, f_x, f_y, a_x, a_y, r_h2, side, u_x, u_y, side_x, side_y, turn)
+        c, s = turn_to_clear(d_x[turn], d_y[turn], f_x[turn], f_y[turn], a_x[turn], a_y[turn], r_h2[turn],
+                             gains.lookahead_s, side[turn])
+        speed_c = np.hypot(u_x[turn] + f_x[turn], u_y[turn] + f_y[turn])
+        side_x, side_y = side_x.copy(), side_y.copy()
+        side_x[turn] = speed_c * c - f_x[turn]
+        side_y[turn] = speed_c * s - f_y[turn]
     new_x = np.where(inside, in_x, np.where(by_command, along * t_x, side_x))
     new_y = np.where(inside, in_y, np.where(by_command, along * t_y, side_y))
     return np.where(conflict, new_x, u_x), np.where(conflict, new_y, u_y), conflict | capped
@@ -349,7 +320,7 @@ def _enters_scalar(d_x: float, d_y: float, u_x: float, u_y: float, goal_dist: fl
 
 
 def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: float, a_y: float, r_h2: float,
-                          horizon: float, side: float, opening_free: bool = True) -> tuple[float, float]:
+                          horizon: float, side: float) -> tuple[float, float]:
     """:func:`turn_to_clear` for one world in ``math`` (the same courses, costs and order)."""
     v_x, v_y = a_x + f_x, a_y + f_y
     speed, chi = math.hypot(v_x, v_y), math.atan2(v_y, v_x)
@@ -364,7 +335,7 @@ def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: f
         gap2 = _clearance2_scalar(d_x, d_y, u_x, u_y, horizon)
         if gap2 >= r_h2:
             other = (1.0 if d_x * u_y - d_y * u_x >= 0.0 else -1.0) != side
-            if opening_free and d_x * u_x + d_y * u_y >= 0.0:
+            if d_x * u_x + d_y * u_y >= 0.0:
                 other = False
             cost = abs(k) + (penalty if other else 0.0)
             if cost < best_cost:
@@ -375,8 +346,8 @@ def _turn_to_clear_scalar(d_x: float, d_y: float, f_x: float, f_y: float, a_x: f
 
 
 def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x: float, a_y: float,
-                  goal_dist: float, r_d: float, gains: GuidanceGains, f_x: float | None = None,
-                  f_y: float | None = None) -> tuple[float, float] | None:
+                  goal_dist: float, r_d: float, gains: GuidanceGains, f_x: float,
+                  f_y: float) -> tuple[float, float] | None:
     """:func:`avoid_leader` for one world in ``math`` (the bridge's fast path); None: unchanged."""
     big_r = min(gains.separation_m, gains.separation_fraction * r_d)
     r_h2 = big_r * big_r - z * z
@@ -402,9 +373,8 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     side = 1.0 if cross >= 0.0 else -1.0
     if p_x < 0.0 and abs(p_y) > ASTERN_MIN_SIN:
         side = 1.0 if p_y > 0.0 else -1.0
-    n_x, n_y = -side * p_y, side * p_x
-    step = max(-(a_x * p_x + a_y * p_y), 0.0)
     if sin_b >= 1.0:
+        step = max(-(a_x * p_x + a_y * p_y), 0.0)
         radial = u_x * p_x + u_y * p_y
         out = max(radial, math.hypot(u_x, u_y)) - radial
         cross_a = p_x * a_y - p_y * a_x
@@ -414,26 +384,14 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
             side_a = 1.0 if p_y >= 0.0 else -1.0
         return u_x + out * p_x - step * side_a * p_y, u_y + out * p_y + step * side_a * p_x
     if not by_command:
-        if gains.clear_by_turning and f_x is not None:
-            c, s = _turn_to_clear_scalar(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, gains.lookahead_s, side,
-                                         gains.opening_passes_either_side)
-            speed_c = math.hypot(u_x + f_x, u_y + f_y)
-            return speed_c * c - f_x, speed_c * s - f_y
-        return u_x + step * n_x, u_y + step * n_y
+        c, s = _turn_to_clear_scalar(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, gains.lookahead_s, side)
+        speed_c = math.hypot(u_x + f_x, u_y + f_y)
+        return speed_c * c - f_x, speed_c * s - f_y
+    n_x, n_y = -side * p_y, side * p_x
     cos_b = math.sqrt(1.0 - sin_b * sin_b)
     t_x, t_y = -p_x * cos_b + n_x * sin_b, -p_y * cos_b + n_y * sin_b
     along = max(u_x * t_x + u_y * t_y, 0.0)
     return along * t_x, along * t_y
-
-
-LEGACY_GAIN_DEFAULTS = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0, "clear_by_turning": False,
-                        "leader_airspeed_feedforward_fade_s": 0.0, "opening_passes_either_side": False,
-                        "leader_turn_rate_about_velocity": False}
-"""What the law flew before a gain existed: a policy manifest or bridge record that does not name
-one of these gains was made with this value (the airspeed lead came in session 5, the leader's
-airspeed feed-forward in session 7, turning to clear in session 8, the feed-forward's fading and
-the opening courses' side in session 9, the leader's turn rate about its velocity in session 10);
-a newer gain goes here too."""
 
 
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
@@ -447,9 +405,7 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
     h_d = r_d * np.cos(xi_f_d)
     d_x, d_y = h * np.cos(eta_l), h * np.sin(eta_l)
     s_x, s_y = h_d * np.cos(eta_l_d), h_d * np.sin(eta_l_d)
-    omega_l = G_MPS2 * np.tan(phi_l) / airspeed_l
-    if gains.leader_turn_rate_about_velocity:
-        omega_l = np.where(np.isfinite(turn_rate_l), turn_rate_l, omega_l)
+    omega_l = np.where(np.isfinite(turn_rate_l), turn_rate_l, G_MPS2 * np.tan(phi_l) / airspeed_l)
     v_x, v_y = airspeed_l - omega_l * s_y, omega_l * s_x
     c_x, c_y = gains.k_position_per_s * (d_x - s_x), gains.k_position_per_s * (d_y - s_y)
     norm = np.maximum(np.hypot(c_x, c_y), 1e-9)
@@ -465,13 +421,11 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
                                           goal, r_d, gains, f_x, f_y)
         v_x, v_y = np.where(conflict, u_x + f_x, v_x), np.where(conflict, u_y + f_y, v_y)
     airspeed_cmd = np.hypot(v_x, v_y)
-    if gains.airspeed_lead != 1.0:
-        gap = airspeed_cmd - airspeed_f
-        airspeed_cmd = airspeed_cmd + (gains.airspeed_lead - 1.0) * np.sign(gap) * np.maximum(
-            np.abs(gap) - gains.airspeed_lead_deadband_mps, 0.0)
-    if gains.leader_airspeed_feedforward != 0.0:
-        airspeed_cmd = airspeed_cmd + gains.leader_airspeed_feedforward * airspeed_error_l * fade_factor(
-            airspeed_target_age_l, gains.leader_airspeed_feedforward_fade_s)
+    gap = airspeed_cmd - airspeed_f
+    airspeed_cmd = airspeed_cmd + (gains.airspeed_lead - 1.0) * np.sign(gap) * np.maximum(
+        np.abs(gap) - gains.airspeed_lead_deadband_mps, 0.0)
+    airspeed_cmd = airspeed_cmd + gains.leader_airspeed_feedforward * airspeed_error_l * fade_factor(
+        airspeed_target_age_l, gains.leader_airspeed_feedforward_fade_s)
     chi_c = np.arctan2(v_y, v_x)
     chi_f = eta_l - eta_f + np.pi
     omega_c = omega_l + gains.k_course_per_s * wrap_pi(chi_c - chi_f)
@@ -491,7 +445,7 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
     h, h_d = r * math.cos(xi_f), r_d * math.cos(xi_f_d)
     s_x, s_y = h_d * math.cos(eta_l_d), h_d * math.sin(eta_l_d)
     d_x, d_y = h * math.cos(eta_l), h * math.sin(eta_l)
-    if gains.leader_turn_rate_about_velocity and math.isfinite(turn_rate_l):
+    if math.isfinite(turn_rate_l):
         omega_l = turn_rate_l
     else:
         omega_l = G_MPS2 * math.tan(phi_l) / airspeed_l
@@ -512,14 +466,12 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
     roll_cmd = math.atan(airspeed_f * (omega_l + gains.k_course_per_s * chi_err) / G_MPS2)
     lo, hi = airspeed_range
     airspeed_cmd = math.hypot(v_x, v_y)
-    if gains.airspeed_lead != 1.0:
-        gap = airspeed_cmd - airspeed_f
-        beyond = abs(gap) - gains.airspeed_lead_deadband_mps
-        if beyond > 0.0:
-            airspeed_cmd += (gains.airspeed_lead - 1.0) * (beyond if gap > 0.0 else -beyond)
-    if gains.leader_airspeed_feedforward != 0.0:
-        airspeed_cmd += gains.leader_airspeed_feedforward * airspeed_error_l * fade_factor(
-            airspeed_target_age_l, gains.leader_airspeed_feedforward_fade_s)
+    gap = airspeed_cmd - airspeed_f
+    beyond = abs(gap) - gains.airspeed_lead_deadband_mps
+    if beyond > 0.0:
+        airspeed_cmd += (gains.airspeed_lead - 1.0) * (beyond if gap > 0.0 else -beyond)
+    airspeed_cmd += gains.leader_airspeed_feedforward * airspeed_error_l * fade_factor(
+        airspeed_target_age_l, gains.leader_airspeed_feedforward_fade_s)
     a_v = 2.0 * (airspeed_cmd - lo) / (hi - lo) - 1.0
     return min(max(a_v, -1.0), 1.0), min(max(roll_cmd / roll_max_rad, -1.0), 1.0)
 

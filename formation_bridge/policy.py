@@ -37,7 +37,6 @@ import yaml
 from formation_bridge.errors import InputError
 from formation_bridge.files import write_directory_atomically
 from formation_bridge.guidance import (
-    LEGACY_GAIN_DEFAULTS,
     GuidanceGains,
     compose_residual,
     guidance_action,
@@ -45,7 +44,8 @@ from formation_bridge.guidance import (
 )
 from formation_bridge.observations import FEATURES, observation_size
 
-FORMAT = "formation_bridge.policy/1"
+FORMAT = "formation_bridge.policy/2"
+"""The manifest's format; a manifest of another format is refused (:func:`_check_manifest`)."""
 WEIGHTS = "policy.safetensors"
 MANIFEST = "policy.yaml"
 ACTIVATIONS = ("relu", "tanh", "none")
@@ -101,14 +101,10 @@ class Policy:
         self.base = base.get("base", "none")
         self.residual_scale = np.asarray(base.get("residual_scale", []), dtype=np.float64)
         self.base_gains = None
-        if self.base != "none":  # checked by _check_manifest; missing gains are the law's defaults...
+        if self.base != "none":  # checked by _check_manifest; missing gains are the law's defaults
             from formation_bridge.config import from_dict
 
-            gains = base.get("base_gains", {})
-            # ...except the gains added since: a manifest without one was trained on the law before it
-            if isinstance(gains, dict):
-                gains = {**LEGACY_GAIN_DEFAULTS, **gains}
-            self.base_gains = from_dict(GuidanceGains, gains, source=source)
+            self.base_gains = from_dict(GuidanceGains, base.get("base_gains", {}), source=source)
             names = self.action_names
             i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
             self._base_limits = ((float(self.action_low[i_v]), float(self.action_high[i_v])),
@@ -201,8 +197,7 @@ class Policy:
 
     def env_config(self, source: str | None = None):
         """The manifest's ``env`` as an :class:`~formation_bridge.env.EnvConfig` (what to evaluate it
-        in), its base law's gains those this policy flies: a manifest from before a gain existed
-        keeps the law it was trained on (``__init__``), not today's default for that gain. The
+        in), its base law's gains those this policy flies. The
         sensor it trained behind (the ``default`` preset's ``estimate``) is dropped: a scenario is
         scored behind its own sensor (noise, rate, dropouts, latency), as ``sim`` and the bridge
         fly it, unless the caller names one (``eval --noise``)."""
@@ -242,7 +237,8 @@ def _check_manifest(m: Any, source: str) -> None:
     if not isinstance(m, dict):
         bad("", "not a policy manifest (expected a mapping)")
     if m.get("format") != FORMAT:
-        bad("format", f"expected {FORMAT!r} (got {m.get('format')!r})")
+        bad("format", f"is {m.get('format')!r}, this version reads {FORMAT!r}: retrain the policy "
+            "(formation-bridge train, the preset in its manifest) or use a shipped one")
     for key in ("architecture", "observation", "action", "control_hz"):
         if key not in m:
             bad(key, "missing")

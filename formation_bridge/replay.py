@@ -8,7 +8,7 @@
    ``a:b`` as UDP and ``*.bin`` as a DataFlash log.) It counts packets, bad packets and the
    bytes that are in no readable record.
 2. **Configure.** The bridge's configuration comes from the run directory beside the log:
-   ``bridge.json`` "config" (:meth:`BridgeCore.config_record`, exact) or, for older runs,
+   ``bridge.json`` "config" (:meth:`BridgeCore.config_record`, exact) or, for a run without it,
    ``summary.json`` (scenario, controller, duration), rebuilt as ``python -m
    formation_bridge.bridge`` does. The controller is the one that flew, or ``--policy``.
 3. **Re-run.** Messages from the bridge's own (sysid, compid) are the *logged* commands.
@@ -47,6 +47,7 @@ import numpy as np
 from formation_bridge import mavlink_codec as mc  # sets MAVLINK20=1 before pymavlink.mavutil is imported
 from formation_bridge.bridge import (
     AUTOPILOT,
+    CONFIG_FORMAT,
     LEADER,
     SENSOR,
     TELEMETRY_COLUMNS,
@@ -60,12 +61,7 @@ from formation_bridge.bridge import (
     step_stats,
 )
 from formation_bridge.errors import InputError
-from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
-
-PRE_LEAD_GAINS = GuidanceGains(**LEGACY_GAIN_DEFAULTS)
-"""The law of runs whose bridge.json "config" does not hold its gains: recorded before the airspeed
-lead (session 5); with it their setpoints replay bit for bit. (A run with no "config" at all is
-older than the law's later changes too: it is rebuilt from its scenario with today's law.)"""
+from formation_bridge.guidance import GuidanceGains
 
 ROLL, AIRSPEED, ALTITUDE = "roll", "airspeed", "altitude"
 KINDS = (ROLL, AIRSPEED, ALTITUDE)
@@ -191,6 +187,10 @@ def config_from_record(record: dict[str, Any], source: str) -> BridgeConfig:
     from formation_bridge.airframe import Envelope
     from formation_bridge.sensors import SensorProfile
 
+    if record.get("format") != CONFIG_FORMAT:
+        raise InputError(f"is format {record.get('format')!r}, this version replays {CONFIG_FORMAT!r}: the bridge "
+                         "that flew it is not today's; fly the run again (or replay it with the version that "
+                         "recorded it)", source=source, key="config.format")
     names = {f.name for f in fields(BridgeConfig)}
     kw = {k: v for k, v in record.items() if k in names}
     try:
@@ -198,10 +198,7 @@ def config_from_record(record: dict[str, Any], source: str) -> BridgeConfig:
         kw["sensor"] = SensorProfile(**record["sensor"])
         if "streams_s" in kw:
             kw["streams_s"] = {int(k): float(v) for k, v in kw["streams_s"].items()}
-        kw.setdefault("turn_rates_about_velocity", False)  # a record without it predates it
-        # a record without the law's gains predates them: the law then had no airspeed lead
-        kw["law_gains"] = (GuidanceGains(**{**LEGACY_GAIN_DEFAULTS, **record["law_gains"]}) if "law_gains" in record
-                           else PRE_LEAD_GAINS)
+        kw["law_gains"] = GuidanceGains(**record["law_gains"])
         return BridgeConfig(**kw)
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(f"unusable bridge configuration ({err.__class__.__name__}: {err})", source=source,
@@ -260,8 +257,6 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
         flown_dir = None if flown in (None, "baseline") else _find_policy(flown, log_dir)
         cfg = config_from_record(record, str(log_dir / "bridge.json"))
         config_from = "bridge.json"
-        if "law_gains" not in record:
-            notes.append("bridge.json predates the recorded law gains: the law as it flew then (airspeed_lead 1)")
     elif summary is not None:
         try:
             scenario = str(summary["scenarios"][0]["scenario"])

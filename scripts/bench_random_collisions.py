@@ -1,20 +1,19 @@
-"""Collisions of the guidance law in random leader manoeuvres, 6-DOF, with and without turning to clear.
+"""Collisions of the guidance law in random leader manoeuvres, 6-DOF.
 
 The `random` worlds the default preset trains on (formation_bridge.scenarios.random_scenario:
 turns down to 1.3x the tightest radius either way, reversals, airspeed steps and climbs at once),
 flown in JSBSim by the law alone (the residual env with a zero correction: exactly the base law),
 under the preset's EKF-level sensing, from each scenario's own starts. Per seed: collisions (the
-env's 3 m), the closest approach, and the pooled steady-state RMS errors, for
-``clear_by_turning`` on (the law since session 8) and off (the side-step before it). The worlds
-are the same for both (the env draws them from the seed before the first action).
+env's 3 m), the closest approach, and the pooled steady-state RMS errors. The env draws the
+worlds from the seed before the first action, so a gain changed with ``--set`` flies the same ones.
 
     python scripts/bench_random_collisions.py                      # seeds 100-102: 32 + 64 + 64 worlds
     python scripts/bench_random_collisions.py --seeds 7 --worlds 16
-    python scripts/bench_random_collisions.py --variant on --set opening_passes_either_side=false
+    python scripts/bench_random_collisions.py --set imminent_s=3
 
-``--set GAIN=VALUE`` (repeatable) changes one of the law's gains (GuidanceGains) for every variant.
+``--set GAIN=VALUE`` (repeatable) changes one of the law's gains (GuidanceGains).
 
-~4 min per 64 worlds per variant on one core of the 2-core CI machine (docs/guidance.md, "Turning to clear").
+~4 min per 64 worlds on one core of the 2-core CI machine (docs/guidance.md, "Turning to clear").
 """
 
 from __future__ import annotations
@@ -32,14 +31,14 @@ from formation_bridge.guidance import GuidanceGains
 from formation_bridge.learn import load_preset
 
 
-def fly(seed: int, worlds: int, clear_by_turning: bool, settings: dict | None = None) -> dict:
+def fly(seed: int, worlds: int, settings: dict | None = None) -> dict:
     preset = load_preset("default", overrides={"env": {"sim": "jsbsim"}})
     cfg = replace(preset.env, scenarios=("random",), start_range_m=None)
-    gains = replace(cfg.action.base_gains, clear_by_turning=clear_by_turning, **(settings or {}))
+    gains = replace(cfg.action.base_gains, **(settings or {}))
     cfg = replace(cfg, action=replace(cfg.action, base_gains=gains))
     metrics, _, _ = run_scenario(lambda obs: np.zeros((len(obs), 2)), cfg, worlds, seed, cfg.episode_steps)
     held = [m for m in metrics if not m.failed]
-    return {"seed": seed, "worlds": worlds, "clear_by_turning": clear_by_turning, **(settings or {}),
+    return {"seed": seed, "worlds": worlds, **(settings or {}),
             "collisions": sum(m.failed for m in metrics),
             "closest_m": round(min(m.closest_approach_m for m in metrics), 2),
             "range_rms_m": round(float(np.sqrt(np.mean([m.range_rms_m ** 2 for m in held]))), 3),
@@ -50,9 +49,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102])
     ap.add_argument("--worlds", type=int, nargs="+", default=[32, 64, 64], help="per seed (one value: for all)")
-    ap.add_argument("--variant", choices=["both", "on", "off"], default="both")
     ap.add_argument("--set", action="append", default=[], metavar="GAIN=VALUE",
-                    help="one of the law's gains for every variant (repeatable)")
+                    help="one of the law's gains (repeatable)")
     args = ap.parse_args()
     settings = {}
     for item in args.set:
@@ -67,10 +65,8 @@ def main() -> None:
     worlds = args.worlds * len(args.seeds) if len(args.worlds) == 1 else args.worlds
     if len(worlds) != len(args.seeds):
         ap.error("--worlds: one value, or one per seed")
-    flags = {"both": (True, False), "on": (True,), "off": (False,)}[args.variant]
     for seed, n in zip(args.seeds, worlds, strict=True):
-        for flag in flags:
-            print(json.dumps(fly(seed, n, flag, settings)), flush=True)
+        print(json.dumps(fly(seed, n, settings)), flush=True)
 
 
 if __name__ == "__main__":

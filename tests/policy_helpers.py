@@ -8,10 +8,9 @@ from pathlib import Path
 import numpy as np
 
 
-def tiny_policy(path: Path, residual: bool = False) -> Path:
+def tiny_policy(path: Path, residual: bool = False, base_gains: dict | None = None) -> Path:
     """A 5-8-2 tanh actor with random weights (seed 0) saved at ``path``; ``residual``: a correction
-    to the guidance law (env.action.base: baseline; no base_gains: the law's defaults with airspeed
-    lead 1)."""
+    to the guidance law (env.action.base: baseline) with ``base_gains`` (None: the law's defaults)."""
     from formation_bridge.policy import mlp_manifest_layers, save_policy
 
     rng = np.random.default_rng(0)
@@ -27,4 +26,6 @@ def tiny_policy(path: Path, residual: bool = False) -> Path:
                 "control_hz": 20.0}
     if residual:
         manifest["env"] = {"action": {"base": "baseline", "residual_scale": [0.3, 0.3]}}
+        if base_gains is not None:
+            manifest["env"]["action"]["base_gains"] = base_gains
     return save_policy(path, manifest, weights)

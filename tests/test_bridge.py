@@ -397,7 +397,7 @@ def test_the_hold_is_per_command_and_a_guided_heartbeat_sends_both_again():
 TX[(2, 191)] = mc.new_mav(2, 191)
 
 
-NO_FADE = GuidanceGains(leader_airspeed_feedforward_fade_s=0.0)
+NO_FADE = GuidanceGains(leader_airspeed_feedforward_fade_s=1e9)  # (exp(-6 s / 1e9 s): 1 to 6e-9)
 """The law whose feed-forward never fades: what the plumbing tests below look at (the fade: its own test)."""
 
 
@@ -516,23 +516,25 @@ def test_the_leaders_heartbeat_switches_the_feed_forward(case):
 def test_the_leaders_broadcast_pitch_turns_its_turn_rate_about_its_velocity():
     """A banked leader broadcasting its pitch: the law and the estimator take its turn banked about the
     airspeed vector (``relative.turn_rate_about_velocity`` of its roll, pitch, climb and airspeed,
-    float32 on the wire), not ``g tan(phi) / V``; the commands differ from the legacy law's."""
+    float32 on the wire), not ``g tan(phi) / V``; the commands differ from a level leader's."""
     from formation_bridge.relative import turn_rate_about_velocity
 
     phi, theta = math.radians(16.0), math.radians(6.4)
 
-    def fly(gains=None):
-        core = make_core(gains)
+    def fly(pitch):
+        core = make_core()
         seen = []
         act = core.controller.act
         core.controller.act = lambda obs, inputs: (seen.append(inputs), act(obs, inputs))[1]
-        run(core, 0, 60, leader_attitude=(phi, theta, 0.0))
+        run(core, 0, 60, leader_attitude=(phi, pitch, 0.0))
         return core, seen[-1], core.rows[-1][TELEMETRY_COLUMNS.index("cmd_roll_deg")]
 
-    core, inputs, roll = fly()
+    core, inputs, roll = fly(theta)
     on_wire = mc.decode_attitude(wire(mc.attitude(0.0, phi, theta, 0.0), 2, 1))
     expected = turn_rate_about_velocity(on_wire.roll_rad, on_wire.pitch_rad, 0.0, 24.0)
     assert inputs.turn_rate_l == expected and core.estimator.inputs.turn_rate_l == expected
     assert 0.99 < expected / (9.80665 * math.tan(on_wire.roll_rad) / 24.0) < 0.995
-    _, inputs_legacy, roll_legacy = fly(GuidanceGains(leader_turn_rate_about_velocity=False))
-    assert inputs_legacy.turn_rate_l == expected and roll_legacy != roll  # the same input, not used
+    # the law flies it: the same roll without the pitch (g tan(phi) / V exactly) commands another roll
+    _, inputs_level, roll_level = fly(0.0)
+    assert inputs_level.turn_rate_l == pytest.approx(9.80665 * math.tan(on_wire.roll_rad) / 24.0, rel=1e-6)
+    assert roll_level != roll

@@ -379,12 +379,11 @@ def test_headings_become_courses_in_banked_turns_with_angle_of_attack(with_pitch
         assert err_l == pytest.approx(offset, abs=0.1) and err_f < 0.05, (err_l, err_f)
 
 
-@pytest.mark.parametrize("about_velocity", [True, False])
-def test_turns_banked_about_the_velocity_are_predicted_at_their_rate(about_velocity):
+def test_turns_banked_about_the_velocity_are_predicted_at_their_rate():
     """Both aircraft in steady level turns at an angle of attack (6.6 deg, as our airframe orbits):
     each turns at ``g tan(mu) / V``, ``mu`` its bank about its airspeed vector, 0.7 % slower than
-    ``g tan(phi) / V``. From a noise-free fix, 5 s of prediction lands on the true circles with
-    ``turn_rates_about_velocity``; without it, exactly on the circles of ``g tan(phi) / V``."""
+    ``g tan(phi) / V``. From a noise-free fix, 5 s of prediction lands on the true circles, which are
+    0.1 m from those of ``g tan(phi) / V``."""
     from formation_bridge.relative import course_offset_scalar, turn_rate_about_velocity
 
     g, alpha, chi0 = 9.80665, math.radians(6.6), 0.3
@@ -402,7 +401,7 @@ def test_turns_banked_about_the_velocity_are_predicted_at_their_rate(about_veloc
 
     (p0_l, v_l, phi_l), (p0_f, v_f, phi_f) = legs["l"], legs["f"]
     psi = {who: chi0 - course_offset_scalar(legs[who][2], theta[who], 0.0, legs[who][1]) for who in legs}
-    params = EstimatorParams.from_profile(sensor_profile("none"), turn_rates_about_velocity=about_velocity)
+    params = EstimatorParams.from_profile(sensor_profile("none"))
     est = RelativeEstimator(params)
     est.on_vfr_hud(0.0, v_f, 0.0)
     est.on_attitude(0.0, phi_f, theta["f"], psi["f"])
@@ -411,8 +410,7 @@ def test_turns_banked_about_the_velocity_are_predicted_at_their_rate(about_veloc
     m = measure_body(p0_l, p0_f, phi_f, theta["f"], psi["f"])
     assert est.on_measurement(0.0, 0.0, float(m.range_m), float(m.azimuth_rad), float(m.elevation_rad))
     est.estimate(5.0)
-    k = 0 if about_velocity else 1
-    w_l, w_f = rates["l"][k], rates["f"][k]
+    w_l, w_f = rates["l"][0], rates["f"][0]
     np.testing.assert_allclose(est.state.xhat[:3], pos("f", w_f, 5.0) - pos("l", w_l, 5.0), atol=1e-6)
     assert est.state.xhat[3] == pytest.approx(chi0 + w_l * 5.0)
     assert (est.inputs.turn_rate_l, est.inputs.turn_rate_f) == pytest.approx((w_l, w_f))

@@ -50,7 +50,9 @@ def test_a_turned_relative_velocity_is_tangent_to_the_keep_out_circle():
     u_x, u_y = rng.uniform(-10, 10, n), rng.uniform(-10, 10, n)
     goal = rng.uniform(0, 80, n)
     gains = GuidanceGains(brake_mps2=0.0)  # the cone's geometry alone (the cap: the next test)
-    t_x, t_y, conflict = avoid_leader(d_x, d_y, z, u_x, u_y, u_x, u_y, goal, R_D, gains)  # actual = commanded
+    # actual = commanded: the actual path (looked along for less time) enters only where the command's
+    # does, so nothing turns and the leader frame's velocity f plays no part
+    t_x, t_y, conflict = avoid_leader(d_x, d_y, z, u_x, u_y, u_x, u_y, goal, R_D, gains, 24.0, 0.0)
     r_h = np.sqrt(np.clip(10.0**2 - z * z, 0, None))
     dist = np.hypot(d_x, d_y)
     assert conflict.sum() > 200
@@ -97,8 +99,10 @@ def test_the_closing_speed_is_capped_at_the_braking_distance():
     u_x, u_y = rng.uniform(-15, 15, n), rng.uniform(-15, 15, n)
     a_x, a_y = rng.uniform(-15, 15, n), rng.uniform(-15, 15, n)
     goal = rng.uniform(0, 80, n)
-    gains = GuidanceGains()
-    t_x, t_y, changed = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, gains)
+    # (the actual path looked at for no time: it never enters, so nothing turns -- a turn may close
+    # faster in the command's terms, avoid_leader's doc)
+    gains = GuidanceGains(imminent_s=1e-9)
+    t_x, t_y, changed = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, gains, 24.0, 0.0)
     r_h2 = 10.0**2 - z * z
     dist = np.hypot(d_x, d_y)
     room = np.clip(dist - np.sqrt(np.clip(r_h2, 0, None)), 0, None)
@@ -113,7 +117,8 @@ def test_the_closing_speed_is_capped_at_the_braking_distance():
     assert over.sum() > 500 and np.all(changed[over])
     assert np.all(closing_new[flat] <= np.maximum(cap[flat], 0.0) + 1e-9)
     assert not changed[~flat].any()  # stacked: no cap and no cone
-    _, _, cone_only = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, GuidanceGains(brake_mps2=1e9))
+    _, _, cone_only = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, GuidanceGains(brake_mps2=1e9, imminent_s=1e-9),
+                                  24.0, 0.0)
     alone = over & ~cone_only & (dist > np.sqrt(np.clip(r_h2, 0, None)))
     # a cap that leaves a clear path: the closing rate is the cap, the sideways part is kept
     cap_only = alone
@@ -127,27 +132,29 @@ def test_the_closing_speed_is_capped_at_the_braking_distance():
     assert np.all(radial_new >= np.hypot(u_x, u_y)[inside] * (1 - 1e-9))
 
 
-def test_a_follower_still_closing_fast_side_steps_although_its_command_is_clear():
+def test_a_follower_still_closing_fast_turns_although_its_command_is_clear():
     """The command already says "fall back" (its path is clear), but the follower is still
     flying at the leader (its airspeed lags): the actual path, checked 1.5 s ahead, conflicts, and
-    a side-step at the actual closing rate is added towards the side it is passing -- the
-    command's own closing rate is kept, not raised (a tangent would point at the leader). (The
-    rule without the leader frame's velocity ``f``, as before ``clear_by_turning``; the law passes
-    ``f`` and turns instead: below.)"""
+    the follower turns onto the nearest course whose path at its present airspeed clears
+    (:func:`turn_to_clear`), flown at the commanded speed; towards the side it is passing."""
     d_x, d_y = np.array([-20.0]), np.array([2.0])  # 20 m behind, 2 m right
     u_x, u_y = np.array([-6.0]), np.array([0.0])  # commanded: straight back, away from the leader
     a_x, a_y = np.array([8.0]), np.array([0.0])  # actual: 8 m/s at it, 2.5 s to the leader
+    f_x, f_y = np.array([24.0]), np.array([0.0])  # a leader flying straight at 24 m/s
     gains = GuidanceGains()
-    t_x, t_y, conflict = avoid_leader(d_x, d_y, 0.0, u_x, u_y, a_x, a_y, 50.0, R_D, gains)
+    t_x, t_y, conflict = avoid_leader(d_x, d_y, 0.0, u_x, u_y, a_x, a_y, 50.0, R_D, gains, f_x, f_y)
     assert conflict[0]
-    p = np.array([d_x[0], d_y[0]]) / np.hypot(d_x[0], d_y[0])
-    new, old = np.array([t_x[0], t_y[0]]), np.array([u_x[0], u_y[0]])
-    assert new @ p == pytest.approx(old @ p)  # the same rate along the line of sight (falling back)
-    step = new - old  # normal to the line of sight, as large as the actual closing rate
-    assert step @ p == pytest.approx(0.0, abs=1e-12) and np.hypot(*step) == pytest.approx(-8.0 * p[0])
-    assert t_y[0] > 0  # to its right, the side it is already on (d_y > 0)
+    r_h2 = np.array([min(gains.separation_m, gains.separation_fraction * R_D) ** 2])
+    # the side: the actual path's (the command is nearly along the line of sight), -1
+    c, s = turn_to_clear(d_x, d_y, f_x, f_y, a_x, a_y, r_h2, gains.lookahead_s, np.array([-1.0]))
+    commanded_speed = np.hypot(u_x + f_x, u_y + f_y)[0]
+    np.testing.assert_allclose([t_x[0] + f_x[0], t_y[0] + f_y[0]], commanded_speed * np.array([c[0], s[0]]),
+                               rtol=0, atol=1e-12)
+    present = np.hypot(a_x + f_x, a_y + f_y)[0] * np.array([c[0], s[0]]) - [f_x[0], f_y[0]]
+    assert _clear(np.array([d_x[0], d_y[0]]), present, np.sqrt(r_h2[0]), gains.lookahead_s)
+    assert t_y[0] + f_y[0] > 0  # to its right, the side it is already on (d_y > 0)
     # at 2 m/s it is still 17 m away after the 1.5 s looked at: no conflict
-    _, _, later = avoid_leader(d_x, d_y, 0.0, u_x, u_y, a_x / 4, a_y, 50.0, R_D, gains)
+    _, _, later = avoid_leader(d_x, d_y, 0.0, u_x, u_y, a_x / 4, a_y, 50.0, R_D, gains, f_x, f_y)
     assert not later[0]
 
 
@@ -179,23 +186,17 @@ def test_a_follower_the_leader_turns_into_banks_with_it_instead_of_unbanking():
     reach; the course of that command lay to its right, so it unbanked into the leader's path and
     collided 2 s later. Turning to clear at its present speed, the law banks it further left (the
     leader's way) than even the law without any cone, onto the nearest course whose straight path
-    at that speed keeps out of the 10 m circle for the 10 s looked ahead: 4 deg left of its own
-    (2 deg left does not clear; the nearest clear course to the right is 52 deg away) -- session 8's
-    search, which charged the other-side margin to opening courses too (since session 9 the
-    16 deg course that opens from the leader wins: the next test)."""
+    at that speed keeps out of the 10 m circle for the 10 s looked ahead. The nearest clear course
+    is 4 deg left of its own (2 deg left does not clear; the nearest clear course to the right is
+    52 deg away); the law takes the 16 deg one that opens from the leader (the next test)."""
     x = {k: np.array([v]) for k, v in REVERSAL.items()}
     _, roll_turn = _commands(x, GuidanceGains())
-    _, roll_step = _commands(x, GuidanceGains(clear_by_turning=False))
     _, roll_free = _commands(x, GuidanceGains(separation_m=0.0))
-    assert np.degrees(roll_step[0]) > -10.0  # the side-step unbanks (it was at -28 deg)
     assert roll_turn[0] < roll_free[0] < np.radians(-25.0)
     d, f, a = (v[:, 0] for v in _frame(x))
     speed, chi = np.hypot(*(a + f)), np.arctan2(*(a + f)[::-1])
-    c, s = turn_to_clear(*(np.array([v]) for v in (d[0], d[1], f[0], f[1], a[0], a[1], 100.0)), 10.0, np.array([-1.0]),
-                         opening_free=False)
-    turn = np.degrees(np.arctan2(s[0], c[0]) - chi)
-    assert turn == pytest.approx(-4.0, abs=1e-9)
-    assert _clear(d, speed * np.array([c[0], s[0]]) - f, 10.0, 10.0)
+    left4 = chi - np.radians(4.0)
+    assert _clear(d, speed * np.array([np.cos(left4), np.sin(left4)]) - f, 10.0, 10.0)
     left2 = chi - np.radians(2.0)
     assert not _clear(d, speed * np.array([np.cos(left2), np.sin(left2)]) - f, 10.0, 10.0)
     right = [k for k in range(1, 91) if _clear(d, speed * np.array([np.cos(chi + np.radians(2 * k)),
@@ -239,8 +240,7 @@ def test_turning_to_clear_keeps_the_laws_side_unless_the_other_is_much_nearer():
         assert np.sign(d[0, 0] * u[1] - d[1, 0] * u[0]) == side and _clear(d[:, 0], u, 10.0, 10.0)
 
 
-@pytest.mark.parametrize("r_max, lead", [(20.0, {}), (20.0, {"clear_by_turning": False}),
-                                         (20.0, {"opening_passes_either_side": False}), (1500.0, {}),
+@pytest.mark.parametrize("r_max, lead", [(20.0, {}), (20.0, {"separation_m": 15.0}), (1500.0, {}),
                                          (1500.0, {"airspeed_lead": 5.0, "airspeed_lead_deadband_mps": 0.0}),
                                          (60.0, {"airspeed_lead": 0.5, "airspeed_lead_deadband_mps": 2.0})])
 def test_the_scalar_law_equals_the_array_law_through_conflicts(r_max, lead):
@@ -426,17 +426,16 @@ def test_followers_overtaking_from_close_behind(tmp_path):
 
 def test_the_leaders_airspeed_error_fades_with_the_age_of_its_target():
     """``k_ff e_V exp(-age / fade)`` on the airspeed command: the whole error at age 0, 1/e of it one
-    fade later, all of it at any age with fade 0 (the law before session 9); the roll is untouched.
-    Array and scalar law agree."""
+    fade later; the roll is untouched. Array and scalar law agree. A fade must be > 0."""
     x = _random_relative(500, 3)
     lo, hi, roll_max = 17.5, 34.0, np.radians(45.0)
-    for fade in (4.0, 0.0):
+    for fade in (4.0, 10.0):
         gains = GuidanceGains(leader_airspeed_feedforward_fade_s=fade)
         v0, phi0 = _commands(x, gains)
         for age in (0.0, 4.0, 30.0):
             v, phi = guidance_commands(x["r"], x["eta_l"], x["eta_f"], x["xi_f"], x["airspeed_l"], x["airspeed_f"],
                                        x["phi_l"], x["r_d"], x["eta_l_d"], x["xi_f_d"], gains, 2.0, age)
-            expected = 2.0 if fade == 0.0 else 2.0 * np.exp(-age / fade)
+            expected = 2.0 * np.exp(-age / fade)
             np.testing.assert_allclose(v - v0, expected, rtol=0, atol=1e-12)
             np.testing.assert_array_equal(phi, phi0)
             keys = ("r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")
@@ -444,14 +443,15 @@ def test_the_leaders_airspeed_error_fades_with_the_age_of_its_target():
             scalar = np.array([guidance_action_scalar(*(float(x[k][i]) for k in keys), gains, (lo, hi), roll_max,
                                                       2.0, age) for i in range(len(x["r"]))])
             np.testing.assert_allclose(scalar, array, rtol=0, atol=1e-9)
-    with pytest.raises(Exception, match="leader_airspeed_feedforward_fade_s"):
-        GuidanceGains(leader_airspeed_feedforward_fade_s=-1.0)
+    for bad in (-1.0, 0.0):
+        with pytest.raises(Exception, match="leader_airspeed_feedforward_fade_s"):
+            GuidanceGains(leader_airspeed_feedforward_fade_s=bad)
 
 
 def test_the_leaders_measured_turn_rate_replaces_the_coordinated_one():
     """``omega_l`` enters the law only as the leader's turn rate: a given rate ``w`` (``turn_rate_l``)
-    flies exactly what the coordinated turn of the roll ``atan(V_l w / g)`` flies; NaN (not known) and
-    the gain off (the law before session 10) fly the broadcast roll's ``g tan(phi_l) / V_l``."""
+    flies exactly what the coordinated turn of the roll ``atan(V_l w / g)`` flies; NaN (not known)
+    flies the broadcast roll's ``g tan(phi_l) / V_l``."""
     x = _random_relative(3000, 11)
     rng = np.random.default_rng(12)
     w = rng.uniform(-0.3, 0.3, 3000)
@@ -463,8 +463,5 @@ def test_the_leaders_measured_turn_rate_replaces_the_coordinated_one():
     measured = guidance_commands(*args, GuidanceGains(), 0.0, 0.0, w)
     np.testing.assert_allclose(measured, _commands(as_roll, GuidanceGains()), rtol=0, atol=1e-9)
     coordinated = _commands(x, GuidanceGains())
-    np.testing.assert_array_equal(guidance_commands(*args, GuidanceGains(leader_turn_rate_about_velocity=False),
-                                                    0.0, 0.0, w), _commands(x, GuidanceGains(
-                                                        leader_turn_rate_about_velocity=False)))
     np.testing.assert_array_equal(np.array(measured)[:, ::7], np.array(coordinated)[:, ::7])
     assert (np.abs(np.array(measured) - np.array(coordinated))[1] > 1e-3).mean() > 0.5  # it does change the roll

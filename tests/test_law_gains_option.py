@@ -11,7 +11,7 @@ from policy_helpers import tiny_policy
 
 from formation_bridge.cli import main
 from formation_bridge.errors import InputError
-from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
+from formation_bridge.guidance import GuidanceGains
 
 
 def _gains(tmp_path: Path, text: str, name: str = "gains.yaml") -> Path:
@@ -83,17 +83,17 @@ def test_with_a_learned_policy_the_gains_are_the_separation_guards(tmp_path):
 
 def test_a_residual_policys_guard_flies_its_base_law(tmp_path):
     """Without --law-gains, the separation guard of a residual policy flies the law the policy
-    corrects (its manifest's base gains: airspeed_lead 1, no leader airspeed feed-forward and no
-    turning to clear for a manifest that records none of them), not the code's defaults;
-    bridge.json records those gains for replay."""
+    corrects (its manifest's base gains), not the code's defaults; bridge.json records those gains
+    for replay."""
     from formation_bridge.bridge import make_bridge
 
-    core = make_bridge(str(tiny_policy(tmp_path / "r", residual=True)), "circle_paper").core
-    old_law = GuidanceGains(**LEGACY_GAIN_DEFAULTS)
-    assert old_law.airspeed_lead == 1.0 and old_law.leader_airspeed_feedforward == 0.0 and not old_law.clear_by_turning
-    assert core._guard.law.gains == old_law == core.cfg.law_gains
-    assert core.config_record()["law_gains"]["airspeed_lead"] == 1.0
-    assert core.config_record()["law_gains"]["leader_airspeed_feedforward"] == 0.0
+    trained_on = {"airspeed_lead": 1.5, "leader_airspeed_feedforward": 0.5}
+    core = make_bridge(str(tiny_policy(tmp_path / "r", residual=True, base_gains=trained_on)), "circle_paper").core
+    base_law = GuidanceGains(**trained_on)
+    assert base_law != GuidanceGains()
+    assert core._guard.law.gains == base_law == core.cfg.law_gains
+    assert core.config_record()["law_gains"]["airspeed_lead"] == 1.5
+    assert core.config_record()["law_gains"]["leader_airspeed_feedforward"] == 0.5
     plain = make_bridge(str(tiny_policy(tmp_path / "p", residual=False)), "circle_paper").core
     assert plain._guard.law.gains == GuidanceGains()
 

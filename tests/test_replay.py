@@ -14,6 +14,7 @@ from policy_helpers import tiny_policy
 
 from formation_bridge import mavlink_codec as mc
 from formation_bridge.cli import main
+from formation_bridge.errors import InputError
 
 DURATION_S = 20.0
 
@@ -207,37 +208,23 @@ def test_replay_never_imports_torch(run_dir, tmp_path):
     assert out == ["0", "False"]
 
 
-def test_the_law_gains_travel_through_bridge_json_and_older_records_get_the_law_they_flew():
-    """bridge.json records the law's gains (round trip through JSON); a record from before the
-    gains were recorded rebuilds the law as it was then, without the airspeed lead."""
-    from formation_bridge.bridge import make_bridge
+def test_the_law_gains_travel_through_bridge_json_and_another_format_is_refused():
+    """bridge.json records its format and the law's gains (round trip through JSON); a record of
+    another format (a bridge whose decisions may differ from today's) is refused in one line."""
+    from formation_bridge.bridge import CONFIG_FORMAT, make_bridge
     from formation_bridge.guidance import GuidanceGains
-    from formation_bridge.replay import PRE_LEAD_GAINS, config_from_record
-
-    core = make_bridge(None, "circle_paper").core
-    record = json.loads(json.dumps(core.config_record()))
-    assert record["law_gains"]["airspeed_lead"] == GuidanceGains().airspeed_lead
-    assert config_from_record(record, "bridge.json").law_gains == GuidanceGains()
-    del record["law_gains"]
-    old = config_from_record(record, "bridge.json").law_gains
-    assert old == PRE_LEAD_GAINS and old.airspeed_lead == 1.0
-
-
-
-def test_the_estimators_turn_rates_travel_through_bridge_json_and_older_records_keep_theirs():
-    """``turn_rates_about_velocity`` is in bridge.json; a record without it predates it (False), and
-    the core ``replay`` rebuilds from it builds its estimator so."""
-    from formation_bridge.bridge import BaselineController, BridgeCore, make_bridge
     from formation_bridge.replay import config_from_record
 
-    core = make_bridge(None, "circle_paper").core
+    core = make_bridge(None, "circle_paper", law_gains=None).core
     record = json.loads(json.dumps(core.config_record()))
-    assert record["turn_rates_about_velocity"] is True and core.estimator.params.turn_rates_about_velocity
-    del record["turn_rates_about_velocity"]
-    cfg = config_from_record(record, "bridge.json")
-    assert cfg.turn_rates_about_velocity is False
-    old = BridgeCore(cfg, BaselineController(cfg.envelope, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad))
-    assert old.estimator.params.turn_rates_about_velocity is False
+    assert record["format"] == CONFIG_FORMAT
+    assert record["law_gains"]["airspeed_lead"] == GuidanceGains().airspeed_lead
+    assert config_from_record(record, "bridge.json").law_gains == GuidanceGains()
+    for old in ("formation_bridge.bridge/1", None):
+        record["format"] = old
+        with pytest.raises(InputError, match="config.format.*fly the run again") as err:
+            config_from_record(record, "bridge.json")
+        assert "\n" not in str(err.value)
 
 
 def _recorded_run(tmp_path, name: str, policy_dir, law_gains=None) -> Path:
@@ -255,12 +242,13 @@ def test_a_what_if_replay_flies_the_law_gains_the_bridge_would_choose(tmp_path):
     """--policy replays with the gains make_bridge gives that controller: a residual policy its base
     law's; the baseline or a plain policy the recorded ones if the flight's controller was not
     residual (its --law-gains file), else the defaults. The controller that flew: the record's."""
-    from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
+    from formation_bridge.guidance import GuidanceGains
     from formation_bridge.replay import load_setup
 
-    residual, plain = tiny_policy(tmp_path / "residual", residual=True), tiny_policy(tmp_path / "plain")
-    # the tiny residual's (a manifest without base_gains: the law before the lead and the feed-forward)
-    base_gains = GuidanceGains(**LEGACY_GAIN_DEFAULTS)
+    # a residual trained on a law with other gains than the code defaults
+    residual = tiny_policy(tmp_path / "residual", residual=True, base_gains={"airspeed_lead": 2.0})
+    plain = tiny_policy(tmp_path / "plain")
+    base_gains = GuidanceGains(airspeed_lead=2.0)
     tuned = GuidanceGains(airspeed_lead=1.7, k_position_per_s=0.3)
     gains_file = tmp_path / "gains.yaml"
     gains_file.write_text("airspeed_lead: 1.7\nk_position_per_s: 0.3\n")

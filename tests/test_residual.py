@@ -1,5 +1,6 @@
 """Residual policies: the base law is the baseline's, and env, artefact and bridge compose alike."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import torch
 from formation_bridge.baseline import FEATURES, Baseline
 from formation_bridge.bridge import BaselineController, PolicyController
 from formation_bridge.env import FormationVecEnv
+from formation_bridge.errors import InputError
 from formation_bridge.learn import Actor, load_preset, policy_manifest
 from formation_bridge.observations import ObsInputs, observe, observe_one
 from formation_bridge.policy import Policy, load_policy, save_policy
@@ -96,8 +98,7 @@ def test_scalar_law_equals_the_array_law():
                   turn_rate_l=np.where(rng.uniform(size=n) < 0.1, np.nan, rng.uniform(-0.4, 0.4, n)))
     for gains in (GuidanceGains(), GuidanceGains(leader_airspeed_feedforward=0.0),
                   GuidanceGains(leader_airspeed_feedforward=0.6, airspeed_lead=1.0),
-                  GuidanceGains(leader_airspeed_feedforward_fade_s=0.0),
-                  GuidanceGains(leader_turn_rate_about_velocity=False)):
+                  GuidanceGains(leader_airspeed_feedforward_fade_s=1.0)):
         array = guidance_action(o, (17.5, 34.0), np.radians(45.0), gains)
         scalar = np.array([guidance_action_scalar(*(float(getattr(o, k)[i]) for k in (
             "r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d", "xi_f_d")),
@@ -128,24 +129,26 @@ def test_bad_residual_manifest_is_refused(tmp_path, edit, phrase):
         load_policy(tmp_path / "p")
 
 
-def test_a_manifest_from_before_the_airspeed_lead_keeps_the_law_it_was_trained_on(tmp_path):
-    """A residual manifest whose base gains predate ``airspeed_lead`` flies the law without it
-    (1), not today's default; a manifest written now records the lead and gets it back."""
+def test_a_manifest_of_another_format_is_refused_with_how_to_regenerate_it(tmp_path):
+    """A manifest records its format; one of an older format (whose law may differ) is refused in
+    one line that says to retrain, and a manifest written now records its base law in full."""
     import yaml
 
     from formation_bridge.guidance import GuidanceGains
+    from formation_bridge.policy import FORMAT
 
     preset, env = _env()
     actor = Actor(env.observation_size, env.action_size, preset.train.actor_hidden, "tanh")
     save_policy(tmp_path / "p", policy_manifest(preset, env, 0, 0, None), actor.numpy_weights())
-    assert load_policy(tmp_path / "p").base_gains == GuidanceGains()  # recorded in full today
+    assert load_policy(tmp_path / "p").base_gains == GuidanceGains()  # recorded in full
     path = tmp_path / "p" / "policy.yaml"
     m = yaml.safe_load(path.read_text())
-    assert m["env"]["action"]["base_gains"]["airspeed_lead"] == GuidanceGains().airspeed_lead
-    del m["env"]["action"]["base_gains"]["airspeed_lead"]
+    assert m["format"] == FORMAT and m["env"]["action"]["base_gains"] == dataclasses.asdict(GuidanceGains())
+    m["format"] = "formation_bridge.policy/1"
     path.write_text(yaml.safe_dump(m, sort_keys=False))
-    old = load_policy(tmp_path / "p").base_gains
-    assert old.airspeed_lead == 1.0 and old.k_course_per_s == GuidanceGains().k_course_per_s
+    with pytest.raises(InputError, match=r"'formation_bridge.policy/1'.*retrain") as err:
+        load_policy(tmp_path / "p")
+    assert "\n" not in str(err.value)
 
 
 @pytest.mark.parametrize("anchor", [False, True])
@@ -227,23 +230,20 @@ def test_the_one_world_network_pass_is_bit_for_bit_the_batch_pass(anchor, identi
 
 
 def test_a_policy_is_evaluated_with_the_base_law_it_flies(tmp_path):
-    """eval builds its env from the manifest (Policy.env_config): a residual policy from before the
-    leader's airspeed feed-forward keeps it off there as in the bridge, one trained with it keeps it."""
+    """eval builds its env from the manifest (Policy.env_config): a residual policy's base law is
+    the manifest's gains (missing ones the law's defaults), in the env as in the bridge."""
     import yaml
     from policy_helpers import tiny_policy
 
-    from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
+    from formation_bridge.guidance import GuidanceGains
 
-    old = load_policy(tiny_policy(tmp_path / "old", residual=True))
-    assert old.base_gains.leader_airspeed_feedforward == 0.0
-    assert old.env_config().action.base_gains == old.base_gains
-    path = tmp_path / "old" / "policy.yaml"
+    plain = load_policy(tiny_policy(tmp_path / "plain", residual=True))
+    assert plain.base_gains == GuidanceGains() and plain.env_config().action.base_gains == plain.base_gains
+    path = tmp_path / "plain" / "policy.yaml"
     m = yaml.safe_load(path.read_text())
     m["env"]["action"]["base_gains"] = {"leader_airspeed_feedforward": 0.7}
     path.write_text(yaml.safe_dump(m, sort_keys=False))
-    new = load_policy(tmp_path / "old")
-    assert new.env_config().action.base_gains == new.base_gains == GuidanceGains(
-        **{**LEGACY_GAIN_DEFAULTS, "leader_airspeed_feedforward": 0.7})
-    assert new.base_gains.clear_by_turning is False and new.base_gains.leader_airspeed_feedforward_fade_s == 0.0
+    new = load_policy(tmp_path / "plain")
+    assert new.env_config().action.base_gains == new.base_gains == GuidanceGains(leader_airspeed_feedforward=0.7)
     shipped = load_policy(Path(__file__).resolve().parents[1] / "policies" / "default")
     assert shipped.env_config().action.base_gains == shipped.base_gains

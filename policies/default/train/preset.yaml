@@ -49,9 +49,6 @@ env:
       leader_airspeed_feedforward_fade_s: 4.0
       brake_mps2: 1.15
       brake_lag_s: 2.1
-      clear_by_turning: true
-      opening_passes_either_side: true
-      leader_turn_rate_about_velocity: true
   reward:
     rho_sq: 0.0
     eta_sq_unwrapped: 0.0
