@@ -1,3 +1,3 @@
-from formation_bridge.cli import main
+from formation_bridge.commands.cli import main
 
 raise SystemExit(main())

@@ -28,9 +28,9 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from formation_bridge import paths
-from formation_bridge.airframe import G_MPS2, Airframe
 from formation_bridge.config import FieldError, Interval, load_yaml, require
 from formation_bridge.errors import InputError
+from formation_bridge.physics.airframe import G_MPS2, Airframe
 from formation_bridge.sensors import SensorProfile, sensor_profile
 
 
@@ -202,7 +202,7 @@ def validate(scenario: Scenario, airframe: Airframe, source: str = "") -> None:
     """Physical checks against the airframe's envelope; raises InputError naming the key.
 
     Airspeeds must lie in the flight controller's [airspeed_min, airspeed_max]; a turn must
-    not need more bank than :meth:`~formation_bridge.airframe.Envelope.bank_limit_rad` gives
+    not need more bank than :meth:`~formation_bridge.physics.airframe.Envelope.bank_limit_rad` gives
     at any airspeed of its interval; climb rates must be within the climb/sink limits.
     """
     env = airframe.envelope

@@ -257,7 +257,7 @@ def measurement_to_relative(m: BodyMeasurement, phi_f, theta_f, psi_f, heading_l
     The SPEC's azimuths are taken against the airspeed directions: ``heading_l`` should be the
     leader's course and ``course_f`` the follower's (default: its heading ``psi_f``, which also
     rotates the body frame); a heading differs from the course by the bank-tilted angle of
-    attack (:func:`formation_bridge.relative.course_offset`) and the sideslip.
+    attack (:func:`formation_bridge.physics.relative.course_offset`) and the sideslip.
     """
     los = body_measurement_to_los_ned(m, phi_f, theta_f, psi_f)  # follower -> leader
     bearing_to_leader = np.arctan2(los[..., 1], los[..., 0])

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Accuracy and cost of the relative-state EKF against the raw measurement inversion.
 
-In the kinematic world (formation_bridge.kinematic) the leader flies a scenario's programme
+In the kinematic world (formation_bridge.sim.kinematic) the leader flies a scenario's programme
 and the follower holds a slowly moving formation point (range 30 +- 5 m, eta_l 225 +- 10 deg)
 with a truth-fed guidance law, so the estimator is judged open loop on a formation-like path.
 The sensor is the env's model (formation_bridge.sensors: body-frame noise of the profile,
@@ -32,8 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from formation_bridge.airframe import G_MPS2, load_airframe
-from formation_bridge.estimator import (
+from formation_bridge.control.estimator import (
     EstimatorParams,
     Inputs,
     Measurement,
@@ -42,8 +41,8 @@ from formation_bridge.estimator import (
     predict,
     update,
 )
-from formation_bridge.kinematic import CHI_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, KinematicWorld
-from formation_bridge.relative import formation_offset_ned, relative_state, wrap_pi
+from formation_bridge.physics.airframe import G_MPS2, load_airframe
+from formation_bridge.physics.relative import formation_offset_ned, relative_state, wrap_pi
 from formation_bridge.scenarios import ProgramTable, load_scenario, sample_program
 from formation_bridge.sensors import (
     BodyMeasurement,
@@ -54,6 +53,7 @@ from formation_bridge.sensors import (
     measurement_to_relative,
     sensor_profile,
 )
+from formation_bridge.sim.kinematic import CHI_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, KinematicWorld
 
 DT_S = 0.05
 WARMUP_S = 10.0

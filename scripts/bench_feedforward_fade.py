@@ -18,11 +18,11 @@ import argparse
 import dataclasses
 from dataclasses import replace
 
-from formation_bridge import env as env_module
-from formation_bridge import evaluate
-from formation_bridge.baseline import Baseline, baseline_config
-from formation_bridge.env import EnvConfig
-from formation_bridge.guidance import GuidanceGains
+from formation_bridge.control.baseline import Baseline, baseline_config
+from formation_bridge.control.guidance import GuidanceGains
+from formation_bridge.learning import env as env_module
+from formation_bridge.learning import evaluate
+from formation_bridge.learning.env import EnvConfig
 
 
 def run(fade: float, scenarios: list[str], episodes: int, noise: str) -> list[str]:

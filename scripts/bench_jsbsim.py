@@ -12,9 +12,9 @@ import argparse
 import math
 import time
 
-from formation_bridge.airframe import G_MPS2
-from formation_bridge.sim import InitialState
-from formation_bridge.twin import TwinSim
+from formation_bridge.physics.airframe import G_MPS2
+from formation_bridge.sim.jsbsim_aircraft import InitialState
+from formation_bridge.sim.twin import TwinSim
 
 
 def main() -> None:

@@ -18,10 +18,10 @@ import time
 
 import numpy as np
 
-from formation_bridge.airframe import load_airframe
-from formation_bridge.env import EnvConfig, FormationVecEnv
-from formation_bridge.kinematic import D_, FOLLOWER, N_, V_, KinematicWorld
+from formation_bridge.learning.env import EnvConfig, FormationVecEnv
+from formation_bridge.physics.airframe import load_airframe
 from formation_bridge.scenarios import ProgramTable, load_scenario, sample_program
+from formation_bridge.sim.kinematic import D_, FOLLOWER, N_, V_, KinematicWorld
 
 
 def bench_world(n: int, seconds: float) -> float:

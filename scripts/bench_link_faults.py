@@ -5,8 +5,8 @@
 
 Every case is one flight of the real processes with the simulated FC on the **realtime** clock
 (in lockstep the FC would wait for the bridge whatever the latency, and a lost packet would cost
-only wall time): ``python -m formation_bridge.fc_sim --realtime`` and ``python -m
-formation_bridge.bridge`` (the classical baseline), with :class:`formation_bridge.netfault.FaultyLink`
+only wall time): ``python -m formation_bridge.sim.flight_controller --realtime`` and ``python -m
+formation_bridge.companion.bridge`` (the classical baseline), with :class:`formation_bridge.testing.netfault.FaultyLink`
 between the bridge and all three of the FC's ports. Faults are per datagram and the same in
 both directions unless a case says otherwise. The scenario is circle_paper's leader and
 set-point with the follower starting 6 m off it (it settles in about 10 s).
@@ -38,11 +38,11 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
 
-from formation_bridge import mavlink_codec as mc  # noqa: E402
-from formation_bridge import netfault as nf  # noqa: E402
+from formation_bridge.commands.simulate import read_json_line, read_truth, truth_window  # noqa: E402
+from formation_bridge.companion import codec as mc  # noqa: E402
 from formation_bridge.metrics import in_band  # noqa: E402
-from formation_bridge.netfault import BLACKOUT, LinkFaults  # noqa: E402
-from formation_bridge.simrun import read_json_line, read_truth, truth_window  # noqa: E402
+from formation_bridge.testing import netfault as nf  # noqa: E402
+from formation_bridge.testing.netfault import BLACKOUT, LinkFaults  # noqa: E402
 
 CLEAN = LinkFaults()
 
@@ -106,7 +106,8 @@ class _Tap:
 def _bridge(link: nf.FaultyLink, scenario: Path, duration_s: float, log: Path, env: dict) -> subprocess.Popen:
     url = "udpout:127.0.0.1:{}".format
     return subprocess.Popen(
-        [sys.executable, "-m", "formation_bridge.bridge", "--connect", url(link.ports["follower"]), "--leader",
+        [sys.executable, "-m", "formation_bridge.companion.bridge", "--connect", url(link.ports["follower"]),
+         "--leader",
          url(link.ports["leader"]), "--sensor", url(link.ports["sensor"]), "--scenario", str(scenario), "--until",
          repr(duration_s), "--idle-timeout", "30", "--log", str(log)],
         stdout=subprocess.PIPE, stderr=open(log.with_suffix(".log"), "w"), text=True, env=env)
@@ -114,7 +115,7 @@ def _bridge(link: nf.FaultyLink, scenario: Path, duration_s: float, log: Path, e
 
 def fly(workdir: Path, duration_s: float, phases: list[Phase] | None = None, seed: int = 0,
         kill_bridge_s: float | None = None, restart_bridge_s: float | None = None) -> Flight:
-    """One realtime flight through a :class:`~formation_bridge.netfault.FaultyLink` whose faults
+    """One realtime flight through a :class:`~formation_bridge.testing.netfault.FaultyLink` whose faults
     follow ``phases`` (by the FC's clock; none: a clean link). ``kill_bridge_s``: SIGKILL the
     bridge at that FC time; ``restart_bridge_s``: start a new one then (nobody tells it anything)."""
     workdir.mkdir(parents=True, exist_ok=True)
@@ -123,7 +124,8 @@ def fly(workdir: Path, duration_s: float, phases: list[Phase] | None = None, see
     env = {**os.environ, "MAVLINK20": "1", "PYTHONWARNINGS": "ignore"}
     tap = _Tap(phases or [])
     wall0 = time.perf_counter()
-    fc = subprocess.Popen([sys.executable, "-m", "formation_bridge.fc_sim", "--realtime", "--scenario", str(scenario),
+    fc = subprocess.Popen([sys.executable, "-m", "formation_bridge.sim.flight_controller", "--realtime",
+                           "--scenario", str(scenario),
                            "--seed", str(seed), "--duration", repr(duration_s), "--truth-log",
                            str(workdir / "truth.csv"), "--start-timeout", "60"],
                           stdout=subprocess.PIPE, stderr=open(workdir / "fc_sim.log", "w"), text=True, env=env)

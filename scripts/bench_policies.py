@@ -25,7 +25,7 @@ METRICS = [("success_rate", "success", "{:.0%}"), ("range_rms_m", "range RMS m",
 
 
 def run_eval(who: list[str], args: argparse.Namespace) -> dict:
-    cmd = [sys.executable, "-m", "formation_bridge.cli", "eval", *who, "--sim", args.sim, "--episodes",
+    cmd = [sys.executable, "-m", "formation_bridge", "eval", *who, "--sim", args.sim, "--episodes",
            str(args.episodes), "--seed", str(args.seed), "--scenario", *args.scenario, "--json"]
     if args.noise:
         cmd += ["--noise", args.noise]

@@ -26,9 +26,9 @@ from dataclasses import replace
 import numpy as np
 import yaml
 
-from formation_bridge.evaluate import run_scenario
-from formation_bridge.guidance import GuidanceGains
-from formation_bridge.learn import load_preset
+from formation_bridge.control.guidance import GuidanceGains
+from formation_bridge.learning.evaluate import run_scenario
+from formation_bridge.learning.trainer import load_preset
 
 
 def fly(seed: int, worlds: int, settings: dict | None = None) -> dict:

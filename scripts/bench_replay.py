@@ -31,7 +31,7 @@ from pathlib import Path
 
 
 def record(duration_s: float, out: Path) -> Path:
-    from formation_bridge.simrun import run_sim
+    from formation_bridge.commands.simulate import run_sim
 
     summary = run_sim(duration_s=duration_s, out=str(out), plots=False, quiet=True)
     return Path(summary["run_dir"]) / "mavlink.tlog"
@@ -45,7 +45,7 @@ def main() -> int:
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
 
-    from formation_bridge.replay import replay
+    from formation_bridge.companion.replay import replay
 
     with tempfile.TemporaryDirectory(prefix="bench_replay_") as tmp:
         log = a.log
@@ -61,7 +61,7 @@ def main() -> int:
                          "call_cpu_s": time.process_time() - cpu})
         best = min(runs, key=lambda r: r["replay_wall_s"])
         wall = time.perf_counter()
-        cli = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "replay", str(log), "--json"],
+        cli = subprocess.run([sys.executable, "-m", "formation_bridge", "replay", str(log), "--json"],
                              capture_output=True, text=True, check=True)
         cli_wall_s = time.perf_counter() - wall
         cli_rep = json.loads(cli.stdout)

@@ -29,10 +29,10 @@ from pathlib import Path
 import yaml
 
 from formation_bridge import paths
-from formation_bridge.baseline import Baseline, baseline_config
-from formation_bridge.env import EnvConfig
-from formation_bridge.evaluate import evaluate_controller
-from formation_bridge.guidance import GuidanceGains
+from formation_bridge.control.baseline import Baseline, baseline_config
+from formation_bridge.control.guidance import GuidanceGains
+from formation_bridge.learning.env import EnvConfig
+from formation_bridge.learning.evaluate import evaluate_controller
 
 SCENARIOS = ["figure8", "racetrack", "speed_steps", "random_smooth", "circle_paper"]
 VARIANTS = {

@@ -5,13 +5,13 @@
 
 Method (docs/calibration.md):
 
-1. Truth: JSBSim twins (formation_bridge.jsbsim_world.JSBSimWorld, one per follower setpoint
+1. Truth: JSBSim twins (formation_bridge.sim.jsbsim_world.JSBSimWorld, one per follower setpoint
    sequence) fly 5 s of straight settle, then 60 s of a sequence - roll steps, held turns at
    20/30/45 deg, airspeed steps up and down, altitude steps - while every leader flies the
    scenario's programme. Every control step's truth (kinematic layout: position, airspeed,
    course, climb rate, roll) and every command is recorded.
 2. Replay: each 60 s run is cut into two 30 s windows. The kinematic model
-   (formation_bridge.kinematic.transition) starts every window from the JSBSim truth at the
+   (formation_bridge.sim.kinematic.transition) starts every window from the JSBSim truth at the
    window's start and is driven open loop by the same leader and follower commands.
 3. Divergence: the relative state (r, eta_l, xi_f) of replay vs truth over each window, RMS
    and at the window's end.
@@ -23,7 +23,7 @@ Method (docs/calibration.md):
    a whole grid is one array pass. The fitted values (rounded to 3 significant digits) are
    written into the ``response:`` section of ``aircraft/<airframe>/airframe.yaml``.
 
-"Before" is the hand-set prior (formation_bridge.airframe.Response defaults), so a rerun
+"Before" is the hand-set prior (formation_bridge.physics.airframe.Response defaults), so a rerun
 reproduces the same report. Deterministic: fixed start states, no random draws.
 """
 
@@ -40,11 +40,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from formation_bridge.airframe import Airframe, Response, airframe_dir, load_airframe
-from formation_bridge.jsbsim_world import JSBSimWorld
-from formation_bridge.kinematic import CLIMB_, D_, FOLLOWER, LEADER, N_, PHI_, V_, params_for, transition
-from formation_bridge.relative import formation_offset_ned, relative_state, velocity_ned, wrap_pi
+from formation_bridge.physics.airframe import Airframe, Response, airframe_dir, load_airframe
+from formation_bridge.physics.relative import formation_offset_ned, relative_state, velocity_ned, wrap_pi
 from formation_bridge.scenarios import ProgramTable, load_scenario, sample_program
+from formation_bridge.sim.jsbsim_world import JSBSimWorld
+from formation_bridge.sim.kinematic import CLIMB_, D_, FOLLOWER, LEADER, N_, PHI_, V_, params_for, transition
 
 CONTROL_HZ = 20.0
 SETTLE_S = 5.0
@@ -249,7 +249,7 @@ def write_response(airframe_name: str, r: Response, costs: dict[str, float]) -> 
         raise SystemExit(f"{path}: no response: section to replace")
     text = re.sub(r"^response:\n(?:  .*\n?)*", block, text, flags=re.M)
     text = re.sub(r"^# response:.*\n(?:# (?!envelope).*\n)*",
-                  "# response: kinematic stand-in of the closed-loop autopilot (formation_bridge.kinematic),\n"
+                  "# response: kinematic stand-in of the closed-loop autopilot (formation_bridge.sim.kinematic),\n"
                   "# fitted to the JSBSim twin by scripts/calibrate_kinematic.py: per channel, a grid search\n"
                   "# on 30 s open-loop replays of roll steps, turns, airspeed and altitude steps\n"
                   "# (docs/calibration.md has the method and the divergence before/after).\n",

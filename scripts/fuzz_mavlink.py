@@ -5,7 +5,7 @@ while a legitimate stream runs (issue #8).
     python scripts/fuzz_mavlink.py [--frames 100000] [--seed 0] [--level inprocess|udp|all]
                                    [--tlog RUN/mavlink.tlog] [--json]
 
-The fuzz is :class:`formation_bridge.netfault.FrameMutator` over a corpus of REAL frames: the
+The fuzz is :class:`formation_bridge.testing.netfault.FrameMutator` over a corpus of REAL frames: the
 traffic of a short ``formation-bridge sim`` flight (its ``mavlink.tlog``, recorded first unless
 ``--tlog`` is given; frames the bridge sent fuzz the FC, the rest fuzz the bridge), with
 mutations of bytes, lengths, CRCs, message and system ids, field values (NaN, inf, float32
@@ -17,13 +17,13 @@ flight, and must not crash it, hang it or put NaN/inf anywhere).
 
 Levels:
 
-- ``inprocess``: :class:`~formation_bridge.bridge.BridgeCore` behind one pymavlink parser per
-  link (as :func:`~formation_bridge.bridge.run_bridge` reads them) and
-  :class:`~formation_bridge.fc_sim.FlightController` behind fc_sim's parser and TIMESYNC
+- ``inprocess``: :class:`~formation_bridge.companion.bridge.BridgeCore` behind one pymavlink parser per
+  link (as :func:`~formation_bridge.companion.bridge.run_bridge` reads them) and
+  :class:`~formation_bridge.sim.flight_controller.FlightController` behind fc_sim's parser and TIMESYNC
   handling, each fed ``--frames`` fuzz datagrams interleaved with a legitimate stream, every
   output packed and checked finite, every setpoint checked finite and inside the envelope;
-- ``udp``: the real processes (``python -m formation_bridge.fc_sim`` and ``python -m
-  formation_bridge.bridge``) with :class:`~formation_bridge.netfault.FaultyLink` between them,
+- ``udp``: the real processes (``python -m formation_bridge.sim.flight_controller`` and ``python -m
+  formation_bridge.companion.bridge``) with :class:`~formation_bridge.testing.netfault.FaultyLink` between them,
   which injects ``--frames`` fuzz datagrams into each direction from the legitimate peer's
   address while the formation flies; the FC runs in lockstep with a short barrier timeout.
 
@@ -47,9 +47,9 @@ os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
 
-from formation_bridge import mavlink_codec as mc  # noqa: E402
-from formation_bridge import netfault as nf  # noqa: E402
-from formation_bridge.simrun import read_json_line, read_truth, truth_window  # noqa: E402
+from formation_bridge.commands.simulate import read_json_line, read_truth, truth_window  # noqa: E402
+from formation_bridge.companion import codec as mc  # noqa: E402
+from formation_bridge.testing import netfault as nf  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -88,7 +88,7 @@ class ParseCounts:
 
     def take(self, mav, data: bytes) -> list:
         """The messages of one datagram as the bridge's UDP links and fc_sim's endpoints read them
-        (:func:`~formation_bridge.mavlink_codec.parse_datagram`), BAD_DATA counted by reason."""
+        (:func:`~formation_bridge.companion.codec.parse_datagram`), BAD_DATA counted by reason."""
         self.datagrams += 1
         good = []
         for m in mc.parse_datagram(mav, data):
@@ -142,7 +142,7 @@ class FormationStream:
 
 
 def make_core():
-    from formation_bridge.bridge import make_bridge
+    from formation_bridge.companion.bridge import make_bridge
 
     return make_bridge(None, "circle_paper").core
 
@@ -152,7 +152,7 @@ def codec_corpus(steps: int = 200, seed: int = 0) -> tuple[list[bytes], list[byt
     BridgeCore answered it (setpoints, speed/altitude changes, stream requests, heartbeats,
     TIMESYNC answers), plus the FC's other telemetry (SYS_STATUS, NAV_CONTROLLER_OUTPUT,
     COMMAND_ACK, TIMESYNC request), all encoded with the codec."""
-    from formation_bridge.bridge import AUTOPILOT, LEADER, SENSOR
+    from formation_bridge.companion.bridge import AUTOPILOT, LEADER, SENSOR
 
     stream, core = FormationStream(seed), make_core()
     rx = {name: mc.new_mav(1, mc.ONBOARD_COMPUTER_COMPONENT) for name in ("autopilot", "sensor", "leader")}
@@ -188,7 +188,7 @@ def tlog_corpus(path: str | Path) -> tuple[list[bytes], list[bytes]]:
 
 def record_tlog(out: Path, duration_s: float = 10.0) -> Path:
     """A short real flight (``formation-bridge sim``, lockstep, the baseline) -> its mavlink.tlog."""
-    from formation_bridge.simrun import run_sim
+    from formation_bridge.commands.simulate import run_sim
 
     summary = run_sim(duration_s=duration_s, out=str(out), plots=False, quiet=True)
     return Path(summary["run_dir"]) / "mavlink.tlog"
@@ -213,7 +213,7 @@ def fuzz_bridge_core(frames: int = 100_000, seed: int = 0, keep_identity: bool =
     import csv
     import io
 
-    from formation_bridge.bridge import AUTOPILOT, LEADER, SENSOR
+    from formation_bridge.companion.bridge import AUTOPILOT, LEADER, SENSOR
 
     links = ("autopilot", "sensor", "leader")
     role = {"autopilot": AUTOPILOT, "sensor": SENSOR, "leader": LEADER}
@@ -285,7 +285,7 @@ class _Own:
         self.v = 24.0
 
     def state(self):
-        from formation_bridge.fc_sim import OwnState
+        from formation_bridge.sim.flight_controller import OwnState
 
         return OwnState(self.n, self.e, self.up, self.course, self.v)
 
@@ -304,8 +304,8 @@ def fuzz_flight_controller(frames: int = 100_000, seed: int = 0, keep_identity: 
     setpoints at 20 Hz and a speed/altitude change every second. Every reply is packed and
     checked finite; every step's setpoints (what goes to JSBSim) are checked finite and inside
     the envelope, and the telemetry fc_sim builds from them is encoded (the codec refuses NaN)."""
-    from formation_bridge.airframe import load_airframe
-    from formation_bridge.fc_sim import FcParams, FlightController
+    from formation_bridge.physics.airframe import load_airframe
+    from formation_bridge.sim.flight_controller import FcParams, FlightController
 
     env = load_airframe("aerosonde").envelope
     mutator = nf.FrameMutator(corpus or codec_corpus(seed=seed)[1], seed=seed, keep_identity=keep_identity)
@@ -393,7 +393,7 @@ class SimClock:
 
 
 def steady_state(truth_csv: Path, window_s: float = 10.0) -> dict:
-    """:func:`~formation_bridge.simrun.truth_window` over the last ``window_s`` of a truth log."""
+    """:func:`~formation_bridge.commands.simulate.truth_window` over the last ``window_s`` of a truth log."""
     truth = read_truth(truth_csv)
     return truth_window(truth, float(truth["t_s"][-1]) - window_s)
 
@@ -403,11 +403,11 @@ def fuzz_udp(workdir: Path, frames: int, seed: int = 0, identity: str = "foreign
              corpus: tuple[list[bytes], list[bytes]] | None = None, signed: bool = False,
              timeout_s: float = 600.0) -> dict:
     """One flight of the real processes (fc_sim in lockstep with a 50 ms barrier timeout, the
-    bridge flying the classical baseline) with :class:`~formation_bridge.netfault.FaultyLink`
+    bridge flying the classical baseline) with :class:`~formation_bridge.testing.netfault.FaultyLink`
     between them injecting ``frames`` fuzz datagrams into the FC's follower port (from the
     bridge's address) and ``frames`` into the bridge's three links (from the FC's), spread over
     the flight by the FC's clock. ``identity``: "none" (a reference flight, no fuzz), "foreign"
-    or "spoof" (:class:`~formation_bridge.netfault.FrameMutator`'s ``keep_identity``);
+    or "spoof" (:class:`~formation_bridge.testing.netfault.FrameMutator`'s ``keep_identity``);
     ``signed``: both processes sign and check with one key (the fuzzer has none)."""
     workdir.mkdir(parents=True, exist_ok=True)
     scenario = workdir / "near_circle.yaml"
@@ -430,7 +430,7 @@ def fuzz_udp(workdir: Path, frames: int, seed: int = 0, identity: str = "foreign
     down = [(("follower", "leader", "sensor")[int(rng.integers(3))], br_fuzz.next()[1]) for _ in range(n)]
     gen_s = time.perf_counter() - t0
     env = {**os.environ, "MAVLINK20": "1", "PYTHONWARNINGS": "ignore"}
-    fc = subprocess.Popen([sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", str(scenario),
+    fc = subprocess.Popen([sys.executable, "-m", "formation_bridge.sim.flight_controller", "--scenario", str(scenario),
                            "--seed", str(seed), "--duration", repr(duration_s), "--truth-log",
                            str(workdir / "truth.csv"), "--lockstep-timeout", "0.05", *extra],
                           stdout=subprocess.PIPE, stderr=open(workdir / "fc_sim.log", "w"), text=True, env=env)
@@ -443,7 +443,7 @@ def fuzz_udp(workdir: Path, frames: int, seed: int = 0, identity: str = "foreign
         with nf.FaultyLink(ready["ports"], seed=seed, tap=clock) as link:
             url = "udpout:127.0.0.1:{}".format
             bridge = subprocess.Popen(
-                [sys.executable, "-m", "formation_bridge.bridge", "--connect", url(link.ports["follower"]),
+                [sys.executable, "-m", "formation_bridge.companion.bridge", "--connect", url(link.ports["follower"]),
                  "--leader", url(link.ports["leader"]), "--sensor", url(link.ports["sensor"]), "--scenario",
                  str(scenario), "--until", repr(duration_s), "--idle-timeout", "10", "--log", str(workdir / "run"),
                  *extra], stdout=subprocess.PIPE, stderr=open(workdir / "bridge.log", "w"), text=True, env=env)

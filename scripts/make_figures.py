@@ -26,9 +26,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from formation_bridge.baseline import Baseline, baseline_config  # noqa: E402
-from formation_bridge.env import EnvConfig, FormationVecEnv  # noqa: E402
-from formation_bridge.policy import load_policy  # noqa: E402
+from formation_bridge.control.baseline import Baseline, baseline_config  # noqa: E402
+from formation_bridge.control.policy import load_policy  # noqa: E402
+from formation_bridge.learning.env import EnvConfig, FormationVecEnv  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,7 +2,7 @@
 """Sanity check of the TD3 training loop on a solved task: gymnasium's Pendulum-v1.
 
 When a formation preset fails to learn, this separates "the learner is broken" from "the
-task or its reward is hard": ``formation_bridge.learn.train`` runs unchanged, with the
+task or its reward is hard": ``formation_bridge.learning.trainer.train`` runs unchanged, with the
 formation env swapped for N Pendulum-v1 envs behind the same batched interface (module
 attributes are swapped; no training code is touched). CleanRL's TD3 solves Pendulum
 (return about -150) in ~20k steps.
@@ -18,7 +18,7 @@ import tempfile
 import gymnasium as gym
 import numpy as np
 
-import formation_bridge.learn as learn
+import formation_bridge.learning.trainer as learn
 
 
 class PendulumVec:

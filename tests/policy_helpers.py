@@ -11,7 +11,7 @@ import numpy as np
 def tiny_policy(path: Path, residual: bool = False, base_gains: dict | None = None) -> Path:
     """A 5-8-2 tanh actor with random weights (seed 0) saved at ``path``; ``residual``: a correction
     to the guidance law (env.action.base: baseline) with ``base_gains`` (None: the law's defaults)."""
-    from formation_bridge.policy import mlp_manifest_layers, save_policy
+    from formation_bridge.control.policy import mlp_manifest_layers, save_policy
 
     rng = np.random.default_rng(0)
     layers = mlp_manifest_layers("actor", [5, 8, 2], "tanh")

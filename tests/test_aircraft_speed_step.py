@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from formation_bridge.aircraft_check import (
+from formation_bridge.sim.aircraft_check import (
     SPEED_SETTLE_BAND_MPS,
     _pilot,
     _speed_step_lines,
@@ -24,7 +24,7 @@ from formation_bridge.aircraft_check import (
     speed_step,
     step_metrics,
 )
-from formation_bridge.autopilot import Setpoints, SurfaceCmds, load_gains
+from formation_bridge.sim.autopilot import Setpoints, SurfaceCmds, load_gains
 
 LBF_N = 4.4482216152605
 STEP_KEYS = {"from_mps", "to_mps", "rise_s", "t63_s", "t90_s", "settle_s", "overshoot_pct", "max_rate_mps2",

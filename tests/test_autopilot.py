@@ -7,8 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from formation_bridge.airframe import load_airframe
-from formation_bridge.autopilot import (
+from formation_bridge.config import from_dict
+from formation_bridge.errors import InputError
+from formation_bridge.physics.airframe import load_airframe
+from formation_bridge.sim.autopilot import (
     AutopilotState,
     Gains,
     Setpoints,
@@ -18,9 +20,7 @@ from formation_bridge.autopilot import (
     load_gains,
     update,
 )
-from formation_bridge.config import from_dict
-from formation_bridge.errors import InputError
-from formation_bridge.sim import Measurements
+from formation_bridge.sim.jsbsim_aircraft import Measurements
 
 ENV = load_airframe("aerosonde").envelope
 G = Gains()
@@ -107,5 +107,5 @@ def test_autopilot_does_not_import_jsbsim():
     import subprocess
     import sys
 
-    code = "import sys, formation_bridge.autopilot; sys.exit('jsbsim' in sys.modules)"
+    code = "import sys, formation_bridge.sim.autopilot; sys.exit('jsbsim' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -5,9 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from formation_bridge import mavlink_codec as mc
-from formation_bridge.airframe import load_airframe
-from formation_bridge.bridge import (
+from formation_bridge.companion import codec as mc
+from formation_bridge.companion.bridge import (
     AUTOPILOT,
     LEADER,
     SENSOR,
@@ -16,7 +15,8 @@ from formation_bridge.bridge import (
     BridgeConfig,
     BridgeCore,
 )
-from formation_bridge.guidance import GuidanceGains
+from formation_bridge.control.guidance import GuidanceGains
+from formation_bridge.physics.airframe import load_airframe
 from formation_bridge.sensors import sensor_profile
 
 ENV = load_airframe("aerosonde").envelope
@@ -152,7 +152,7 @@ class _Constant:
         return np.array([1.0, 1.0])
 
     def command(self, action):
-        from formation_bridge.bridge import Command
+        from formation_bridge.companion.bridge import Command
 
         return Command(ENV.airspeed_max_mps, float(action[1]) * ENV.roll_limit_rad, None)
 
@@ -287,7 +287,7 @@ def test_a_failed_change_holds_speed_and_altitude_until_the_heartbeat_reports_th
 
 def test_without_the_hold_every_change_before_the_heartbeat_was_answered_failed(monkeypatch):
     """The same flight as above with the hold switched off: what it saves."""
-    from formation_bridge import bridge
+    from formation_bridge.companion import bridge
 
     monkeypatch.setattr(bridge, "GUIDED_CHANGE_COMMANDS", ())
     core = make_core()
@@ -326,8 +326,8 @@ def test_a_hold_replays_exactly_through_the_logged_acks(tmp_path):
     release recompute bit for bit; without the FAILED ACK in the log they would not."""
     import json
 
-    from formation_bridge.bridge import TlogWriter
-    from formation_bridge.replay import replay
+    from formation_bridge.companion.bridge import TlogWriter
+    from formation_bridge.companion.replay import replay
 
     core = make_core()
     tlog = TlogWriter(tmp_path / "mavlink.tlog")
@@ -377,7 +377,7 @@ def test_the_hold_is_per_command_and_a_guided_heartbeat_sends_both_again():
     """A FAILED speed change (4.7: also an airspeed outside the autopilot's AIRSPEED_MIN/MAX, in
     GUIDED) holds the speed changes only: the altitude ones go on. The next GUIDED heartbeat sends
     both again: a GUIDED -> other -> GUIDED switch between two heartbeats reset ArduPlane's targets."""
-    from formation_bridge.bridge import Setpoint
+    from formation_bridge.companion.bridge import Setpoint
 
     core = make_core()
     _fly_against_fc(core, 30)
@@ -517,7 +517,7 @@ def test_the_leaders_broadcast_pitch_turns_its_turn_rate_about_its_velocity():
     """A banked leader broadcasting its pitch: the law and the estimator take its turn banked about the
     airspeed vector (``relative.turn_rate_about_velocity`` of its roll, pitch, climb and airspeed,
     float32 on the wire), not ``g tan(phi) / V``; the commands differ from a level leader's."""
-    from formation_bridge.relative import turn_rate_about_velocity
+    from formation_bridge.physics.relative import turn_rate_about_velocity
 
     phi, theta = math.radians(16.0), math.radians(6.4)
 

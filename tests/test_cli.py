@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from formation_bridge.cli import main
+from formation_bridge.commands.cli import main
 
 COMMANDS = ["sim", "train", "eval", "sweep", "fly", "replay", "aircraft"]
 
@@ -61,7 +61,7 @@ def test_controller_baseline_flies_the_law_whatever_policies_default_holds(capsy
     """--controller baseline (sim, fly) is the law, named so, with no note about policies/default,
     though the shipped policies/default is there and is what no flag resolves to."""
     from formation_bridge import paths
-    from formation_bridge.simrun import check_controller, resolve_controller
+    from formation_bridge.commands.simulate import check_controller, resolve_controller
 
     default = paths.policies_dir() / "default"
     assert (default / "policy.yaml").is_file()

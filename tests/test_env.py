@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from formation_bridge.env import ActionConfig, EnvConfig, FormationEnv, FormationVecEnv
-from formation_bridge.observations import FEATURES
+from formation_bridge.control.observations import FEATURES
+from formation_bridge.learning.env import ActionConfig, EnvConfig, FormationEnv, FormationVecEnv
 
 RICH = EnvConfig(
     scenarios=("circle_paper", "random", "spiral"),
@@ -109,7 +109,7 @@ def test_nan_action_is_refused():
 
 
 def test_collision_terminates_with_penalty():
-    from formation_bridge.rewards import RewardConfig
+    from formation_bridge.learning.rewards import RewardConfig
 
     cfg = EnvConfig(obs_source="truth", collision_range_m=200.0, lost_range_m=5000.0,
                     reward=RewardConfig(rho_sq=1.0, terminal_penalty=100.0))
@@ -121,7 +121,7 @@ def test_collision_terminates_with_penalty():
 
 
 def test_paper_reward_value():
-    from formation_bridge.rewards import PAPER_REWARD, RewardInputs, reward
+    from formation_bridge.learning.rewards import PAPER_REWARD, RewardInputs, reward
 
     x = RewardInputs(r=np.array([20.0]), eta_l=np.array([3.0]), xi_f=np.zeros(1), r_d=np.array([21.0]),
                      eta_l_d=np.array([3.5]), xi_f_d=np.zeros(1), action_change=np.zeros((1, 2)))
@@ -130,7 +130,7 @@ def test_paper_reward_value():
 
 def test_bounded_reward_terms():
     """The default preset's terms are in [0, 1], grow with the error, and still pull at 1000 m."""
-    from formation_bridge.rewards import RewardInputs, term_eta_fine, term_position_fine, term_position_log
+    from formation_bridge.learning.rewards import RewardInputs, term_eta_fine, term_position_fine, term_position_log
 
     r = np.array([30.0, 35.0, 60.0, 300.0, 1000.0, 1400.0, 5000.0])
     n = len(r)
@@ -150,7 +150,7 @@ def test_autoreset_leaves_the_other_worlds_sensor_and_inputs_alone():
     steps (a second advance would make its latency ring deliver a stale sample), and the inputs
     behind its observation (what a residual policy's base law reads) are those of the
     observation it got, not a re-draw of the airspeed noise."""
-    from formation_bridge.observations import observe
+    from formation_bridge.control.observations import observe
 
     cfg = EnvConfig(obs_source="sensor", sensor="paper", observation=("rho", "eta_l", "V_l", "V_f"))
     env = FormationVecEnv(cfg, 2, seed=3, autoreset=False)

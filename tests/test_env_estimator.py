@@ -11,10 +11,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from formation_bridge.baseline import Baseline, baseline_config
 from formation_bridge.config import FieldError
-from formation_bridge.env import EnvConfig, FormationVecEnv
-from formation_bridge.estimator import RelativeEstimator
+from formation_bridge.control.baseline import Baseline, baseline_config
+from formation_bridge.control.estimator import RelativeEstimator
+from formation_bridge.learning.env import EnvConfig, FormationVecEnv
 
 WARMUP_S = 10.0
 
@@ -178,6 +178,6 @@ def test_eval_cli_refuses_an_unknown_estimator():
 def test_check_env_with_the_ekf():
     from gymnasium.utils.env_checker import check_env
 
-    from formation_bridge.env import FormationEnv
+    from formation_bridge.learning.env import FormationEnv
 
     check_env(FormationEnv(EnvConfig(estimator="ekf", sensor="stereo")), skip_render_check=True)

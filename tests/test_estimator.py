@@ -1,4 +1,4 @@
-"""The relative-state EKF (formation_bridge.estimator): truths, consistency, timing, robustness.
+"""The relative-state EKF (formation_bridge.control.estimator): truths, consistency, timing, robustness.
 
 The closed-loop cases fly the kinematic world through ``scripts/bench_estimator.py::simulate``
 (the same harness that produces the benchmark figures).
@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_bridge.airframe import G_MPS2
-from formation_bridge.estimator import (
+from formation_bridge.control.estimator import (
     EstimatorParams,
     Inputs,
     Measurement,
@@ -31,7 +30,8 @@ from formation_bridge.estimator import (
     update,
     update_heading,
 )
-from formation_bridge.relative import relative_rates, relative_state, turn_rate, velocity_ned, wrap_pi
+from formation_bridge.physics.airframe import G_MPS2
+from formation_bridge.physics.relative import relative_rates, relative_state, turn_rate, velocity_ned, wrap_pi
 from formation_bridge.sensors import SensorProfile, measure_body, sensor_profile
 
 _BENCH = Path(__file__).resolve().parents[1] / "scripts" / "bench_estimator.py"
@@ -328,7 +328,7 @@ def test_step_cost():
 
 
 def test_estimator_imports_no_torch_jsbsim_or_pymavlink():
-    code = ("import sys\nimport formation_bridge.estimator\n"
+    code = ("import sys\nimport formation_bridge.control.estimator\n"
             "print(','.join(m for m in ('torch', 'jsbsim', 'pymavlink') if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == ""
@@ -341,7 +341,7 @@ def test_headings_become_courses_in_banked_turns_with_angle_of_attack(with_pitch
     yaw *and pitch*, the filter turns the broadcast heading into the course and eta_l, eta_f
     come out right (noise-free: < 0.05 deg); fed the yaw alone (the older interface), the
     leader's heading is taken as its course and eta_l carries the offset."""
-    from formation_bridge.relative import course_offset_scalar
+    from formation_bridge.physics.relative import course_offset_scalar
 
     g, alpha, dt = 9.80665, math.radians(6.6), 0.05
     legs = {"l": (np.array([0.0, 0.0, -300.0]), 0.3, 24.0, math.radians(16.3)),
@@ -384,7 +384,7 @@ def test_turns_banked_about_the_velocity_are_predicted_at_their_rate():
     each turns at ``g tan(mu) / V``, ``mu`` its bank about its airspeed vector, 0.7 % slower than
     ``g tan(phi) / V``. From a noise-free fix, 5 s of prediction lands on the true circles, which are
     0.1 m from those of ``g tan(phi) / V``."""
-    from formation_bridge.relative import course_offset_scalar, turn_rate_about_velocity
+    from formation_bridge.physics.relative import course_offset_scalar, turn_rate_about_velocity
 
     g, alpha, chi0 = 9.80665, math.radians(6.6), 0.3
     legs = {"l": (np.array([0.0, 0.0, -300.0]), 24.0, math.radians(16.3)),

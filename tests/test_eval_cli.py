@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from formation_bridge.learn import load_preset, train
+from formation_bridge.learning.trainer import load_preset, train
 
 TINY = {"train": {"total_steps": 300, "learning_starts": 100, "batch_size": 32, "eval_every_steps": 300,
                   "checkpoint_every_steps": 300, "eval_episodes": 1, "actor_hidden": [16],
@@ -110,8 +110,8 @@ def test_random_manoeuvres_are_named_random_not_after_the_base_scenario():
     were named after the env's base scenario, circle_paper, whose set-point they share)."""
     import numpy as np
 
-    from formation_bridge.env import EnvConfig
-    from formation_bridge.evaluate import evaluate_controller
+    from formation_bridge.learning.env import EnvConfig
+    from formation_bridge.learning.evaluate import evaluate_controller
 
     result = evaluate_controller(lambda obs: np.zeros((len(obs), 2)), EnvConfig(observation=("e_r",)),
                                  scenarios=("circle_paper", "random"), episodes=1, episode_steps=20)

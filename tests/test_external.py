@@ -1,6 +1,6 @@
-"""`sim --follower-endpoint`: the world around an external autopilot (formation_bridge.external).
+"""`sim --follower-endpoint`: the world around an external autopilot (formation_bridge.sim.external_world).
 
-The external autopilot here is our simulated FC (``python -m formation_bridge.fc_sim --realtime``)
+The external autopilot here is our simulated FC (``python -m formation_bridge.sim.flight_controller --realtime``)
 run standalone as its own process on its own socket, standing in for ArduPlane SITL (not
 installed here): real MAVLink 2 over real loopback sockets, but our FC's behaviour, not ArduPlane's.
 """
@@ -27,8 +27,8 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from formation_bridge import mavlink_codec as mc  # noqa: E402
-from formation_bridge.external import (  # noqa: E402
+from formation_bridge.companion import codec as mc  # noqa: E402
+from formation_bridge.sim.external_world import (  # noqa: E402
     MODE_TAKEOFF,
     ROUTED_MESSAGES,
     StartSequence,
@@ -139,11 +139,11 @@ def test_start_fails_with_a_reason_when_the_autopilot_will_not_arm():
 def test_leader_start_puts_the_follower_at_the_scenario_geometry_drawn_as_eval_draws_it():
     from dataclasses import replace
 
-    from formation_bridge.airframe import load_airframe
-    from formation_bridge.env import EnvConfig, FormationVecEnv
-    from formation_bridge.kinematic import FOLLOWER, LEADER
-    from formation_bridge.relative import relative_state
+    from formation_bridge.learning.env import EnvConfig, FormationVecEnv
+    from formation_bridge.physics.airframe import load_airframe
+    from formation_bridge.physics.relative import relative_state
     from formation_bridge.scenarios import load_scenario
+    from formation_bridge.sim.kinematic import FOLLOWER, LEADER
 
     scn = load_scenario("circle_paper", load_airframe(None))
     env = FormationVecEnv(replace(EnvConfig(), scenarios=("circle_paper",)), 1, seed=7, autoreset=False)
@@ -239,15 +239,15 @@ def test_companion_side_reads_no_gps_field():
 
 @pytest.fixture
 def _fc():
-    from formation_bridge.airframe import load_airframe
-    from formation_bridge.fc_sim import FcParams, FlightController, OwnState
+    from formation_bridge.physics.airframe import load_airframe
+    from formation_bridge.sim.flight_controller import FcParams, FlightController, OwnState
 
     own = OwnState(0.0, 0.0, 300.0, 0.0, 24.0)
     return FlightController(FcParams(load_airframe(None).envelope, 24.0), 0.0, own), own
 
 
 def test_global_position_int_is_off_until_asked(_fc):
-    from formation_bridge.fc_sim import MSG_ID_GLOBAL_POSITION_INT
+    from formation_bridge.sim.flight_controller import MSG_ID_GLOBAL_POSITION_INT
 
     fc, own = _fc
     assert MSG_ID_GLOBAL_POSITION_INT not in fc.due_streams(0)
@@ -258,8 +258,8 @@ def test_global_position_int_is_off_until_asked(_fc):
 
 
 def test_global_position_int_round_trips_to_ned():
-    from formation_bridge.fc_sim import global_position_int
-    from formation_bridge.sim import DEFAULT_ORIGIN, AircraftState
+    from formation_bridge.sim.flight_controller import global_position_int
+    from formation_bridge.sim.jsbsim_aircraft import DEFAULT_ORIGIN, AircraftState
 
     p = np.array([812.3, -1534.7, -301.2])
     v = np.array([12.34, -20.5, 1.25])
@@ -298,7 +298,7 @@ def _run_group(cmd, timeout):
 
 
 def _sim(args, tmp_path, timeout=90):
-    return _run_group([sys.executable, "-m", "formation_bridge.cli", "sim", *args, "--out", str(tmp_path / "runs")],
+    return _run_group([sys.executable, "-m", "formation_bridge", "sim", *args, "--out", str(tmp_path / "runs")],
                       timeout)
 
 
@@ -372,13 +372,14 @@ class TcpPort:
 
 @pytest.mark.slow
 def test_sim_flies_an_external_follower_into_formation(tmp_path):
-    from formation_bridge.simrun import read_truth, truth_window
+    from formation_bridge.commands.simulate import read_truth, truth_window
 
     scenario = tmp_path / "near.yaml"
     scenario.write_text(NEAR)
     env = {**os.environ, "MAVLINK20": "1"}
     # the "external autopilot": our simulated follower FC as its own process, airborne in LOITER, on its own clock
-    double = subprocess.Popen([sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", str(scenario),
+    double = subprocess.Popen([sys.executable, "-m", "formation_bridge.sim.flight_controller", "--scenario",
+                               str(scenario),
                                "--realtime", "--initial-mode", "loiter", "--duration", "120",
                                "--truth-log", str(tmp_path / "double_truth.csv")],
                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env,
@@ -598,7 +599,7 @@ def mavlink_hb(mav_type, mode):
 
 def _world(plane, tmp_path, **cfg):
     """An in-process ExternalWorld around ``plane``; the stand-in bridge joins on "ready"."""
-    from formation_bridge.external import ExternalConfig, ExternalWorld
+    from formation_bridge.sim.external_world import ExternalConfig, ExternalWorld
 
     scenario = tmp_path / "near.yaml"
     scenario.write_text(NEAR)
@@ -777,7 +778,7 @@ def test_an_empty_endpoint_is_refused(tmp_path):
 
 
 def test_read_json_line_skips_what_is_not_an_event(capsys):
-    from formation_bridge.simrun import read_json_line
+    from formation_bridge.commands.simulate import read_json_line
 
     code = "print('EOF on TCP socket'); print(5); print(); print('{\"event\": \"done\"}')"
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
@@ -810,7 +811,7 @@ def test_a_closed_autopilot_link_ends_the_run_cleanly(tmp_path):
     scenario.write_text(NEAR)
     plane = FakePlane()
     at = _after(plane, lambda p: setattr(p, "close_now", True), 0.6)
-    world = subprocess.Popen([sys.executable, "-m", "formation_bridge.external", "--follower-endpoint",
+    world = subprocess.Popen([sys.executable, "-m", "formation_bridge.sim.external_world", "--follower-endpoint",
                               f"tcp:127.0.0.1:{plane.port}", "--scenario", str(scenario), "--duration", "20"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              env={**os.environ, "MAVLINK20": "1"}, start_new_session=True)
@@ -854,7 +855,7 @@ def test_the_world_stops_when_the_bridge_dies(tmp_path):
     scenario = tmp_path / "near.yaml"
     scenario.write_text(NEAR)
     plane = FakePlane()
-    cmd = [sys.executable, "-m", "formation_bridge.cli", "sim", "--follower-endpoint", f"tcp:127.0.0.1:{plane.port}",
+    cmd = [sys.executable, "-m", "formation_bridge", "sim", "--follower-endpoint", f"tcp:127.0.0.1:{plane.port}",
            "--scenario", str(scenario), "--duration", "30", "--json", "--no-plots", "--out", str(tmp_path / "runs")]
     cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     killed = None
@@ -864,7 +865,7 @@ def test_the_world_stops_when_the_bridge_dies(tmp_path):
             time.sleep(0.1)
             if plane.guided_at is not None and time.monotonic() - plane.guided_at > 1.0:
                 for child in _child_pids(cli.pid):
-                    if b"formation_bridge.bridge" in Path(f"/proc/{child}/cmdline").read_bytes():
+                    if b"formation_bridge.companion.bridge" in Path(f"/proc/{child}/cmdline").read_bytes():
                         os.kill(child, signal.SIGKILL)
                         killed = time.monotonic()
         out, err = cli.communicate(timeout=60)

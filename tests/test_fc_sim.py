@@ -9,13 +9,14 @@ import sys
 
 import pytest
 
-from formation_bridge import mavlink_codec as mc
+from formation_bridge.companion import codec as mc
 
 os.environ.setdefault("MAVLINK20", "1")
 
 
 def start_fc(*extra):
-    proc = subprocess.Popen([sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", "circle_paper",
+    proc = subprocess.Popen([sys.executable, "-m", "formation_bridge.sim.flight_controller", "--scenario",
+                             "circle_paper",
                              "--duration", "30", "--seed", "3", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ready = json.loads(proc.stdout.readline())
@@ -205,7 +206,7 @@ def test_leader_flown_ahead_is_bit_for_bit_the_world_step():
 
     import numpy as np
 
-    from formation_bridge.fc_sim import FcSim, FcSimConfig, Setpoints
+    from formation_bridge.sim.flight_controller import FcSim, FcSimConfig, Setpoints
 
     ahead, whole = (FcSim(FcSimConfig(seed=4, duration_s=5.0), out=io.StringIO()) for _ in range(2))
     try:
@@ -228,7 +229,7 @@ def test_leader_flown_ahead_is_bit_for_bit_the_world_step():
 def test_flying_the_leaders_ahead_twice_is_refused():
     import io
 
-    from formation_bridge.fc_sim import FcSim, FcSimConfig
+    from formation_bridge.sim.flight_controller import FcSim, FcSimConfig
 
     fc = FcSim(FcSimConfig(seed=4, duration_s=5.0), out=io.StringIO())
     try:
@@ -247,7 +248,7 @@ def test_a_datagram_is_stamped_when_it_arrives_not_when_it_is_read():
     socket (the leader's look-ahead) is not counted as the bridge's."""
     import time
 
-    from formation_bridge.fc_sim import Endpoint
+    from formation_bridge.sim.flight_controller import Endpoint
 
     ep = Endpoint("127.0.0.1", 0, mc.FOLLOWER_SYSID, mc.AUTOPILOT_COMPONENT)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

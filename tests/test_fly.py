@@ -21,11 +21,11 @@ from pathlib import Path
 
 import pytest
 
-from formation_bridge import mavlink_codec as mc
-from formation_bridge.bridge import AUTOPILOT, LEADER, SENSOR, link_role, parse_link_url
-from formation_bridge.cli import main
+from formation_bridge.commands.cli import main
+from formation_bridge.companion import codec as mc
+from formation_bridge.companion.bridge import AUTOPILOT, LEADER, SENSOR, link_role, parse_link_url
 from formation_bridge.errors import InputError
-from formation_bridge.netfault import TEST_KEY_HEX, write_near_scenario
+from formation_bridge.testing.netfault import TEST_KEY_HEX, write_near_scenario
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -43,11 +43,12 @@ def write_key(path: Path, text: str = KEY_HEX, mode: int = 0o600) -> Path:
 
 
 class FcProcess:
-    """python -m formation_bridge.fc_sim with its JSON-lines stdout."""
+    """python -m formation_bridge.sim.flight_controller with its JSON-lines stdout."""
 
     def __init__(self, tmp_path: Path, scenario: Path, *extra: str) -> None:
         self.truth = tmp_path / "truth.csv"
-        self.proc = subprocess.Popen([sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", str(scenario),
+        self.proc = subprocess.Popen([sys.executable, "-m", "formation_bridge.sim.flight_controller", "--scenario",
+                                      str(scenario),
                                       "--truth-log", str(self.truth), *extra],
                                      stdout=subprocess.PIPE, stderr=open(tmp_path / "fc_sim.err", "w"), text=True)
         ready = self.line(60)
@@ -92,7 +93,7 @@ class FcProcess:
 
 
 def fly_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "formation_bridge.cli", "fly", *args]
+    return [sys.executable, "-m", "formation_bridge", "fly", *args]
 
 
 def url(port: int) -> str:
@@ -351,7 +352,7 @@ def test_one_link_carrying_all_three_inputs_routes_by_message():
 
 
 def test_log_writer_is_unbuffered(tmp_path):
-    from formation_bridge.bridge import TlogWriter
+    from formation_bridge.companion.bridge import TlogWriter
 
     w = TlogWriter(tmp_path / "x.tlog")
     frame = mc.pack(mc.heartbeat_companion(), mc.new_mav(1, 191))
@@ -365,8 +366,8 @@ def test_log_writer_is_unbuffered(tmp_path):
 def test_status_lines_on_a_terminal():
     import io
 
-    from formation_bridge.bridge import make_bridge
-    from formation_bridge.flyrun import _status_printer
+    from formation_bridge.commands.fly import _status_printer
+    from formation_bridge.companion.bridge import make_bridge
 
     class Terminal(io.StringIO):
         def isatty(self):

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_bridge import mavlink_codec as mc
-from formation_bridge import netfault as nf
-from formation_bridge.airframe import load_airframe
-from formation_bridge.bridge import AUTOPILOT, SENSOR, Link
-from formation_bridge.fc_sim import Endpoint, FcParams, FlightController, OwnState
+from formation_bridge.companion import codec as mc
+from formation_bridge.companion.bridge import AUTOPILOT, SENSOR, Link
+from formation_bridge.physics.airframe import load_airframe
+from formation_bridge.sim.flight_controller import Endpoint, FcParams, FlightController, OwnState
+from formation_bridge.testing import netfault as nf
 
 _SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "fuzz_mavlink.py"
 _spec = importlib.util.spec_from_file_location("fuzz_mavlink", _SCRIPT)
@@ -387,7 +387,7 @@ def test_udp_fuzz_spoofed_unsigned_no_crash_no_hang_streams_flow(tmp_path, corpu
     assert r["fc"]["steps"] == 400 and r["fc"]["lockstep_timeouts"] <= 20 and not r["fc"]["failed"]
     assert r["bridge"]["ticks"] > 200 and r["bridge"]["commands"] > 50
     assert r["bridge_links"]["autopilot"]["received"] > 1000
-    from formation_bridge.simrun import read_truth
+    from formation_bridge.commands.simulate import read_truth
 
     truth = read_truth(tmp_path / "spoof" / "truth.csv")
     assert all(np.all(np.isfinite(v)) for k, v in truth.items() if k != "mode")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation_bridge.guidance import (
+from formation_bridge.control.guidance import (
     GuidanceGains,
     avoid_leader,
     closing_cap,
@@ -117,7 +117,8 @@ def test_the_closing_speed_is_capped_at_the_braking_distance():
     assert over.sum() > 500 and np.all(changed[over])
     assert np.all(closing_new[flat] <= np.maximum(cap[flat], 0.0) + 1e-9)
     assert not changed[~flat].any()  # stacked: no cap and no cone
-    _, _, cone_only = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, GuidanceGains(brake_mps2=1e9, imminent_s=1e-9),
+    _, _, cone_only = avoid_leader(d_x, d_y, z, u_x, u_y, a_x, a_y, goal, R_D, GuidanceGains(brake_mps2=1e9,
+                                                                                             imminent_s=1e-9),
                                   24.0, 0.0)
     alone = over & ~cone_only & (dist > np.sqrt(np.clip(r_h2, 0, None)))
     # a cap that leaves a clear path: the closing rate is the cap, the sideways part is kept
@@ -209,7 +210,7 @@ def test_a_course_that_opens_from_the_leader_pays_no_other_side_margin():
     the side other than the law's (-1), so it costs 4 + 30 deg; the 16 deg turn, the nearest whose
     relative path opens (d . u >= 0: it passes on neither side), costs 16 and wins. Every clear
     course nearer than it closes on the other side. Array and scalar search agree."""
-    from formation_bridge.guidance import _turn_to_clear_scalar
+    from formation_bridge.control.guidance import _turn_to_clear_scalar
 
     x = {k: np.array([v]) for k, v in REVERSAL.items()}
     d, f, a = (v[:, 0] for v in _frame(x))
@@ -300,8 +301,8 @@ def test_the_airspeed_lead_shortens_the_lag_it_is_sized_for():
     at k = 3 against the plain command's ``tau ln(g0 / d)`` = 4.41 s."""
     import dataclasses
 
-    from formation_bridge.airframe import load_airframe
-    from formation_bridge.kinematic import V_, params_for, transition
+    from formation_bridge.physics.airframe import load_airframe
+    from formation_bridge.sim.kinematic import V_, params_for, transition
 
     base = load_airframe("aerosonde")
     airframe = dataclasses.replace(base, response=dataclasses.replace(base.response, accel_max_mps2=100.0))
@@ -362,8 +363,8 @@ steady_window_s: 10
 
 def _rollout(scenario_text: str, path, gains: GuidanceGains) -> tuple[int, float]:
     """64 kinematic truth-fed worlds of the law on a scenario written to ``path``: (collisions, closest range)."""
-    from formation_bridge.baseline import Baseline, baseline_config
-    from formation_bridge.env import EnvConfig, FormationVecEnv
+    from formation_bridge.control.baseline import Baseline, baseline_config
+    from formation_bridge.learning.env import EnvConfig, FormationVecEnv
 
     path.write_text(scenario_text)
     env = FormationVecEnv(baseline_config(EnvConfig(scenarios=(str(path),), obs_source="truth")), 64, seed=0,

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from formation_bridge import paths
-from formation_bridge.aircraft_check import (
+from formation_bridge.errors import InputError
+from formation_bridge.sim.aircraft_check import (
     OPEN_ENVELOPE,
     check_aircraft,
     fit_circle,
@@ -16,9 +17,8 @@ from formation_bridge.aircraft_check import (
     steady_turn,
     step_metrics,
 )
-from formation_bridge.autopilot import Setpoints, load_gains
-from formation_bridge.errors import InputError
-from formation_bridge.sim import (
+from formation_bridge.sim.autopilot import Setpoints, load_gains
+from formation_bridge.sim.jsbsim_aircraft import (
     THROTTLE_CMD_NORM,
     EndLimits,
     InitialState,
@@ -29,7 +29,7 @@ from formation_bridge.sim import (
     geodetic_to_ecef,
     resolve_model,
 )
-from formation_bridge.twin import PilotedAircraft, TwinSim
+from formation_bridge.sim.twin import PilotedAircraft, TwinSim
 
 
 def _level(n: float = 0.0, e: float = 0.0, alt: float = 300.0, v: float = 22.0, psi: float = 0.0) -> InitialState:
@@ -212,7 +212,7 @@ def test_an_unfinished_roll_step_is_null_in_json_and_dashes_in_the_table(monkeyp
     is None in the report: ``aircraft --json`` writes it as null (allow_nan=False), the table as --."""
     import json
 
-    from formation_bridge import aircraft_check
+    from formation_bridge.sim.jsbsim_aircraft import aircraft_check
 
     real = aircraft_check.step_metrics
     monkeypatch.setattr(aircraft_check, "step_metrics", lambda t, y, *a, **kw: real(t[:20], y[:20], *a, **kw))

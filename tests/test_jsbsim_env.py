@@ -13,9 +13,9 @@ import yaml
 from gymnasium.utils.env_checker import check_env
 
 from formation_bridge import paths
-from formation_bridge.env import ActionConfig, EnvConfig, FormationEnv, FormationVecEnv
-from formation_bridge.kinematic import CHI_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_
-from formation_bridge.relative import formation_offset_ned, relative_state
+from formation_bridge.learning.env import ActionConfig, EnvConfig, FormationEnv, FormationVecEnv
+from formation_bridge.physics.relative import formation_offset_ned, relative_state
+from formation_bridge.sim.kinematic import CHI_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_
 
 JSBSIM = EnvConfig(sim="jsbsim")
 
@@ -34,7 +34,7 @@ def _scenario_file(tmp_path, **changes) -> str:
 
 
 def test_env_module_does_not_import_jsbsim():
-    code = "import sys, formation_bridge.env\nprint('jsbsim' in sys.modules)"
+    code = "import sys, formation_bridge.learning.env\nprint('jsbsim' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "False"
 
@@ -194,7 +194,7 @@ def test_the_6dof_leader_turns_banked_about_its_velocity():
     0.6 % (pitch 6.4 deg; docs/guidance.md). (The follower is still closing on its slot here.)"""
     from dataclasses import replace
 
-    from formation_bridge.baseline import Baseline, baseline_config
+    from formation_bridge.control.baseline import Baseline, baseline_config
 
     cfg = replace(baseline_config(JSBSIM), obs_source="truth", scenarios=("circle_paper",))
     env = FormationVecEnv(cfg, 1, seed=0, autoreset=False)

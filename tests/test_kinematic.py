@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from formation_bridge.airframe import G_MPS2, load_airframe
-from formation_bridge.kinematic import (
+from formation_bridge.physics.airframe import G_MPS2, load_airframe
+from formation_bridge.scenarios import ProgramTable, load_scenario, sample_program
+from formation_bridge.sim.kinematic import (
     CHI_,
     CLIMB_,
     D_,
@@ -20,7 +21,6 @@ from formation_bridge.kinematic import (
     params_for,
     transition,
 )
-from formation_bridge.scenarios import ProgramTable, load_scenario, sample_program
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 from policy_helpers import tiny_policy
 
-from formation_bridge.cli import main
+from formation_bridge.commands.cli import main
+from formation_bridge.control.guidance import GuidanceGains
 from formation_bridge.errors import InputError
-from formation_bridge.guidance import GuidanceGains
 
 
 def _gains(tmp_path: Path, text: str, name: str = "gains.yaml") -> Path:
@@ -61,7 +61,7 @@ def test_an_unreadable_gains_file_is_one_line_exit_2(tmp_path, capsys, command):
 
 
 def test_a_partial_file_merges_on_the_defaults_into_the_law_and_the_record(tmp_path):
-    from formation_bridge.bridge import make_bridge
+    from formation_bridge.companion.bridge import make_bridge
 
     path = _gains(tmp_path, "airspeed_lead: 2\nairspeed_lead_deadband_mps: 0.3\n")
     core = make_bridge(None, "circle_paper", law_gains=path).core
@@ -73,7 +73,7 @@ def test_a_partial_file_merges_on_the_defaults_into_the_law_and_the_record(tmp_p
 
 
 def test_with_a_learned_policy_the_gains_are_the_separation_guards(tmp_path):
-    from formation_bridge.bridge import make_bridge
+    from formation_bridge.companion.bridge import make_bridge
 
     core = make_bridge(str(tiny_policy(tmp_path / "p", residual=False)), "circle_paper",
                        law_gains=_gains(tmp_path, "separation_m: 8\n")).core
@@ -85,7 +85,7 @@ def test_a_residual_policys_guard_flies_its_base_law(tmp_path):
     """Without --law-gains, the separation guard of a residual policy flies the law the policy
     corrects (its manifest's base gains), not the code's defaults; bridge.json records those gains
     for replay."""
-    from formation_bridge.bridge import make_bridge
+    from formation_bridge.companion.bridge import make_bridge
 
     trained_on = {"airspeed_lead": 1.5, "leader_airspeed_feedforward": 0.5}
     core = make_bridge(str(tiny_policy(tmp_path / "r", residual=True, base_gains=trained_on)), "circle_paper").core
@@ -102,7 +102,7 @@ def test_a_residual_policy_refuses_law_gains(tmp_path, capsys):
     """A residual policy learned to correct the law with the gains of its training (its manifest's
     env.action.base_gains): another law under it is not the policy that was trained. Refused in
     sim and fly before anything starts, and by the bridge itself (the default policy's path)."""
-    from formation_bridge.bridge import make_bridge
+    from formation_bridge.companion.bridge import make_bridge
 
     policy = tiny_policy(tmp_path / "residual", residual=True)
     gains = _gains(tmp_path, "airspeed_lead: 2\n")
@@ -137,7 +137,7 @@ def test_a_sim_flown_with_other_gains_records_them_and_replays_exactly(tmp_path,
     """The file reaches the bridge process (bridge.json records what flew), the flight differs from
     the default law's, and replay rebuilds the law from the record: exact. The same log replayed with
     the default gains in the record is not: the gains are really read back."""
-    from formation_bridge.simrun import run_sim
+    from formation_bridge.commands.simulate import run_sim
 
     gains = _gains(tmp_path, "airspeed_lead: 1.7\nk_position_per_s: 0.3\n")
     summary = run_sim(duration_s=10.0, out=str(tmp_path / "runs"), plots=False, quiet=True, law_gains=str(gains),
@@ -162,8 +162,8 @@ def test_a_sim_flown_with_other_gains_records_them_and_replays_exactly(tmp_path,
 
 
 def test_the_bridge_process_takes_the_file_too(tmp_path):
-    """What `sim` starts (python -m formation_bridge.bridge): a bad file is its one line and exit 2."""
-    proc = subprocess.run([sys.executable, "-m", "formation_bridge.bridge", "--connect", "udpout:127.0.0.1:9",
+    """What `sim` starts (python -m formation_bridge.companion.bridge): a bad file is its one line and exit 2."""
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge.companion.bridge", "--connect", "udpout:127.0.0.1:9",
                            "--law-gains", str(_gains(tmp_path, "brake_mps2: -1\n"))],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "brake_mps2" in proc.stderr, proc.stderr
@@ -196,8 +196,8 @@ def test_fly_records_the_gains_files_absolute_path_and_notes_once(tmp_path, caps
 def test_check_controller_reads_each_input_once(tmp_path, monkeypatch):
     """sim, the external mode and fly check the controller through one helper: the policy loaded
     once, the gains file's absolute path returned, the note due only for the fallback on the law."""
-    from formation_bridge import policy as policy_module
-    from formation_bridge.simrun import check_controller
+    from formation_bridge.commands.simulate import check_controller
+    from formation_bridge.control import policy as policy_module
 
     loads = []
     real = policy_module.load_policy

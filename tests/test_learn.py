@@ -5,9 +5,9 @@ import pytest
 import torch
 import yaml
 
+from formation_bridge.control.policy import load_policy, mlp_manifest_layers, save_policy
 from formation_bridge.errors import InputError
-from formation_bridge.learn import Actor, PaperCritic, ReplayBuffer, load_preset, polyak_update, train
-from formation_bridge.policy import load_policy, mlp_manifest_layers, save_policy
+from formation_bridge.learning.trainer import Actor, PaperCritic, ReplayBuffer, load_preset, polyak_update, train
 
 TINY = {"train": {"total_steps": 400, "learning_starts": 100, "batch_size": 32, "eval_every_steps": 200,
                   "checkpoint_every_steps": 200, "eval_episodes": 2, "actor_hidden": [16, 16],
@@ -220,7 +220,7 @@ def test_critic_warmup_moves_the_critic_targets_but_not_the_actor(tmp_path):
 
 
 def test_anchor_indices_are_the_set_point_error_features():
-    from formation_bridge.learn import anchor_indices
+    from formation_bridge.learning.trainer import anchor_indices
 
     features = load_preset("default").env.observation
     idx = anchor_indices(features, 2)
@@ -263,7 +263,7 @@ def test_an_anchored_actor_is_exactly_zero_at_zero_error_and_numpy_matches_torch
 
 @pytest.mark.parametrize("bad", [[5], [-1], [0, 0], ["e_xi"], [True], "0"])
 def test_a_bad_anchor_in_a_manifest_is_refused(bad):
-    from formation_bridge.policy import FORMAT, _check_manifest
+    from formation_bridge.control.policy import FORMAT, _check_manifest
 
     actor = Actor(5, 2, (8,), "tanh")
     manifest = {**_manifest(actor, "tanh"), "format": FORMAT}
@@ -277,7 +277,7 @@ def test_an_anchored_residual_trains_into_a_policy_that_is_its_law_at_the_set_po
     """A short training run with actor_anchor: the artefact records the anchor, and the trained
     policy's correction is exactly 0 wherever the set-point errors are (the applied action is the
     law's), while it is not 0 elsewhere."""
-    from formation_bridge.learn import anchor_indices
+    from formation_bridge.learning.trainer import anchor_indices
 
     preset = load_preset("default", overrides={"train": {**TINY["train"], "actor_anchor": True, "n_envs": 2,
                                                          "critic_warmup_updates": 20}, "env": TINY["env"]})
@@ -292,7 +292,7 @@ def test_an_anchored_residual_trains_into_a_policy_that_is_its_law_at_the_set_po
 
 
 def test_an_anchor_without_set_point_error_features_is_refused_before_anything_is_written(tmp_path, capsys):
-    from formation_bridge.cli import main
+    from formation_bridge.commands.cli import main
 
     config = tmp_path / "anchor.yaml"
     config.write_text("train: {actor_anchor: true}\n")  # the paper's observation has no e_* feature

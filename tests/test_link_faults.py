@@ -1,4 +1,4 @@
-"""Link faults (issue #8): the real processes through :class:`formation_bridge.netfault.FaultyLink`.
+"""Link faults (issue #8): the real processes through :class:`formation_bridge.testing.netfault.FaultyLink`.
 
 The simulated FC runs on the realtime clock (in lockstep it would wait for the bridge whatever
 the latency); ``scripts/bench_link_faults.py`` holds the flight harness and the full table of
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation_bridge.netfault import BLACKOUT, FaultyLink, LinkFaults
+from formation_bridge.testing.netfault import BLACKOUT, FaultyLink, LinkFaults
 
 _SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_link_faults.py"
 _spec = importlib.util.spec_from_file_location("bench_link_faults", _SCRIPT)
@@ -87,8 +87,8 @@ def test_a_stream_request_lost_on_the_link_is_asked_again():
     the bridge believed every stream set; ATTITUDE stayed at the FC's default 4 Hz and the bridge
     ticked at 4 Hz (out of the band at 10 % loss). Now a stream arriving at less than half its
     rate over three heartbeats is requested again."""
-    from formation_bridge import mavlink_codec as mc
-    from formation_bridge.bridge import AUTOPILOT, LEADER, SENSOR, make_bridge
+    from formation_bridge.companion import codec as mc
+    from formation_bridge.companion.bridge import AUTOPILOT, LEADER, SENSOR, make_bridge
 
     core = make_bridge(None, "circle_paper").core
     stream = bench_stream()

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from formation_bridge import mavlink_codec as mc
+from formation_bridge.companion import codec as mc
 
 TX = mc.new_mav(1, mc.ONBOARD_COMPUTER_COMPONENT)
 
@@ -161,7 +161,7 @@ def _parser_state(mav):
 def _datagrams(signed_key=None):
     """Datagrams a link may carry: whole frames (plain, signed, corrupted, truncated, two in one,
     MAVLink 1, garbage, a frame with trailing bytes), from two senders."""
-    from formation_bridge import signing
+    from formation_bridge.companion import signing
 
     tx_a, tx_b = mc.new_mav(1, 1), mc.new_mav(2, 1)
     if signed_key is not None:
@@ -190,7 +190,7 @@ def test_one_frame_fast_path_equals_pymavlink_parser(signed, dialect):
     gives: the same messages (or BAD_DATA, with its reason), counters, signing state and parser state."""
     import importlib
 
-    from formation_bridge import signing
+    from formation_bridge.companion import signing
 
     key = signing.SigningKey(bytes(range(1, 33))) if signed else None
     module = importlib.import_module(f"pymavlink.dialects.v20.{dialect}")

@@ -18,10 +18,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from formation_bridge import mavlink_codec as mc
-from formation_bridge.airframe import load_airframe
-from formation_bridge.bridge import AUTOPILOT, LEADER, SENSOR, BridgeCore, Command, Controller
-from formation_bridge.fc_sim import FcParams, FlightController, OwnState
+from formation_bridge.companion import codec as mc
+from formation_bridge.companion.bridge import AUTOPILOT, LEADER, SENSOR, BridgeCore, Command, Controller
+from formation_bridge.physics.airframe import load_airframe
+from formation_bridge.sim.flight_controller import FcParams, FlightController, OwnState
 
 _SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "fuzz_mavlink.py"
 _spec = importlib.util.spec_from_file_location("fuzz_mavlink", _SCRIPT)
@@ -256,7 +256,7 @@ def test_fc_sim_process_feeds_jsbsim_only_finite_setpoints_under_poisoned_comman
     """The simulated FC itself (JSBSim twin, its sockets and lockstep), a client streaming
     SET_ATTITUDE_TARGET / COMMAND_INT / COMMAND_LONG with NaN, inf and float32 extremes: every
     roll, airspeed and altitude handed to the world step is finite."""
-    from formation_bridge.fc_sim import FcSim, FcSimConfig
+    from formation_bridge.sim.flight_controller import FcSim, FcSimConfig
 
     sim = FcSim(FcSimConfig(duration_s=3.0, lockstep_timeout_s=0.2, start_timeout_s=10.0), out=io.StringIO())
     inputs = []

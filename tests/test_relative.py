@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from formation_bridge import relative_state
-from formation_bridge.relative import (
+from formation_bridge.physics.relative import (
     course_and_flight_path,
     formation_offset_ned,
     relative_rates,
@@ -193,7 +193,7 @@ def _rot_body_to_ned(phi, theta, psi):
 def test_course_offset_recovers_the_airspeed_direction_of_a_zero_sideslip_attitude(rng):
     """Build the airspeed vector from an attitude and an angle of attack (no sideslip) with the
     3-2-1 rotation, and read back chi - psi from the attitude and the climb alone."""
-    from formation_bridge.relative import course_offset, course_offset_scalar
+    from formation_bridge.physics.relative import course_offset, course_offset_scalar
 
     for _ in range(300):
         phi, alpha = rng.uniform(-0.8, 0.8), rng.uniform(-0.1, 0.25)
@@ -217,7 +217,7 @@ def test_turn_rate_about_velocity_is_the_bank_of_the_lift_about_the_velocity():
     airspeed vector at the angle of attack below the nose (zero sideslip), the lift perpendicular to
     it in the plane of symmetry; its bank ``mu`` about the velocity gives ``g tan(mu) / V``. Right
     bank turns right; with the pitch on the flight path (no angle of attack) it is ``g tan(phi) / V``."""
-    from formation_bridge.relative import turn_rate_about_velocity, turn_rates_about_velocity
+    from formation_bridge.physics.relative import turn_rate_about_velocity, turn_rates_about_velocity
 
     def rot(phi, theta, psi):  # body -> NED
         cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from policy_helpers import tiny_policy
 
-from formation_bridge import mavlink_codec as mc
-from formation_bridge.cli import main
+from formation_bridge.commands.cli import main
+from formation_bridge.companion import codec as mc
 from formation_bridge.errors import InputError
 
 DURATION_S = 20.0
@@ -21,7 +21,7 @@ DURATION_S = 20.0
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    from formation_bridge.simrun import run_sim
+    from formation_bridge.commands.simulate import run_sim
 
     summary = run_sim(duration_s=DURATION_S, out=str(tmp_path_factory.mktemp("runs")), plots=False, quiet=True)
     return Path(summary["run_dir"])
@@ -200,7 +200,7 @@ def test_another_policy_reports_differences_and_plots(run_dir, tmp_path, capsys)
 def test_replay_never_imports_torch(run_dir, tmp_path):
     """SPEC: replay runs on numpy and pymavlink alone (a policy, plots and all)."""
     policy = tiny_policy(tmp_path / "tiny")
-    code = ("import sys\nfrom formation_bridge.cli import main\n"
+    code = ("import sys\nfrom formation_bridge.commands.cli import main\n"
             f"rc = main(['replay', {str(run_dir / 'mavlink.tlog')!r}, '--policy', {str(policy)!r}, "
             f"'--plots', {str(tmp_path / 'plots')!r}])\n"
             "print(rc, 'torch' in sys.modules)\n")
@@ -211,16 +211,16 @@ def test_replay_never_imports_torch(run_dir, tmp_path):
 def test_the_law_gains_travel_through_bridge_json_and_another_format_is_refused():
     """bridge.json records its format and the law's gains (round trip through JSON); a record of
     another format (a bridge whose decisions may differ from today's) is refused in one line."""
-    from formation_bridge.bridge import CONFIG_FORMAT, make_bridge
-    from formation_bridge.guidance import GuidanceGains
-    from formation_bridge.replay import config_from_record
+    from formation_bridge.companion.bridge import CONFIG_FORMAT, make_bridge
+    from formation_bridge.companion.replay import config_from_record
+    from formation_bridge.control.guidance import GuidanceGains
 
     core = make_bridge(None, "circle_paper", law_gains=None).core
     record = json.loads(json.dumps(core.config_record()))
     assert record["format"] == CONFIG_FORMAT
     assert record["law_gains"]["airspeed_lead"] == GuidanceGains().airspeed_lead
     assert config_from_record(record, "bridge.json").law_gains == GuidanceGains()
-    for old in ("formation_bridge.bridge/1", None):
+    for old in ("formation_bridge.companion.bridge/1", None):
         record["format"] = old
         with pytest.raises(InputError, match="config.format.*fly the run again") as err:
             config_from_record(record, "bridge.json")
@@ -229,7 +229,7 @@ def test_the_law_gains_travel_through_bridge_json_and_another_format_is_refused(
 
 def _recorded_run(tmp_path, name: str, policy_dir, law_gains=None) -> Path:
     """A run directory holding only bridge.json (what load_setup reads), as make_bridge records it."""
-    from formation_bridge.bridge import make_bridge
+    from formation_bridge.companion.bridge import make_bridge
 
     core = make_bridge(None if policy_dir is None else str(policy_dir), "circle_paper", law_gains=law_gains).core
     run = tmp_path / name
@@ -242,8 +242,8 @@ def test_a_what_if_replay_flies_the_law_gains_the_bridge_would_choose(tmp_path):
     """--policy replays with the gains make_bridge gives that controller: a residual policy its base
     law's; the baseline or a plain policy the recorded ones if the flight's controller was not
     residual (its --law-gains file), else the defaults. The controller that flew: the record's."""
-    from formation_bridge.guidance import GuidanceGains
-    from formation_bridge.replay import load_setup
+    from formation_bridge.companion.replay import load_setup
+    from formation_bridge.control.guidance import GuidanceGains
 
     # a residual trained on a law with other gains than the code defaults
     residual = tiny_policy(tmp_path / "residual", residual=True, base_gains={"airspeed_lead": 2.0})
@@ -275,7 +275,7 @@ def test_a_flight_with_the_leaders_airspeed_target_fed_forward_replays_exactly(t
     the feed-forward acts (telemetry.csv's airspeed_error_l_mps), and every setpoint replays bit for bit."""
     import csv
 
-    from formation_bridge.simrun import run_sim
+    from formation_bridge.commands.simulate import run_sim
 
     summary = run_sim(scenario="speed_steps", controller="baseline", duration_s=50.0, out=str(tmp_path), plots=False,
                       quiet=True)

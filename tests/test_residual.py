@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import torch
 
-from formation_bridge.baseline import FEATURES, Baseline
-from formation_bridge.bridge import BaselineController, PolicyController
-from formation_bridge.env import FormationVecEnv
+from formation_bridge.companion.bridge import BaselineController, PolicyController
+from formation_bridge.control.baseline import FEATURES, Baseline
+from formation_bridge.control.observations import ObsInputs, observe, observe_one
+from formation_bridge.control.policy import Policy, load_policy, save_policy
 from formation_bridge.errors import InputError
-from formation_bridge.learn import Actor, load_preset, policy_manifest
-from formation_bridge.observations import ObsInputs, observe, observe_one
-from formation_bridge.policy import Policy, load_policy, save_policy
+from formation_bridge.learning.env import FormationVecEnv
+from formation_bridge.learning.trainer import Actor, load_preset, policy_manifest
 
 
 def _env(seed=0, n=6, **env):
@@ -84,7 +84,7 @@ def test_bridge_controller_flies_the_composed_action(tmp_path):
 
 
 def test_scalar_law_equals_the_array_law():
-    from formation_bridge.guidance import GuidanceGains, guidance_action, guidance_action_scalar
+    from formation_bridge.control.guidance import GuidanceGains, guidance_action, guidance_action_scalar
 
     rng = np.random.default_rng(5)
     n = 2000
@@ -134,8 +134,8 @@ def test_a_manifest_of_another_format_is_refused_with_how_to_regenerate_it(tmp_p
     one line that says to retrain, and a manifest written now records its base law in full."""
     import yaml
 
-    from formation_bridge.guidance import GuidanceGains
-    from formation_bridge.policy import FORMAT
+    from formation_bridge.control.guidance import GuidanceGains
+    from formation_bridge.control.policy import FORMAT
 
     preset, env = _env()
     actor = Actor(env.observation_size, env.action_size, preset.train.actor_hidden, "tanh")
@@ -144,9 +144,9 @@ def test_a_manifest_of_another_format_is_refused_with_how_to_regenerate_it(tmp_p
     path = tmp_path / "p" / "policy.yaml"
     m = yaml.safe_load(path.read_text())
     assert m["format"] == FORMAT and m["env"]["action"]["base_gains"] == dataclasses.asdict(GuidanceGains())
-    m["format"] = "formation_bridge.policy/1"
+    m["format"] = "formation_bridge.control.policy/1"
     path.write_text(yaml.safe_dump(m, sort_keys=False))
-    with pytest.raises(InputError, match=r"'formation_bridge.policy/1'.*retrain") as err:
+    with pytest.raises(InputError, match=r"'formation_bridge.control.policy/1'.*retrain") as err:
         load_policy(tmp_path / "p")
     assert "\n" not in str(err.value)
 
@@ -156,8 +156,8 @@ def test_the_bridges_one_world_path_equals_the_env_path(tmp_path, anchor):
     """The bridge's tick (float inputs: observe_one, the base law in scalar math, the anchored
     network in one pass) flies what the env's array path computes, to float32 rounding of the
     features, on states along real episodes (every world, every step)."""
-    from formation_bridge.learn import anchor_indices
-    from formation_bridge.observations import FEATURES as ALL
+    from formation_bridge.control.observations import FEATURES as ALL
+    from formation_bridge.learning.trainer import anchor_indices
 
     preset, env = _env(seed=5, n=4)
     env.reset(seed=5)
@@ -194,7 +194,7 @@ def test_the_one_world_network_pass_is_bit_for_bit_the_batch_pass(anchor, identi
     """Policy.act_one (the bridge's tick) against Policy.act on the same row: equal to the last bit,
     at zero error (the anchor's exact 0) as elsewhere; PolicyController.command in floats equals
     Policy.scale."""
-    from formation_bridge.policy import mlp_manifest_layers
+    from formation_bridge.control.policy import mlp_manifest_layers
 
     rng = np.random.default_rng(3)
     layers = mlp_manifest_layers("actor", [6, 16, 16, 2])
@@ -235,7 +235,7 @@ def test_a_policy_is_evaluated_with_the_base_law_it_flies(tmp_path):
     import yaml
     from policy_helpers import tiny_policy
 
-    from formation_bridge.guidance import GuidanceGains
+    from formation_bridge.control.guidance import GuidanceGains
 
     plain = load_policy(tiny_policy(tmp_path / "plain", residual=True))
     assert plain.base_gains == GuidanceGains() and plain.env_config().action.base_gains == plain.base_gains

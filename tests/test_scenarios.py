@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import yaml
 
-from formation_bridge.airframe import G_MPS2, load_airframe
 from formation_bridge.config import Interval, from_dict, to_dict
 from formation_bridge.errors import InputError
+from formation_bridge.physics.airframe import G_MPS2, load_airframe
 from formation_bridge.scenarios import (
     ProgramTable,
     Scenario,

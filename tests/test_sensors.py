@@ -6,7 +6,7 @@ import pytest
 from formation_bridge import relative_state
 from formation_bridge.config import from_dict
 from formation_bridge.errors import InputError
-from formation_bridge.relative import velocity_ned, wrap_pi
+from formation_bridge.physics.relative import velocity_ned, wrap_pi
 from formation_bridge.sensors import (
     BodyMeasurement,
     SensorProfile,

@@ -11,10 +11,10 @@ import time
 
 import pytest
 
-from formation_bridge import mavlink_codec as mc
-from formation_bridge import signing
+from formation_bridge.companion import codec as mc
+from formation_bridge.companion import signing
+from formation_bridge.companion.signing import SigningKey, load_key
 from formation_bridge.errors import InputError
-from formation_bridge.signing import SigningKey, load_key
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -156,7 +156,8 @@ def test_outgoing_timestamp_follows_the_newest_genuine_one():
 
 
 def start_fc(tmp_path, *extra):
-    proc = subprocess.Popen([sys.executable, "-m", "formation_bridge.fc_sim", "--scenario", "circle_paper",
+    proc = subprocess.Popen([sys.executable, "-m", "formation_bridge.sim.flight_controller", "--scenario",
+                             "circle_paper",
                              "--duration", "120", *extra], stdout=subprocess.PIPE,
                             stderr=open(tmp_path / "fc.err", "w"), text=True)
     ready = json.loads(proc.stdout.readline())
@@ -222,7 +223,7 @@ def test_fly_with_the_wrong_key_gets_nothing_through_and_says_why(tmp_path):
     fly_key = write(tmp_path / "fly.key", OTHER.secret.hex().encode())
     proc, ports = start_fc(tmp_path, "--signing-key", str(fc_key), "--lockstep-timeout", "0.05")
     try:
-        fly = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "fly",
+        fly = subprocess.run([sys.executable, "-m", "formation_bridge", "fly",
                               "--connect", f"udpout:127.0.0.1:{ports['follower']}",
                               "--sensor", f"udpout:127.0.0.1:{ports['sensor']}",
                               "--leader", f"udpout:127.0.0.1:{ports['leader']}", "--signing-key", str(fly_key),
@@ -243,7 +244,7 @@ def test_fly_with_the_wrong_key_gets_nothing_through_and_says_why(tmp_path):
 @pytest.mark.slow
 def test_sim_signing_key_reaches_both_processes(tmp_path):
     key_file = write(tmp_path / "key", SECRET.hex().encode())
-    proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--duration", "10",
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--duration", "10",
                            "--signing-key", str(key_file), "--out", str(tmp_path), "--no-plots", "--json"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -258,7 +259,7 @@ def test_sim_signing_key_reaches_both_processes(tmp_path):
 
 def test_sim_refuses_an_open_key_file(tmp_path):
     key_file = write(tmp_path / "key", SECRET.hex().encode(), mode=0o644)
-    proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--duration", "1",
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--duration", "1",
                            "--signing-key", str(key_file), "--out", str(tmp_path / "runs")],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "chmod 600" in proc.stderr and "Traceback" not in proc.stderr

@@ -14,7 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 @pytest.mark.slow
 def test_sim_60s_settles_and_logs_the_expected_traffic(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--duration", "60", "--seed", "0",
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--duration", "60", "--seed", "0",
                            "--out", str(tmp_path), "--json"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
@@ -59,10 +59,10 @@ def test_sim_60s_settles_and_logs_the_expected_traffic(tmp_path):
 
 
 def test_sim_bad_input_exits_2(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--scenario", "no_such_scenario",
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--scenario", "no_such_scenario",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "no_such_scenario" in proc.stderr and "Traceback" not in proc.stderr
-    proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--policy", str(tmp_path / "nope"),
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--policy", str(tmp_path / "nope"),
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert "nope" in proc.stderr and "Traceback" not in proc.stderr
@@ -70,13 +70,13 @@ def test_sim_bad_input_exits_2(tmp_path):
     # an --out that cannot hold a run directory (it is a file) is bad input too
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    proc = subprocess.run([sys.executable, "-m", "formation_bridge.cli", "sim", "--duration", "1",
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--duration", "1",
                            "--out", str(blocker / "runs")], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "a_file" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_run_dir_names_skip_a_taken_final_name(tmp_path):
-    from formation_bridge.simrun import PARTIAL, make_run_dir
+    from formation_bridge.commands.simulate import PARTIAL, make_run_dir
 
     first = make_run_dir(tmp_path, "x", PARTIAL)
     first.rename(first.with_name(first.name[:-len(PARTIAL)]))  # a finished run holds the name

@@ -12,8 +12,8 @@ import random
 
 import pytest
 
-from formation_bridge import mavlink_codec as mc
-from formation_bridge import signing
+from formation_bridge.companion import codec as mc
+from formation_bridge.companion import signing
 
 
 def _messages(rng: random.Random) -> list:
@@ -94,7 +94,7 @@ def test_a_tlog_write_after_close_fails_and_never_reaches_another_file(tmp_path)
     not land in whatever file the OS gave that number to next (review finding)."""
     import os
 
-    from formation_bridge.bridge import TlogWriter
+    from formation_bridge.companion.bridge import TlogWriter
 
     log = TlogWriter(tmp_path / "a.tlog")
     log.write(b"\xfd\x01frame")

@@ -65,7 +65,7 @@ def test_one_world_sensor_timing_is_the_array_timing(changes):
 
 
 def test_state_is_read_once_per_physics_step_and_handed_out_as_copies():
-    from formation_bridge.fc_sim import FcSim, FcSimConfig
+    from formation_bridge.sim.flight_controller import FcSim, FcSimConfig
 
     sim = FcSim(FcSimConfig(seed=1, duration_s=2.0), out=io.StringIO())
     try:
@@ -85,8 +85,8 @@ def test_state_is_read_once_per_physics_step_and_handed_out_as_copies():
 
 
 def test_aircraft_now_reads_what_the_views_give():
-    from formation_bridge.fc_sim import FcSim, FcSimConfig
-    from formation_bridge.kinematic import FOLLOWER, LEADER
+    from formation_bridge.sim.flight_controller import FcSim, FcSimConfig
+    from formation_bridge.sim.kinematic import FOLLOWER, LEADER
 
     sim = FcSim(FcSimConfig(seed=3, duration_s=2.0), out=io.StringIO())
     try:

@@ -7,7 +7,7 @@ import sys
 import pytest
 import yaml
 
-from formation_bridge.sweep import SweepConfig, load_sweep_config, run_sweep
+from formation_bridge.learning.sweep import SweepConfig, load_sweep_config, run_sweep
 
 
 def test_default_is_the_papers_grid():

@@ -1,11 +1,11 @@
 # Aerosonde-class small UAV (Beard & McLain, "Small Unmanned Aircraft", 2012, Appendix E);
 # JSBSim model aerosonde.xml in this folder.
 # envelope: measured on the JSBSim model by `formation-bridge aircraft aerosonde`
-# (formation_bridge.aircraft_check; docs/airframe.md): 1-g stall 15.14 m/s (CL_max 1.764 at
+# (formation_bridge.sim.aircraft_check; docs/airframe.md): 1-g stall 15.14 m/s (CL_max 1.764 at
 # alpha 23.7 deg), steady level flight 17.5-36.6 m/s (36.6 = full throttle), level turns held
 # at 45 deg from 18 m/s. Command range: 17.5 m/s (slowest steady level flight, > 1.1 x stall)
 # to 34 m/s (throttle 0.69 in level flight: keeps a climb reserve).
-# response: kinematic stand-in of the closed-loop autopilot (formation_bridge.kinematic),
+# response: kinematic stand-in of the closed-loop autopilot (formation_bridge.sim.kinematic),
 # fitted to the JSBSim twin by scripts/calibrate_kinematic.py: per channel, a grid search
 # on 30 s open-loop replays of roll steps, turns, airspeed and altitude steps
 # (docs/calibration.md has the method and the divergence before/after).

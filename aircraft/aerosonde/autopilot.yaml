@@ -1,7 +1,7 @@
-# Inner-loop autopilot gains for the Aerosonde JSBSim model (formation_bridge.autopilot.Gains;
+# Inner-loop autopilot gains for the Aerosonde JSBSim model (formation_bridge.sim.autopilot.Gains;
 # every field is documented there). Surface commands are normalised to [-1, 1]; angles in rad.
 # Surface gains apply at speed_scaling_mps and scale with (speed_scaling_mps / V)^2.
-# Tuned with formation_bridge.aircraft_check (docs/airframe.md has the measured responses).
+# Tuned with formation_bridge.sim.aircraft_check (docs/airframe.md has the measured responses).
 speed_scaling_mps: 20.0
 # roll hold -> aileron
 kp_roll: 5.0            # aileron per rad of roll error

@@ -1,5 +1,5 @@
 # Our controller: a residual TD3 policy on top of the virtual-point guidance law
-# (formation_bridge/guidance.py). The applied action is the law's plus a learned correction of at
+# (formation_bridge/control/guidance.py). The applied action is the law's plus a learned correction of at
 # most residual_scale (normalised units); the actor's last layer starts at zero, so training starts
 # from the law's performance and only has to learn what the law gets wrong (lags, turn reversals,
 # speed steps). Trained on every manoeuvre family and random manoeuvres, under EKF-level noise.

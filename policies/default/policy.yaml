@@ -1,4 +1,4 @@
-format: formation_bridge.policy/2
+format: formation_bridge.control.policy/2
 preset: default
 description: residual TD3 on the guidance law, all manoeuvres, noisy sensing
 architecture:

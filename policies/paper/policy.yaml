@@ -1,4 +1,4 @@
-format: formation_bridge.policy/2
+format: formation_bridge.control.policy/2
 preset: paper
 description: DDPG as in the paper (Sec. III-IV), on its circular orbit
 architecture:

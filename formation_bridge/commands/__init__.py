@@ -1,0 +1,1 @@
+"""The command line: one parser, and the ``sim`` and ``fly`` runs it starts."""

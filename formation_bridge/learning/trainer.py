@@ -1,0 +1,717 @@
+"""Training: DDPG (the paper's algorithm) and TD3, CleanRL-style, as an importable function.
+
+:func:`train` reads top to bottom like the algorithm: act with exploration noise in N
+batched worlds, store transitions, sample a batch, regress the critic(s) on the Bellman
+target, update the actor along dQ/da (every ``policy_delay`` critic steps), Polyak-average
+the targets. Names follow the papers: ``actor``, ``qf1``/``qf2``, ``target_actor``,
+``gamma``, ``tau``.
+
+- Actions live in [-1, 1] inside the learner and are scaled per dimension by the env (so the
+  asymmetric airspeed range is never clamped with a scalar bound, the CleanRL TD3 bug).
+- Time-limit truncation bootstraps: only ``terminated`` zeroes the target's next-state value.
+- One seed reaches every generator: the env's, the exploration noise's, the replay sampler's
+  (numpy, spawned from one SeedSequence) and torch's (network init, target noise).
+- This is the only module (with ``formation_bridge.torch_nets``) that imports torch.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import os
+import shutil
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+import torch
+import yaml
+from torch import nn
+
+from formation_bridge import paths
+from formation_bridge.config import from_dict, merge_dicts, read_yaml, require, to_dict
+from formation_bridge.control.observations import FEATURES
+from formation_bridge.control.policy import Policy, mlp_manifest_layers, save_policy
+from formation_bridge.errors import InputError
+from formation_bridge.files import write_directory_atomically
+from formation_bridge.learning.env import EnvConfig, FormationVecEnv
+from formation_bridge.learning.evaluate import evaluate_controller
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every hyper-parameter of a training run (the preset files give a reason for each value)."""
+
+    algorithm: Literal["ddpg", "td3"] = "td3"
+    """DDPG (one critic, no target smoothing, actor every step) or TD3 (twin critics, target
+    policy smoothing, delayed actor)."""
+    actor_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor MLP (ReLU between)."""
+    actor_output: Literal["sigmoid", "tanh"] = "tanh"
+    """Output squashing; sigmoid is mapped to [-1, 1] by 2s - 1 (the paper's sigmoid + scaling)."""
+    actor_zero_output: bool = False
+    """Start the actor's last layer at zero, so a tanh actor outputs exactly 0 at first: a residual
+    policy (env.action.base) then starts as its base law (Silver et al. 2018, residual policy learning)."""
+    actor_anchor: bool = False
+    """Anchor the actor at zero set-point error: it outputs squash(f(o) - f(o0)), o0 = o with every
+    set-point error feature (``e_*``) at 0, so it is exactly 0 there whatever it learns. A residual
+    policy then leaves its base law's steady state alone (the law is exact on a steady leader) and
+    corrects only away from the set-point; without it a learned residual's small standing output
+    became a standing azimuth error (0.40 vs the law's 0.25 deg in 6-DOF, docs/learning.md)."""
+    critic: Literal["paper", "mlp"] = "mlp"
+    """paper: obs FC256-ReLU-FC400 + action FC400, added, ReLU, Q. mlp: concat(obs, action) MLP."""
+    critic_hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of the mlp critic (ignored by the paper critic)."""
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    gamma: float = 0.99
+    """Discount per control step."""
+    tau: float = 0.005
+    """Polyak factor of the target networks."""
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    total_steps: int = 400_000
+    """Environment steps, summed over the batched worlds."""
+    n_envs: int = 1
+    """Worlds stepped together."""
+    random_steps: int = 0
+    """Initial steps with uniformly random actions (summed over worlds)."""
+    learning_starts: int = 1000
+    """Steps stored before the first update."""
+    updates_per_step: float = 1.0
+    """Gradient updates per environment step (summed over worlds); fractions are accumulated."""
+    exploration: Literal["gaussian", "ou"] = "gaussian"
+    exploration_sigma: tuple[float, ...] = (0.1,)
+    """Noise std in normalised action units, one value for all dimensions or one per dimension."""
+    ou_theta: float = 0.15
+    """Mean attraction of the Ornstein-Uhlenbeck noise, per step."""
+    policy_delay: int = 2
+    """TD3: critic updates per actor update (DDPG: 1)."""
+    critic_warmup_updates: int = 0
+    """Critic-only updates before the actor's first: a residual policy must not move off its base
+    law on the gradient of an untrained critic (residual policy learning's burn-in)."""
+    target_noise: float = 0.2
+    target_noise_clip: float = 0.5
+    eval_every_steps: int = 50_000
+    eval_episodes: int = 8
+    checkpoint_every_steps: int = 50_000
+    torch_threads: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("actor_lr", "critic_lr", "tau", "updates_per_step", "ou_theta"):
+            require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
+        require(0 < self.gamma < 1, "gamma", f"must be in (0, 1) (got {self.gamma})")
+        require(self.tau <= 1, "tau", f"must be <= 1 (got {self.tau})")
+        for name in ("batch_size", "buffer_size", "total_steps", "n_envs", "policy_delay", "eval_every_steps",
+                     "eval_episodes", "checkpoint_every_steps", "torch_threads"):
+            require(getattr(self, name) >= 1, name, f"must be >= 1 (got {getattr(self, name)})")
+        require(self.random_steps >= 0 and self.learning_starts >= 0, "learning_starts", "must be >= 0")
+        require(self.critic_warmup_updates >= 0, "critic_warmup_updates", "must be >= 0")
+        require(all(h >= 1 for h in self.actor_hidden) and len(self.actor_hidden) >= 1, "actor_hidden",
+                "needs positive widths")
+        require(len(self.exploration_sigma) >= 1 and all(s >= 0 for s in self.exploration_sigma),
+                "exploration_sigma", "needs values >= 0")
+        require(self.target_noise >= 0 and self.target_noise_clip >= 0, "target_noise", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    env: EnvConfig
+    train: TrainConfig
+    description: str = ""
+
+
+# -- presets -----------------------------------------------------------------------------------
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in paths.presets_dir().glob("*.yaml"))
+
+
+def load_preset(name_or_file: str | Path, config_file: str | Path | None = None,
+                overrides: dict[str, Any] | None = None) -> Preset:
+    """A shipped preset by name (configs/presets/NAME.yaml) or a preset file, with an optional
+    YAML of partial overrides (``{env: {...}, train: {...}}``) merged on top."""
+    p = Path(name_or_file)
+    if not (p.suffix in (".yaml", ".yml") and p.exists()):
+        p = paths.presets_dir() / f"{name_or_file}.yaml"
+        if not p.exists():
+            raise InputError(f"unknown preset (known: {', '.join(preset_names())})", source=str(name_or_file))
+    data = read_yaml(p)
+    source = str(p)
+    if config_file is not None:
+        extra = read_yaml(config_file)
+        if not isinstance(extra, dict):
+            raise InputError("must be a mapping with env: and/or train:", source=str(config_file))
+        data = merge_dicts(data or {}, extra)
+        source = f"{p} + {config_file}"
+    if overrides:
+        data = merge_dicts(data or {}, overrides)
+    preset = from_dict(Preset, data, source=source)
+    if preset.train.actor_anchor and not anchor_indices(preset.env.observation, 1):
+        raise InputError("the observation has no set-point error feature (e_*) to anchor the actor at", source=source,
+                         key="train.actor_anchor")
+    # the env's scenarios must be loadable and flyable: fail here, before training starts
+    try:
+        FormationVecEnv(preset.env, 1, seed=0)
+    except InputError as err:
+        raise InputError(err.message, source=source, key=f"env.scenarios: {err.source}".rstrip(": ")) from None
+    return preset
+
+
+# -- networks ---------------------------------------------------------------------------------
+
+
+def anchor_indices(features: tuple[str, ...] | list[str], action_size: int) -> list[int]:
+    """Observation indices of the set-point error features (``e_*``): what an anchored actor zeroes."""
+    out, i = [], 0
+    for name in features:
+        width = action_size if name == "prev_action" else 1
+        if name.startswith("e_"):
+            out.extend(range(i, i + width))
+        i += width
+    return out
+
+
+class Actor(nn.Module):
+    """MLP actor: observation -> action in [-1, 1] (ReLU hidden layers, sigmoid or tanh output);
+    with ``anchor_zero`` (observation indices) anchored there (:attr:`TrainConfig.actor_anchor`)."""
+
+    def __init__(self, obs_size: int, action_size: int, hidden: tuple[int, ...], output: str,
+                 anchor_zero: list[int] | None = None) -> None:
+        super().__init__()
+        sizes = [obs_size, *hidden, action_size]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+        self.output = output
+        self.anchor_zero = list(anchor_zero) if anchor_zero else None
+
+    def _pre(self, x: torch.Tensor) -> torch.Tensor:
+        for i, layer in enumerate(self.layers):
+            x = layer(x)
+            if i < len(self.layers) - 1:
+                x = torch.relu(x)
+        return x
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self._pre(obs)
+        if self.anchor_zero:
+            obs0 = obs.clone()
+            obs0[..., self.anchor_zero] = 0.0
+            x = x - self._pre(obs0)
+        return torch.tanh(x) if self.output == "tanh" else 2.0 * torch.sigmoid(x) - 1.0
+
+    def numpy_weights(self) -> dict[str, np.ndarray]:
+        """Weights named as the policy manifest names them (actor.i.weight / actor.i.bias)."""
+        out = {}
+        for i, layer in enumerate(self.layers):
+            out[f"actor.{i}.weight"] = layer.weight.detach().cpu().numpy().astype(np.float32)
+            out[f"actor.{i}.bias"] = layer.bias.detach().cpu().numpy().astype(np.float32)
+        return out
+
+
+class PaperCritic(nn.Module):
+    """The paper's critic: obs FC256 -> ReLU -> FC400; action FC400; added; ReLU; Q."""
+
+    def __init__(self, obs_size: int, action_size: int) -> None:
+        super().__init__()
+        self.obs_fc1 = nn.Linear(obs_size, 256)
+        self.obs_fc2 = nn.Linear(256, 400)
+        self.action_fc = nn.Linear(action_size, 400)
+        self.q = nn.Linear(400, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        h = self.obs_fc2(torch.relu(self.obs_fc1(obs))) + self.action_fc(action)
+        return self.q(torch.relu(h))
+
+
+class MLPCritic(nn.Module):
+    def __init__(self, obs_size: int, action_size: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        sizes = [obs_size + action_size, *hidden, 1]
+        layers: list[nn.Module] = []
+        for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+            layers.append(nn.Linear(a, b))
+            if i < len(sizes) - 2:
+                layers.append(nn.ReLU())
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, action], dim=-1))
+
+
+def make_critic(cfg: TrainConfig, obs_size: int, action_size: int) -> nn.Module:
+    if cfg.critic == "paper":
+        return PaperCritic(obs_size, action_size)
+    return MLPCritic(obs_size, action_size, cfg.critic_hidden)
+
+
+@torch.no_grad()
+def polyak_update(params: list[torch.Tensor], target_params: list[torch.Tensor], tau: float) -> None:
+    """target <- (1 - tau) target + tau params (in place)."""
+    torch._foreach_lerp_(target_params, params, tau)
+
+
+# -- replay buffer & noise --------------------------------------------------------------------
+
+
+class ReplayBufferSamples(NamedTuple):
+    observations: torch.Tensor
+    actions: torch.Tensor
+    next_observations: torch.Tensor
+    rewards: torch.Tensor
+    terminated: torch.Tensor
+
+
+class ReplayBuffer:
+    """Preallocated ring buffer of transitions (numpy, float32)."""
+
+    def __init__(self, size: int, obs_size: int, action_size: int) -> None:
+        self.size = size
+        self.obs = np.zeros((size, obs_size), np.float32)
+        self.next_obs = np.zeros((size, obs_size), np.float32)
+        self.actions = np.zeros((size, action_size), np.float32)
+        self.rewards = np.zeros(size, np.float32)
+        self.terminated = np.zeros(size, np.float32)
+        self.pos = 0
+        self.full = False
+
+    def __len__(self) -> int:
+        return self.size if self.full else self.pos
+
+    def add(self, obs, next_obs, actions, rewards, terminated) -> None:
+        n = len(obs)
+        idx = (self.pos + np.arange(n)) % self.size
+        self.obs[idx], self.next_obs[idx], self.actions[idx] = obs, next_obs, actions
+        self.rewards[idx], self.terminated[idx] = rewards, terminated
+        self.full = self.full or self.pos + n >= self.size
+        self.pos = int((self.pos + n) % self.size)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> ReplayBufferSamples:
+        idx = rng.integers(0, len(self), batch_size)
+        return ReplayBufferSamples(
+            torch.from_numpy(self.obs[idx]), torch.from_numpy(self.actions[idx]),
+            torch.from_numpy(self.next_obs[idx]), torch.from_numpy(self.rewards[idx]),
+            torch.from_numpy(self.terminated[idx]))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        n = len(self)
+        return {"obs": self.obs[:n], "next_obs": self.next_obs[:n], "actions": self.actions[:n],
+                "rewards": self.rewards[:n], "terminated": self.terminated[:n],
+                "meta": np.array([self.pos, int(self.full)], dtype=np.int64)}
+
+    def load_arrays(self, a: dict[str, np.ndarray]) -> None:
+        n = len(a["obs"])
+        for name in ("obs", "next_obs", "actions", "rewards", "terminated"):
+            getattr(self, name)[:n] = a[name]
+        self.pos, self.full = int(a["meta"][0]), bool(a["meta"][1])
+
+
+class ExplorationNoise:
+    """Gaussian or Ornstein-Uhlenbeck action noise (normalised units), from an injected generator."""
+
+    def __init__(self, cfg: TrainConfig, n: int, action_size: int, rng: np.random.Generator) -> None:
+        sigma = np.asarray(cfg.exploration_sigma, dtype=float)
+        self.sigma = np.broadcast_to(sigma, (action_size,)) if sigma.size == 1 else sigma
+        if self.sigma.shape != (action_size,):
+            raise InputError(f"exploration_sigma needs 1 or {action_size} values (got {sigma.size})",
+                             key="train.exploration_sigma")
+        self.kind, self.theta, self.rng = cfg.exploration, cfg.ou_theta, rng
+        self.state = np.zeros((n, action_size))
+
+    def reset(self, mask: np.ndarray) -> None:
+        self.state[mask] = 0.0
+
+    def __call__(self) -> np.ndarray:
+        w = self.rng.standard_normal(self.state.shape)
+        if self.kind == "gaussian":
+            return self.sigma * w
+        self.state = self.state - self.theta * self.state + self.sigma * w
+        return self.state.copy()
+
+
+# -- checkpoints --------------------------------------------------------------------------------
+
+
+def _optimizer_tensors(prefix: str, opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict]:
+    sd = opt.state_dict()
+    tensors = {}
+    for idx, st in sd["state"].items():
+        for key, value in st.items():
+            tensors[f"{prefix}.{idx}.{key}"] = value if torch.is_tensor(value) else torch.tensor(value)
+    return tensors, {"param_groups": sd["param_groups"], "keys": {str(i): list(st) for i, st in sd["state"].items()}}
+
+
+def _load_optimizer(prefix: str, opt: torch.optim.Optimizer, tensors: dict[str, torch.Tensor], meta: dict) -> None:
+    state = {int(i): {k: tensors[f"{prefix}.{i}.{k}"] for k in keys} for i, keys in meta["keys"].items()}
+    opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+
+
+# -- the training run ---------------------------------------------------------------------------
+
+
+class TrainResult(NamedTuple):
+    policy_dir: Path
+    global_step: int
+    episodes: int
+    final_return: float | None
+    """Mean return of the last 10 finished training episodes."""
+    wall_s: float
+    interrupted: bool
+
+
+def _git_commit() -> str:
+    head = paths.project_root() / ".git" / "HEAD"
+    try:
+        ref = head.read_text().strip()
+        if ref.startswith("ref: "):
+            return (paths.project_root() / ".git" / ref[5:]).read_text().strip()
+        return ref
+    except OSError:
+        return "unknown"
+
+
+def policy_manifest(preset: Preset, env: FormationVecEnv, seed: int, step: int,
+                    metrics: dict[str, Any] | None) -> dict[str, Any]:
+    cfg = preset.train
+    obs_size, act_size = env.observation_size, env.action_size
+    features = list(preset.env.observation)
+    units = []
+    for name in features:
+        units.extend([f"action ({act_size})"] * act_size if name == "prev_action" else [FEATURES[name].unit])
+    lo, hi = env.airspeed_range
+    names, low, high = ["airspeed_mps", "roll_rad"], [lo, -env.roll_max_rad], [hi, env.roll_max_rad]
+    if act_size == 3:
+        off = preset.env.action.altitude_offset_m
+        names.append("altitude_offset_m")
+        low.append(-off)
+        high.append(off)
+    return {
+        "preset": preset.name,
+        "description": preset.description,
+        "architecture": {"layers": mlp_manifest_layers("actor", [obs_size, *cfg.actor_hidden, act_size]),
+                         "output": cfg.actor_output,
+                         **({"anchor_zero": anchor_indices(features, act_size)} if cfg.actor_anchor else {})},
+        "observation": {"features": features, "units": units, "offset": [0.0] * obs_size,
+                        "scale": [1.0] * obs_size},
+        "action": {"names": names, "low": low, "high": high},
+        "control_hz": env.control_hz,
+        "env": to_dict(preset.env),
+        "train": to_dict(cfg),
+        "seed": seed,
+        "global_step": step,
+        "git_commit": _git_commit(),
+        "metrics": metrics or {},
+    }
+
+
+def _plot_returns(path: Path, returns: list[float], title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    ep = np.arange(1, len(returns) + 1)
+    ax.plot(ep, returns, color="tab:blue", alpha=0.35, lw=1, label="episode reward")
+    if len(returns) >= 5:
+        k = min(20, len(returns))
+        avg = np.convolve(returns, np.ones(k) / k, mode="valid")
+        ax.plot(ep[k - 1:], avg, color="tab:blue", lw=2, label=f"average reward ({k} episodes)")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("episode reward")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = False,
+          progress: bool = True, log=sys.stderr) -> TrainResult:
+    """Train ``preset`` into the policy directory ``out_dir`` (its training records in out_dir/train).
+
+    ``resume``: continue from out_dir/train/checkpoint (networks, optimisers, replay buffer,
+    counters and generator states). Episodes in flight at the checkpoint restart, so a resumed
+    run is not bit-identical to an uninterrupted one; an uninterrupted run is bit-identical
+    to another with the same seed (on CPU, same torch_threads).
+    """
+    cfg = preset.train
+    out_dir = Path(out_dir)
+    rec_dir = out_dir / "train"
+    ckpt_dir = rec_dir / "checkpoint"
+    torch.set_num_threads(cfg.torch_threads)
+    torch.use_deterministic_algorithms(True)
+    env_seed, noise_seed, sample_seed, torch_seed, eval_seed = np.random.SeedSequence(seed).generate_state(5)
+    torch.manual_seed(int(torch_seed))
+    envs = FormationVecEnv(preset.env, cfg.n_envs, seed=int(env_seed))
+    obs_size, act_size = envs.observation_size, envs.action_size
+    sample_rng = np.random.default_rng(int(sample_seed))
+    noise = ExplorationNoise(cfg, cfg.n_envs, act_size, np.random.default_rng(int(noise_seed)))
+
+    # Algorithm 1 (DDPG, Lillicrap et al.) / TD3 (Fujimoto et al.): networks, targets, optimisers
+    anchor = anchor_indices(preset.env.observation, act_size) if cfg.actor_anchor else None  # (load_preset checked)
+    actor = Actor(obs_size, act_size, cfg.actor_hidden, cfg.actor_output, anchor)
+    if cfg.actor_zero_output:
+        with torch.no_grad():
+            actor.layers[-1].weight.zero_()
+            actor.layers[-1].bias.zero_()
+    qf1 = make_critic(cfg, obs_size, act_size)
+    qf2 = make_critic(cfg, obs_size, act_size) if cfg.algorithm == "td3" else None
+    target_actor = copy.deepcopy(actor)
+    qf1_target = copy.deepcopy(qf1)
+    qf2_target = copy.deepcopy(qf2) if qf2 is not None else None
+    critic_params = list(qf1.parameters()) + (list(qf2.parameters()) if qf2 is not None else [])
+    critic_target_params = list(qf1_target.parameters()) + (list(qf2_target.parameters()) if qf2 else [])
+    q_optimizer = torch.optim.Adam(critic_params, lr=cfg.critic_lr)
+    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
+    policy_delay = cfg.policy_delay if cfg.algorithm == "td3" else 1
+    rb = ReplayBuffer(min(cfg.buffer_size, max(cfg.total_steps, 1)), obs_size, act_size)
+
+    global_step, episodes, n_updates, update_credit = 0, 0, 0, 0.0
+    episode_returns: list[float] = []
+    last_eval: dict[str, Any] | None = None
+    wall_before = 0.0
+    if resume:
+        if not (ckpt_dir / "progress.yaml").is_file():
+            raise InputError("no checkpoint to resume from", source=str(ckpt_dir))
+        from safetensors.torch import load_file
+
+        prog = yaml.safe_load((ckpt_dir / "progress.yaml").read_text())
+        tensors = load_file(str(ckpt_dir / "state.safetensors"))
+        for name, module in (("actor", actor), ("qf1", qf1), ("qf2", qf2), ("target_actor", target_actor),
+                             ("qf1_target", qf1_target), ("qf2_target", qf2_target)):
+            if module is not None:
+                module.load_state_dict({k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")})
+        _load_optimizer("q_optimizer", q_optimizer, tensors, prog["q_optimizer"])
+        _load_optimizer("actor_optimizer", actor_optimizer, tensors, prog["actor_optimizer"])
+        with np.load(ckpt_dir / "buffer.npz", allow_pickle=False) as z:
+            rb.load_arrays(dict(z))
+        global_step, episodes, n_updates = prog["global_step"], prog["episodes"], prog["n_updates"]
+        update_credit, wall_before = prog["update_credit"], prog["wall_s"]
+        episode_returns = list(prog["episode_returns"])
+        sample_rng.bit_generator.state = prog["sample_rng"]
+        noise.rng.bit_generator.state = prog["noise_rng"]
+        torch.set_rng_state(tensors["torch_rng_state"])
+        envs.rng = np.random.default_rng([int(env_seed), global_step])
+        last_eval = prog.get("last_eval")
+
+    def save_checkpoint() -> None:
+        from safetensors.torch import save_file
+
+        def write(tmp: Path) -> None:
+            tensors: dict[str, torch.Tensor] = {}
+            for name, module in (("actor", actor), ("qf1", qf1), ("qf2", qf2), ("target_actor", target_actor),
+                                 ("qf1_target", qf1_target), ("qf2_target", qf2_target)):
+                if module is not None:
+                    tensors.update({f"{name}.{k}": v.contiguous() for k, v in module.state_dict().items()})
+            q_t, q_meta = _optimizer_tensors("q_optimizer", q_optimizer)
+            a_t, a_meta = _optimizer_tensors("actor_optimizer", actor_optimizer)
+            tensors.update(q_t)
+            tensors.update(a_t)
+            tensors["torch_rng_state"] = torch.get_rng_state()
+            save_file(tensors, str(tmp / "state.safetensors"))
+            np.savez(tmp / "buffer.npz", **rb.arrays())
+            (tmp / "progress.yaml").write_text(yaml.safe_dump({
+                "global_step": global_step, "episodes": episodes, "n_updates": n_updates,
+                "update_credit": update_credit, "wall_s": wall_before + time.perf_counter() - t_start,
+                "episode_returns": [float(x) for x in episode_returns],
+                "sample_rng": sample_rng.bit_generator.state, "noise_rng": noise.rng.bit_generator.state,
+                "q_optimizer": q_meta, "actor_optimizer": a_meta, "last_eval": last_eval,
+            }, sort_keys=False))
+
+        write_directory_atomically(ckpt_dir, write)
+
+    def export_policy(metrics: dict[str, Any] | None) -> None:
+        manifest = policy_manifest(preset, envs, seed, global_step, metrics)
+        save_policy_keep_records(out_dir, manifest, actor.numpy_weights())
+
+    def evaluate() -> dict[str, Any]:
+        policy = Policy(policy_manifest(preset, envs, seed, global_step, None), actor.numpy_weights())
+        return evaluate_controller(policy.act, preset.env, episodes=cfg.eval_episodes, seed=int(eval_seed),
+                                   episode_steps=preset.env.episode_steps)
+
+    rec_dir.mkdir(parents=True, exist_ok=True)
+    csv_path = rec_dir / "metrics.csv"
+    csv_new = not csv_path.exists() or not resume
+    csv_file = open(csv_path, "w" if csv_new else "a", newline="")
+    writer = csv.writer(csv_file)
+    if csv_new:
+        writer.writerow(["global_step", "episode", "episode_return", "episode_length", "eval_return",
+                         "eval_success_rate", "eval_range_rms_m", "eval_azimuth_rms_deg", "wall_s"])
+    tb = None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+
+        tb = SummaryWriter(str(rec_dir / "tensorboard"))
+    except Exception:  # tensorboard not installed: the CSV is the record
+        tb = None
+
+    from tqdm import tqdm
+
+    # Ctrl-C (SIGINT) and SIGTERM (batch schedulers) stop the run between two steps, so the
+    # checkpoint written on the way out never holds a half-applied update.
+    stop = {"requested": False}
+    previous_handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        def request_stop(signum, frame):
+            stop["requested"] = True
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous_handlers[sig] = signal.signal(sig, request_stop)
+
+    interactive = hasattr(log, "isatty") and log.isatty()
+    # On a terminal the bar redraws in place; in a log file it writes a line every 30 s.
+    bar = tqdm(total=cfg.total_steps, initial=global_step, unit="step", file=log, disable=not progress,
+               dynamic_ncols=interactive, ncols=None if interactive else 110, mininterval=0.5 if interactive else 30.0,
+               desc=f"train {preset.name}")
+    t_start = time.perf_counter()
+    ep_return = np.zeros(cfg.n_envs)
+    ep_length = np.zeros(cfg.n_envs, dtype=np.int64)
+    obs, _ = envs.reset()
+    interrupted = False
+    next_eval = (global_step // cfg.eval_every_steps + 1) * cfg.eval_every_steps
+    next_ckpt = (global_step // cfg.checkpoint_every_steps + 1) * cfg.checkpoint_every_steps
+    steps_at_start, sps = global_step, 0.0
+    try:
+        while global_step < cfg.total_steps:
+            if stop["requested"]:
+                raise KeyboardInterrupt
+            # act: the actor plus exploration noise (uniform random during the first random_steps)
+            if global_step < cfg.random_steps:
+                actions = noise.rng.uniform(-1.0, 1.0, (cfg.n_envs, act_size))
+            else:
+                with torch.no_grad():
+                    actions = actor(torch.from_numpy(obs)).numpy().astype(np.float64)
+                actions = np.clip(actions + noise(), -1.0, 1.0)
+            next_obs, rewards, terminated, truncated, info = envs.step(actions)
+            done = terminated | truncated
+            real_next_obs = next_obs.copy()
+            if done.any():
+                real_next_obs[done] = info["final_observation"][done]
+            rb.add(obs, real_next_obs, actions, rewards, terminated)
+            obs = next_obs
+            global_step += cfg.n_envs
+            ep_return += rewards
+            ep_length += 1
+            for i in np.nonzero(done)[0]:
+                episodes += 1
+                episode_returns.append(float(ep_return[i]))
+                writer.writerow([global_step, episodes, f"{ep_return[i]:.6g}", int(ep_length[i]), "", "", "", "",
+                                 f"{wall_before + time.perf_counter() - t_start:.2f}"])
+                if tb is not None:
+                    tb.add_scalar("train/episode_return", ep_return[i], global_step)
+            if done.any():
+                noise.reset(done)
+                ep_return[done] = 0.0
+                ep_length[done] = 0
+
+            # learn: critic regression on the Bellman target, delayed actor, Polyak targets
+            if global_step >= cfg.learning_starts and len(rb) >= cfg.batch_size:
+                update_credit += cfg.updates_per_step * cfg.n_envs
+                while update_credit >= 1.0:
+                    update_credit -= 1.0
+                    data = rb.sample(cfg.batch_size, sample_rng)
+                    with torch.no_grad():
+                        next_actions = target_actor(data.next_observations)
+                        if cfg.algorithm == "td3":
+                            smoothing = (torch.randn_like(next_actions) * cfg.target_noise).clamp(
+                                -cfg.target_noise_clip, cfg.target_noise_clip)
+                            next_actions = (next_actions + smoothing).clamp(-1.0, 1.0)
+                        qf_next = qf1_target(data.next_observations, next_actions)
+                        if qf2_target is not None:
+                            qf_next = torch.min(qf_next, qf2_target(data.next_observations, next_actions))
+                        next_q_value = data.rewards + (1.0 - data.terminated) * cfg.gamma * qf_next.view(-1)
+                    qf1_loss = ((qf1(data.observations, data.actions).view(-1) - next_q_value) ** 2).mean()
+                    qf_loss = qf1_loss
+                    if qf2 is not None:
+                        qf_loss = qf_loss + ((qf2(data.observations, data.actions).view(-1) - next_q_value) ** 2).mean()
+                    q_optimizer.zero_grad()
+                    qf_loss.backward()
+                    q_optimizer.step()
+                    n_updates += 1
+                    if n_updates % policy_delay == 0:
+                        if n_updates > cfg.critic_warmup_updates:  # the actor waits for a warmed-up critic
+                            actor_loss = -qf1(data.observations, actor(data.observations)).mean()
+                            actor_optimizer.zero_grad()
+                            actor_loss.backward()
+                            actor_optimizer.step()
+                            polyak_update(list(actor.parameters()), list(target_actor.parameters()), cfg.tau)
+                        # the critic's targets track it during the warm-up too (else it regresses on a
+                        # frozen, random target network)
+                        polyak_update(critic_params, critic_target_params, cfg.tau)
+
+            if global_step >= next_eval:
+                next_eval += cfg.eval_every_steps
+                last_eval = evaluate()
+                writer.writerow([global_step, episodes, "", "", f"{last_eval['mean_return']:.6g}",
+                                 last_eval["overall"]["success_rate"], last_eval["overall"]["range_rms_m"],
+                                 last_eval["overall"]["azimuth_rms_deg"],
+                                 f"{wall_before + time.perf_counter() - t_start:.2f}"])
+                csv_file.flush()
+                if tb is not None:
+                    tb.add_scalar("eval/return", last_eval["mean_return"], global_step)
+            if global_step >= next_ckpt:
+                next_ckpt += cfg.checkpoint_every_steps
+                save_checkpoint()
+                export_policy(last_eval)
+                _plot_returns(rec_dir / "returns.png", episode_returns, f"{preset.name}: episode reward")
+            elapsed = time.perf_counter() - t_start
+            if elapsed > 0:
+                sps = (global_step - steps_at_start) / elapsed
+            bar.update(cfg.n_envs)
+            if global_step % (50 * cfg.n_envs) < cfg.n_envs:
+                post = {"sps": f"{sps:.0f}"}
+                if episode_returns:
+                    post["ret"] = f"{np.mean(episode_returns[-10:]):.1f}"
+                if last_eval:
+                    post["eval"] = f"{last_eval['mean_return']:.1f}"
+                    post["ok"] = f"{last_eval['overall']['success_rate']:.0%}"
+                bar.set_postfix(post, refresh=False)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+        for sig, handler in previous_handlers.items():
+            signal.signal(sig, handler)
+    wall = wall_before + time.perf_counter() - t_start
+    final_metrics = last_eval if not interrupted else None
+    if not interrupted:
+        final_metrics = evaluate()
+    save_checkpoint()
+    export_policy(_summary_metrics(final_metrics, episode_returns, wall))
+    _plot_returns(rec_dir / "returns.png", episode_returns, f"{preset.name}: episode reward")
+    csv_file.close()
+    if tb is not None:
+        tb.close()
+    final_return = float(np.mean(episode_returns[-10:])) if episode_returns else None
+    return TrainResult(out_dir, global_step, episodes, final_return, wall, interrupted)
+
+
+def _summary_metrics(eval_result: dict[str, Any] | None, returns: list[float], wall_s: float) -> dict[str, Any]:
+    out: dict[str, Any] = {"train_wall_s": round(wall_s, 1), "train_episodes": len(returns),
+                           "final_episode_return": returns[-1] if returns else None,
+                           "mean_return_last_10": float(np.mean(returns[-10:])) if returns else None}
+    if eval_result:
+        out["eval"] = eval_result
+    return out
+
+
+def save_policy_keep_records(out_dir: Path, manifest: dict[str, Any], weights: dict[str, np.ndarray]) -> None:
+    """Write the policy files into out_dir next to its train/ records (atomically per file pair).
+
+    save_policy replaces a whole directory; here the directory also holds train/, so the two
+    files are written to a fresh temp policy dir and moved in one by one.
+    """
+    tmp = out_dir.parent / f".{out_dir.name}.policy-{os.getpid()}"
+    save_policy(tmp, manifest, weights)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name in ("policy.safetensors", "policy.yaml"):
+        os.replace(tmp / name, out_dir / name)
+    shutil.rmtree(tmp, ignore_errors=True)

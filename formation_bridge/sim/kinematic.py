@@ -1,0 +1,219 @@
+"""The fast training world: N leader-follower pairs as point masses, advanced as one array.
+
+Each aircraft is a point mass in a coordinated turn, flying in an air mass that moves with a
+uniform wind. Its flight controller's closed-loop response to setpoints is modelled as
+first-order lags with rate limits (:class:`~formation_bridge.physics.airframe.Response`), clamped to
+the airframe's envelope (:class:`~formation_bridge.physics.airframe.Envelope`):
+
+- roll:       phi' = clip((phi_c - phi) / tau_phi, +-p_max), |phi| <= bank_limit(V)
+- airspeed:   V'   = clip((V_c - V) / tau_V, +-a_max),        V in [V_min, V_max]
+- climb rate: h''  = (h'_c - h') / tau_climb,                 h'_c in [-sink_max, climb_max]
+- altitude hold (follower): h'_c = k_h (h_c - h)
+- kinematics: chi' = g tan(phi) / V; gamma = asin(h' / V);
+              p'   = V (cos gamma cos chi, cos gamma sin chi, -sin gamma) + wind.
+
+Lags use their exact discretisation (1 - exp(-dt/tau)); the position update integrates the
+arc exactly for the step's mean airspeed, bank and climb (a sinc chord), so a steady turn is
+a circle of radius V^2 / (g tan phi) to rounding error. Attitude for the sensor model:
+theta = gamma (angle of attack neglected), psi = chi (no sideslip).
+
+State layout: ``x`` has shape (7, 2, N): rows :data:`STATE_ROWS`, column 0 the leader and 1
+the follower. :func:`transition` is the pure step; :class:`KinematicWorld` owns the arrays.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from formation_bridge.physics.airframe import G_MPS2, Airframe
+from formation_bridge.physics.relative import velocity_ned
+
+STATE_ROWS = ("north_m", "east_m", "down_m", "airspeed_mps", "chi_rad", "climb_mps", "phi_rad")
+N_, E_, D_, V_, CHI_, CLIMB_, PHI_ = range(7)
+LEADER, FOLLOWER = 0, 1
+
+
+class Params(NamedTuple):
+    """Per-aircraft constants, arrays broadcastable to (2, N). Build with :func:`params_for`."""
+
+    roll_alpha: np.ndarray
+    """1 - exp(-dt / roll_tau_s)."""
+    roll_step_max: np.ndarray
+    """Largest roll change per step, rad."""
+    airspeed_alpha: np.ndarray
+    airspeed_step_max: np.ndarray
+    """Largest airspeed change per step, m/s."""
+    climb_alpha: np.ndarray
+    airspeed_min: np.ndarray
+    airspeed_max: np.ndarray
+    climb_max: np.ndarray
+    sink_max: np.ndarray
+    roll_limit: np.ndarray
+    """The flight controller's bank limit, rad."""
+    cos_bank_min: np.ndarray
+    """1 / load_factor_max: the bank limit's floor from the load factor."""
+    stall_sq: np.ndarray
+    """(stall_margin * stall_mps)^2: a level turn at V needs cos(phi) >= stall_sq / V^2."""
+    altitude_gain: np.ndarray
+    """Altitude hold gain, 1/s."""
+
+
+def params_for(airframe: Airframe, dt_s: float, shape: tuple[int, ...] = (1, 1)) -> Params:
+    """Constants of one airframe (the same for leader and follower), broadcast to ``shape``."""
+    r, e = airframe.response, airframe.envelope
+
+    def full(value: float) -> np.ndarray:
+        return np.full(shape, float(value))
+
+    return Params(
+        roll_alpha=full(-np.expm1(-dt_s / r.roll_tau_s)),
+        roll_step_max=full(np.radians(r.roll_rate_max_deg_s) * dt_s),
+        airspeed_alpha=full(-np.expm1(-dt_s / r.airspeed_tau_s)),
+        airspeed_step_max=full(r.accel_max_mps2 * dt_s),
+        climb_alpha=full(-np.expm1(-dt_s / r.climb_tau_s)),
+        airspeed_min=full(e.airspeed_min_mps),
+        airspeed_max=full(e.airspeed_max_mps),
+        climb_max=full(e.climb_rate_max_mps),
+        sink_max=full(e.sink_rate_max_mps),
+        roll_limit=full(e.roll_limit_rad),
+        cos_bank_min=full(1.0 / e.load_factor_max),
+        stall_sq=full((e.stall_margin * e.stall_mps) ** 2),
+        altitude_gain=full(r.altitude_gain_per_s),
+    )
+
+
+def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    # np.clip costs ~4x a maximum+minimum pair on small arrays (numpy 2.x dispatch overhead).
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def _sinc(x: np.ndarray) -> np.ndarray:
+    """sin(x) / x by its Taylor series: |error| < x^8/9! (2e-12 at |x| = 0.25 rad; a step turns
+    the course by 2x, and 0.5 rad per step needs dt > 1.2 s at the tightest turn we allow)."""
+    x2 = x * x
+    return 1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0)))
+
+
+def bank_limit(params: Params, airspeed: np.ndarray) -> np.ndarray:
+    """Largest bank for a level coordinated turn at this airspeed (see Envelope.bank_limit_rad)."""
+    cos_min = np.minimum(np.maximum(params.stall_sq / (airspeed * airspeed), params.cos_bank_min), 1.0)
+    return np.minimum(params.roll_limit, np.arccos(cos_min))
+
+
+def transition(x: np.ndarray, cmd: np.ndarray, params: Params, wind_ned: np.ndarray, dt_s: float) -> np.ndarray:
+    """One step of every aircraft: the pure dynamics.
+
+    x: (7, 2, N) state (rows :data:`STATE_ROWS`); cmd: (3, 2, N) commanded roll (rad), airspeed
+    (m/s) and climb rate (m/s); wind_ned: (3, N) m/s. Commands are clamped to the envelope
+    here, as a flight controller would. Returns the new state (a new array).
+    """
+    V, chi, climb, phi = x[V_], x[CHI_], x[CLIMB_], x[PHI_]
+    lim = bank_limit(params, V)
+    roll_cmd = _clip(cmd[0], -lim, lim)
+    airspeed_cmd = _clip(cmd[1], params.airspeed_min, params.airspeed_max)
+    climb_cmd = _clip(cmd[2], -params.sink_max, params.climb_max)
+
+    d_phi = _clip((roll_cmd - phi) * params.roll_alpha, -params.roll_step_max, params.roll_step_max)
+    d_v = _clip((airspeed_cmd - V) * params.airspeed_alpha, -params.airspeed_step_max, params.airspeed_step_max)
+    d_climb = (climb_cmd - climb) * params.climb_alpha
+
+    # Mean values over the step drive the exact-arc position update: over a step of constant
+    # course rate w the chord is (distance) * sinc(w dt / 2) along the mean course.
+    v_mid = V + 0.5 * d_v
+    climb_mid = _clip(climb + 0.5 * d_climb, -0.95 * v_mid, 0.95 * v_mid)
+    d_chi = (G_MPS2 * dt_s) * np.tan(phi + 0.5 * d_phi) / v_mid
+    chi_mid = chi + 0.5 * d_chi
+    ground_dist = np.sqrt(v_mid * v_mid - climb_mid * climb_mid) * dt_s * _sinc(0.5 * d_chi)
+
+    out = np.empty_like(x)
+    out[N_] = x[N_] + ground_dist * np.cos(chi_mid) + wind_ned[0] * dt_s
+    out[E_] = x[E_] + ground_dist * np.sin(chi_mid) + wind_ned[1] * dt_s
+    out[D_] = x[D_] + (wind_ned[2] * dt_s - climb_mid * dt_s)
+    out[V_] = V + d_v
+    out[CHI_] = np.mod(chi + d_chi, 2.0 * np.pi)
+    out[CLIMB_] = climb + d_climb
+    out[PHI_] = phi + d_phi
+    return out
+
+
+class AircraftView(NamedTuple):
+    """One aircraft of every world, read from the state (copies, shapes (N,) or (N, 3))."""
+
+    position_ned: np.ndarray
+    velocity_air_ned: np.ndarray
+    airspeed_mps: np.ndarray
+    chi_rad: np.ndarray
+    gamma_rad: np.ndarray
+    climb_mps: np.ndarray
+    phi_rad: np.ndarray
+
+    @property
+    def altitude_m(self) -> np.ndarray:
+        return -self.position_ned[:, 2]
+
+
+def view(x: np.ndarray, which: int) -> AircraftView:
+    """Named copy of aircraft ``which`` (LEADER or FOLLOWER) from state x (7, 2, N)."""
+    a = x[:, which, :]
+    gamma = np.arcsin(np.clip(a[CLIMB_] / a[V_], -1.0, 1.0))
+    return AircraftView(
+        position_ned=np.stack([a[N_], a[E_], a[D_]], axis=-1),
+        velocity_air_ned=velocity_ned(a[V_], a[CHI_], gamma),
+        airspeed_mps=a[V_].copy(),
+        chi_rad=a[CHI_].copy(),
+        gamma_rad=gamma,
+        climb_mps=a[CLIMB_].copy(),
+        phi_rad=a[PHI_].copy(),
+    )
+
+
+class KinematicWorld:
+    """N leader-follower worlds: state, clock, the leader's programme and the follower's setpoints.
+
+    The leader flies its programme (``program.commands(t)``); the follower takes roll,
+    airspeed and altitude setpoints (altitude hold through the climb-rate loop).
+    """
+
+    def __init__(self, airframe: Airframe, n_worlds: int, dt_s: float) -> None:
+        self.airframe = airframe
+        self.n = n_worlds
+        self.dt_s = dt_s
+        self.params = params_for(airframe, dt_s, (2, n_worlds))
+        self.x = np.zeros((7, 2, n_worlds))
+        self.x[V_] = airframe.envelope.airspeed_min_mps  # placeholder until reset
+        self.t_s = np.zeros(n_worlds)
+        self.wind_ned = np.zeros((3, n_worlds))
+        self.altitude_cmd_m = np.zeros(n_worlds)
+        self.program = None  # ProgramTable, set by the caller before stepping
+        self._cmd = np.zeros((3, 2, n_worlds))
+
+    def set_state(self, mask: np.ndarray, x_new: np.ndarray, wind_ned: np.ndarray) -> None:
+        """Place the worlds in ``mask``: x_new (7, 2, M), wind (3, M); the clock restarts at 0."""
+        self.x[:, :, mask] = x_new
+        self.wind_ned[:, mask] = wind_ned
+        self.t_s[mask] = 0.0
+        self.altitude_cmd_m[mask] = -x_new[D_, FOLLOWER]
+
+    def step(self, roll_cmd_rad: np.ndarray, airspeed_cmd_mps: np.ndarray,
+             altitude_cmd_m: np.ndarray | None = None) -> None:
+        """Advance every world by dt_s with the follower's setpoints (N,); altitude None = hold."""
+        if altitude_cmd_m is not None:
+            self.altitude_cmd_m = np.asarray(altitude_cmd_m, dtype=float)
+        leader = self.program.commands(self.t_s)
+        cmd = self._cmd
+        cmd[0, LEADER], cmd[1, LEADER], cmd[2, LEADER] = leader.roll_rad, leader.airspeed_mps, leader.climb_mps
+        cmd[0, FOLLOWER] = roll_cmd_rad
+        cmd[1, FOLLOWER] = airspeed_cmd_mps
+        cmd[2, FOLLOWER] = self.params.altitude_gain[FOLLOWER] * (self.altitude_cmd_m + self.x[D_, FOLLOWER])
+        self.x = transition(self.x, cmd, self.params, self.wind_ned, self.dt_s)
+        self.t_s = self.t_s + self.dt_s
+
+    @property
+    def leader(self) -> AircraftView:
+        return view(self.x, LEADER)
+
+    @property
+    def follower(self) -> AircraftView:
+        return view(self.x, FOLLOWER)

@@ -1,0 +1,1 @@
+"""Test equipment, not flight code: fault injection on MAVLink links."""
