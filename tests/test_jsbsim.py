@@ -212,7 +212,7 @@ def test_an_unfinished_roll_step_is_null_in_json_and_dashes_in_the_table(monkeyp
     is None in the report: ``aircraft --json`` writes it as null (allow_nan=False), the table as --."""
     import json
 
-    from formation_bridge.sim.jsbsim_aircraft import aircraft_check
+    from formation_bridge.sim import aircraft_check
 
     real = aircraft_check.step_metrics
     monkeypatch.setattr(aircraft_check, "step_metrics", lambda t, y, *a, **kw: real(t[:20], y[:20], *a, **kw))

@@ -42,8 +42,9 @@ import numpy as np
 
 from formation_bridge.errors import InputError
 from formation_bridge.physics.airframe import G_MPS2, Envelope, load_airframe
+from formation_bridge.sim import autopilot
 from formation_bridge.sim.autopilot import Gains, Setpoints
-from formation_bridge.sim.jsbsim_aircraft import EndLimits, InitialState, autopilot, resolve_model
+from formation_bridge.sim.jsbsim_aircraft import EndLimits, InitialState, resolve_model
 from formation_bridge.sim.twin import PilotedAircraft
 
 ALTITUDE_M = 300.0

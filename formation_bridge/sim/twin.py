@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 from formation_bridge.errors import InputError
 from formation_bridge.physics.airframe import Envelope, load_airframe
+from formation_bridge.sim import autopilot
 from formation_bridge.sim.autopilot import AutopilotState, Gains, Setpoints
 from formation_bridge.sim.jsbsim_aircraft import (
     DEFAULT_ORIGIN,
@@ -23,7 +24,6 @@ from formation_bridge.sim.jsbsim_aircraft import (
     JSBSimAircraft,
     NedOrigin,
     SurfaceCmds,
-    autopilot,
 )
 
 
