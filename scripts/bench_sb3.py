@@ -46,8 +46,8 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"bench_sb3: {err.name} is not installed: pip install -e \".[train,bench]\"\n")
         return 2
 
-    from formation_bridge.learning.env import FormationEnv
     from formation_bridge.learning.evaluate import evaluate_controller
+    from formation_bridge.learning.gym_env import FormationEnv
     from formation_bridge.learning.trainer import load_preset
 
     torch.set_num_threads(a.threads)

@@ -5,7 +5,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from formation_bridge.control.observations import FEATURES
-from formation_bridge.learning.env import ActionConfig, EnvConfig, FormationEnv, FormationVecEnv
+from formation_bridge.learning.env import ActionConfig, EnvConfig, FormationVecEnv
+from formation_bridge.learning.gym_env import FormationEnv
 
 RICH = EnvConfig(
     scenarios=("circle_paper", "random", "spiral"),

@@ -30,3 +30,75 @@ def test_companion_side_never_imports_torch():
     code = "import sys\n" + "".join(f"import {m}\n" for m in modules) + "print('torch' in sys.modules)\n"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "False"
+
+
+BLOCKER = '''\
+import os, sys
+_blocked = [b for b in os.environ.get("FB_BLOCKED_IMPORTS", "").split(",") if b]
+class _Blocked:
+    def find_spec(self, name, path=None, target=None):
+        if any(name == b or name.startswith(b + ".") for b in _blocked):
+            raise ImportError(f"{name} is blocked (FB_BLOCKED_IMPORTS)")
+        return None
+sys.meta_path.insert(0, _Blocked())
+'''
+"""A ``sitecustomize`` that makes importing the named modules fail, in every process started with it."""
+
+
+def _blocked_env(tmp_path, blocked: list[str]) -> dict:
+    import os
+    from pathlib import Path
+
+    site = tmp_path / "site"
+    site.mkdir(exist_ok=True)
+    (site / "sitecustomize.py").write_text(BLOCKER)
+    root = Path(__file__).resolve().parents[1]
+    path = os.pathsep.join([str(site), str(root), os.environ.get("PYTHONPATH", "")])
+    return {**os.environ, "PYTHONPATH": path, "FB_BLOCKED_IMPORTS": ",".join(blocked)}
+
+
+def test_the_blocker_blocks(tmp_path):
+    """(The guard the run-time tests below rely on: a blocked import fails in the child.)"""
+    env = _blocked_env(tmp_path, ["torch", "gymnasium"])
+    proc = subprocess.run([sys.executable, "-c", "import gymnasium"], env=env, capture_output=True, text=True)
+    assert proc.returncode != 0 and "blocked" in proc.stderr
+
+
+def test_sim_and_replay_run_without_torch_gymnasium_or_the_training_code(tmp_path):
+    """SPEC: the companion side runs without torch or gymnasium. ``sim`` (its world, its bridge process
+    and the default policy) flies with both blocked in every process; ``replay`` re-runs the flight
+    with the whole learning package blocked too."""
+    import json
+
+    env = _blocked_env(tmp_path, ["torch", "gymnasium", "optuna"])
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--duration", "8", "--no-plots", "--json",
+                           "--out", str(tmp_path / "runs")], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    run_dir = json.loads(proc.stdout)["run_dir"]
+    env = _blocked_env(tmp_path, ["torch", "gymnasium", "optuna", "formation_bridge.learning"])
+    proc = subprocess.run([sys.executable, "-m", "formation_bridge", "replay", f"{run_dir}/mavlink.tlog", "--json"],
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["commands_compared"] > 100
+
+
+def test_fly_runs_without_torch_gymnasium_or_the_training_code(tmp_path):
+    """``fly`` (the default policy, against the simulated FC in its own, unblocked process) with torch,
+    gymnasium and the whole learning package blocked."""
+    import json
+
+    from test_fly import FcProcess, fly_cmd, near_scenario, url
+
+    scenario = near_scenario(tmp_path, duration=12)
+    fc = FcProcess(tmp_path, scenario)
+    env = _blocked_env(tmp_path, ["torch", "gymnasium", "optuna", "formation_bridge.learning"])
+    try:
+        proc = subprocess.run(fly_cmd("--connect", url(fc.ports["follower"]), "--sensor", url(fc.ports["sensor"]),
+                                      "--leader", url(fc.ports["leader"]), "--scenario", str(scenario),
+                                      "--log", str(tmp_path / "run"), "--idle-timeout", "2", "--json"),
+                              env=env, capture_output=True, text=True, timeout=120)
+        fc.wait_done(30)
+    finally:
+        fc.close()
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["autopilot_heard"]

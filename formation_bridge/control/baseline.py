@@ -9,12 +9,15 @@ residual policies that learn a correction on top of it.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from formation_bridge.control.guidance import GuidanceGains, guidance_commands, normalise_action
 from formation_bridge.control.observations import ROLL_SCALE_RAD
-from formation_bridge.learning.env import EnvConfig, FormationVecEnv
+
+if TYPE_CHECKING:  # (the companion computer flies the law without the training env)
+    from formation_bridge.learning.env import EnvConfig, FormationVecEnv
 
 FEATURES = ("rho", "eta_l", "eta_f", "V_l", "V_f", "phi_l", "xi_f", "V_err_l", "V_target_age_l", "omega_l")
 

@@ -1,4 +1,4 @@
-"""FormationEnv: the leader-follower task over the batched kinematic world (Gymnasium API).
+"""FormationVecEnv: the leader-follower task over the batched worlds (kinematic or JSBSim).
 
 Observation
     The features named in ``EnvConfig.observation`` (:mod:`formation_bridge.control.observations`
@@ -44,7 +44,8 @@ World backend (``EnvConfig.sim``)
     world has theta = gamma, psi = chi).
 
 :class:`FormationVecEnv` steps N worlds as one array with automatic reset;
-:class:`FormationEnv` is the single-world ``gymnasium.Env`` (``check_env`` passes).
+:class:`~formation_bridge.learning.gym_env.FormationEnv` is the single-world ``gymnasium.Env``
+(``check_env`` passes); this module does not import gymnasium.
 """
 
 from __future__ import annotations
@@ -53,7 +54,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-import gymnasium as gym
 import numpy as np
 
 from formation_bridge.config import FieldError, Interval, require
@@ -521,30 +521,3 @@ class FormationVecEnv:
     def validate_scenarios(self) -> None:
         for scn in self._scenarios.values():
             validate(scn, self.airframe)
-
-
-class FormationEnv(gym.Env):
-    """Single-world Gymnasium env over :class:`FormationVecEnv` (no autoreset)."""
-
-    metadata = {"render_modes": []}
-
-    def __init__(self, config: EnvConfig | None = None) -> None:
-        self.config = config or EnvConfig()
-        self._vec = FormationVecEnv(self.config, 1, autoreset=False)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self._vec.observation_size,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (self._vec.action_size,), np.float32)
-
-    @property
-    def vec(self) -> FormationVecEnv:
-        return self._vec
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        self._vec.rng = self.np_random
-        obs, _ = self._vec.reset()
-        return obs[0], {"scenario": self._vec.scenario_names[0]}
-
-    def step(self, action):
-        obs, rew, terminated, truncated, info = self._vec.step(np.asarray(action, dtype=float)[None, :])
-        return (obs[0], float(rew[0]), bool(terminated[0]), bool(truncated[0]),
-                {k: v[0] for k, v in info.items() if isinstance(v, np.ndarray)})
