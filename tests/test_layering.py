@@ -102,3 +102,73 @@ def test_fly_runs_without_torch_gymnasium_or_the_training_code(tmp_path):
         fc.close()
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["autopilot_heard"]
+
+
+LAYERS = {
+    "top": {"physics"},  # the shared vocabulary: config, errors, files, paths, scenarios, sensors, metrics
+    "physics": set(),
+    "sim": {"physics"},
+    "control": {"physics"},
+    "companion": {"control", "physics"},
+    "learning": {"sim", "control", "physics"},
+    "commands": {"sim", "control", "learning", "companion", "physics"},
+    "testing": {"companion"},
+}
+"""Who may import whom (docs/architecture.md): every layer may import the top-level modules too."""
+
+EXCEPTIONS = {
+    # the simulated flight controllers speak MAVLink: the codec and signing are their vocabulary too
+    ("sim", "formation_bridge.companion.codec"): "MAVLink encoding",
+    ("sim", "formation_bridge.companion"): "from formation_bridge.companion import codec/signing",
+    ("sim", "formation_bridge.companion.signing"): "MAVLink signing",
+    # the world of `sim --follower-endpoint` also runs that command: the bridge process, the run directory
+    ("sim/external_world.py", "formation_bridge.companion.bridge"): "starts the bridge",
+    ("sim/external_world.py", "formation_bridge.commands.simulate"): "the sim command's run directory",
+    ("sim/external_world.py", "formation_bridge.learning.env"): "initial conditions as the env draws them",
+    ("sim/external_world.py", "formation_bridge.learning.evaluate"): "the metrics of eval",
+    ("sim/flight_controller.py", "formation_bridge.learning.env"): "its world as the env builds it",
+    # python -m formation_bridge is the command line
+    ("__main__.py", "formation_bridge.commands.cli"): "the entry point",
+    # type hints only, and Policy.env_config: the env a policy is evaluated in (eval, not flight)
+    ("control/baseline.py", "formation_bridge.learning.env"): "TYPE_CHECKING only",
+    ("control/policy.py", "formation_bridge.learning.env"): "Policy.env_config (eval)",
+}
+"""Edges outside LAYERS, each with its reason: a new one must be added here, with a reason, or avoided."""
+
+
+def _imports():
+    """(layer, file, imported module) for every formation_bridge import, function-level ones included."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "formation_bridge"
+    for f in sorted(root.rglob("*.py")):
+        rel = f.relative_to(root)
+        layer = rel.parts[0] if len(rel.parts) > 1 else "top"
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("formation_bridge"):
+                names = ([f"formation_bridge.{a.name}" for a in node.names] if node.module == "formation_bridge"
+                         else [node.module])
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names if a.name.startswith("formation_bridge")]
+            else:
+                continue
+            for name in names:
+                yield layer, rel.as_posix(), name
+
+
+def test_every_import_follows_the_layers():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "formation_bridge"
+    bad = []
+    for layer, rel, name in _imports():
+        parts = name.split(".")
+        target = parts[1] if len(parts) > 1 and (root / parts[1]).is_dir() else "top"
+        if target in (layer, "top") or target in LAYERS[layer]:
+            continue
+        if (layer, name) in EXCEPTIONS or (rel, name) in EXCEPTIONS:
+            continue
+        bad.append(f"{rel} imports {name}")
+    assert not bad, "imports against docs/architecture.md's layers:\n" + "\n".join(bad)
+    assert set(LAYERS) - {"top"} == {p.name for p in root.iterdir() if (p / "__init__.py").is_file()}
