@@ -181,3 +181,21 @@ def test_check_env_with_the_ekf():
     from formation_bridge.learning.env import FormationEnv
 
     check_env(FormationEnv(EnvConfig(estimator="ekf", sensor="stereo")), skip_render_check=True)
+
+
+def test_the_env_takes_estimator_parameters_and_refuses_unknown_ones():
+    """``EnvConfig.estimator_tuning`` reaches every world's EKF; an unknown name or a bad value is a
+    FieldError naming the key."""
+    from formation_bridge.config import FieldError
+    from formation_bridge.learning.env import EnvConfig, FormationVecEnv
+
+    env = FormationVecEnv(EnvConfig(estimator="ekf", estimator_tuning={"q_bias_m2_s3": 3e-4}), 2, seed=0)
+    env.reset()
+    assert all(e.params.q_bias_m2_s3 == 3e-4 for e in env.estimators)
+    assert FormationVecEnv(EnvConfig(estimator="ekf"), 1, seed=0)._estimator_params.q_bias_m2_s3 == 1e-4
+    with pytest.raises(FieldError, match="estimator_tuning.q_bias"):
+        EnvConfig(estimator="ekf", estimator_tuning={"q_bias": 1.0})
+    with pytest.raises(FieldError, match="estimator_tuning"):
+        EnvConfig(estimator="ekf", estimator_tuning={"sigma_bias0_mps": -1.0})
+    with pytest.raises(FieldError, match="needs estimator: ekf"):
+        EnvConfig(estimator_tuning={"q_bias_m2_s3": 1.0})

@@ -155,6 +155,10 @@ class EnvConfig:
     """Relative state of a ``sensor`` observation: ``none`` the held raw inversion of the last
     delivered fix; ``ekf`` the relative-state EKF the bridge runs, one per world (per-world Python:
     slower; for evaluation). Needs ``obs_source: sensor``."""
+    estimator_tuning: dict[str, Any] = field(default_factory=dict)
+    """With ``estimator: ekf``: fields of :class:`~formation_bridge.control.estimator.EstimatorParams`
+    set over the sensor profile's (e.g. ``q_bias_m2_s3``), for experiments; empty: the bridge's
+    filter exactly."""
 
     def __post_init__(self) -> None:
         require(len(self.scenarios) > 0, "scenarios", "needs at least one scenario")
@@ -172,6 +176,20 @@ class EnvConfig:
         require(self.estimator in ("none", "ekf"), "estimator", f"must be none or ekf (got {self.estimator!r})")
         require(self.estimator == "none" or self.obs_source == "sensor", "estimator",
                 "ekf needs obs_source: sensor (there is nothing to estimate from truth)")
+        if self.estimator_tuning:
+            require(self.estimator == "ekf", "estimator_tuning", "needs estimator: ekf")
+            from dataclasses import fields
+
+            from formation_bridge.sensors import sensor_profile
+
+            known = {f.name for f in fields(EstimatorParams)}
+            for name in self.estimator_tuning:
+                require(name in known, f"estimator_tuning.{name}", f"not an estimator parameter (known: "
+                        f"{', '.join(sorted(known))})")
+            try:
+                EstimatorParams.from_profile(sensor_profile("paper"), **self.estimator_tuning)
+            except (TypeError, ValueError) as err:
+                raise FieldError("estimator_tuning", str(err)) from None
 
 
 def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float) -> Any:
@@ -243,7 +261,8 @@ class FormationVecEnv:
         self.estimators: list[RelativeEstimator] | None = None
         """With ``estimator: ekf``: each world's filter (a fresh one per episode)."""
         if config.estimator == "ekf":
-            self._estimator_params = EstimatorParams.from_profile(self.sensor)  # as the bridge builds it
+            # as the bridge builds it, unless an experiment tunes it
+            self._estimator_params = EstimatorParams.from_profile(self.sensor, **config.estimator_tuning)
             self.estimators = [self._new_estimator() for _ in range(n_worlds)]
             # The body-frame fixes behind the ring's inversions, and each one's sample time (s, episode clock).
             self._ring_body = np.zeros((self.timing.history, 3, n_worlds))
