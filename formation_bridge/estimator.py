@@ -172,7 +172,7 @@ class EstimatorParams:
     turn_rates_about_velocity: bool = True
     """Propagate each aircraft's course at the coordinated turn banked about its airspeed vector
     (roll, pitch and climb; the leader's where its pitch is broadcast), not about its nose (False:
-    ``g tan(phi) / V`` always, the estimator before session 10)."""
+    ``g tan(phi) / V`` always)."""
 
     @property
     def n_state(self) -> int:

@@ -47,11 +47,11 @@ slot behind it flies straight back through the leader. So the law keeps a sphere
   the leader and more than 30 deg off its tail passes astern (it cannot outrun the leader to pass
   ahead; a JSBSim figure-8 follower that tried collided);
 - if only the actual path enters (the command already falls back, the aircraft has not yet),
-  the follower turns (``clear_by_turning``, session 8): it flies the course nearest its own whose
+  the follower turns (``clear_by_turning``): it flies the course nearest its own whose
   straight relative path *at its present airspeed* stays clear for ``lookahead_s``, passing on
   the side below unless the other side needs a turn 30 deg smaller (a course whose relative path
-  opens from the leader passes on neither side: no margin), at the commanded speed. (Before
-  it, and with ``clear_by_turning`` off, a side-step was added: ``u`` plus the actual closing rate
+  opens from the leader passes on neither side: no margin), at the commanded speed. (With
+  ``clear_by_turning`` off, a side-step is added: ``u`` plus the actual closing rate
   along the normal to the line of sight. That can ask for a speed the aircraft cannot reach --
   ~11 m/s slower than the leader -- and its course then points the wrong way: a follower on the
   inside of a leader reversing its turn towards it unbanked into the leader's path.) The side:
@@ -137,8 +137,8 @@ class GuidanceGains:
     NAV_CONTROLLER_OUTPUT.aspd_error), added to the airspeed command after the lead: a speed change
     the leader has been commanded reaches the follower's command at once, not ~2 s later through
     the leader's airspeed. The two airframes then speed up or slow down together (both thrust- or
-    drag-limited). 0: off (the law on the broadcast airspeed alone; what a policy trained before
-    it flies). A leader that does not broadcast it sends nothing: e_V = 0 (docs/guidance.md)."""
+    drag-limited). 0: off (the law on the broadcast airspeed alone). A leader that does not
+    broadcast it sends nothing: e_V = 0 (docs/guidance.md)."""
 
     leader_airspeed_feedforward_fade_s: float = 4.0
     """The feed-forward fades with the age of the leader's target, ``exp(-age / fade)``, age = time
@@ -147,7 +147,7 @@ class GuidanceGains:
     still there long after is one it cannot fly away -- a drag-limited leader descending 2 m/s sits
     ~1 m/s above its target for as long as it descends, and the unfaded feed-forward held the
     follower 4.4 deg off its azimuth for the whole descending orbit of the spiral (docs/guidance.md,
-    "Fading the feed-forward"). 0: never fades (the law before session 9)."""
+    "Fading the feed-forward"). 0: never fades."""
 
     brake_mps2: float = 1.15
     """The closing speed on the leader is capped at what the airframe can shed before the keep-out
@@ -163,21 +163,20 @@ class GuidanceGains:
     ``lookahead_s`` (its airspeed sheds ~1 m/s^2, its course turns at up to ~20 deg/s), instead of
     side-stepping at the closing rate, which may need a speed it cannot reach (a follower on the
     inside of a leader reversing its turn towards it, asked to drop back at 11 m/s, unbanked into
-    the leader's path: docs/guidance.md). False: the side-step (the law before session 8)."""
+    the leader's path: docs/guidance.md). False: the side-step."""
 
     opening_passes_either_side: bool = True
     """In the course search of ``clear_by_turning``, a course whose relative path *opens* from the
-    leader (moves away: ``d . u >= 0``) passes on neither side and pays no other-side penalty: before
-    it (False), 1,323 of 17,107 random turned states took a closing course where an opening one
-    needed a smaller turn (session 8's review)."""
+    leader (moves away: ``d . u >= 0``) passes on neither side and pays no other-side penalty: with
+    False, 1,323 of 17,107 random turned states take a closing course where an opening one needs a
+    smaller turn."""
 
     leader_turn_rate_about_velocity: bool = True
     """The leader's turn rate ``omega_l`` is the input's ``turn_rate_l`` where finite: the coordinated
     turn banked about its airspeed vector, from its broadcast roll, pitch, climb and airspeed
     (:func:`~formation_bridge.relative.turn_rate_about_velocity`), instead of the roll's
     ``g tan(phi_l) / V_l``, which the 6-DOF leader flies 0.6 % too slow level and 1.6 % climbing
-    (docs/guidance.md, "The leader's turn rate"). False: always ``g tan(phi_l) / V_l`` (the law
-    before session 10)."""
+    (docs/guidance.md, "The leader's turn rate"). False: always ``g tan(phi_l) / V_l``."""
 
     def __post_init__(self) -> None:
         require(self.brake_mps2 >= 0, "brake_mps2", f"must be >= 0 (got {self.brake_mps2})")
@@ -429,11 +428,8 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
 LEGACY_GAIN_DEFAULTS = {"airspeed_lead": 1.0, "leader_airspeed_feedforward": 0.0, "clear_by_turning": False,
                         "leader_airspeed_feedforward_fade_s": 0.0, "opening_passes_either_side": False,
                         "leader_turn_rate_about_velocity": False}
-"""What the law flew before a gain existed: a policy manifest or bridge record that does not name
-one of these gains was made with this value (the airspeed lead came in session 5, the leader's
-airspeed feed-forward in session 7, turning to clear in session 8, the feed-forward's fading and
-the opening courses' side in session 9, the leader's turn rate about its velocity in session 10);
-a newer gain goes here too."""
+"""The value each gain takes when a policy manifest or bridge record does not name it (the law
+without that gain)."""
 
 
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,

@@ -105,7 +105,7 @@ class Policy:
             from formation_bridge.config import from_dict
 
             gains = base.get("base_gains", {})
-            # ...except the gains added since: a manifest without one was trained on the law before it
+            # ...except the gains of LEGACY_GAIN_DEFAULTS: a manifest without one was trained on the law without it
             if isinstance(gains, dict):
                 gains = {**LEGACY_GAIN_DEFAULTS, **gains}
             self.base_gains = from_dict(GuidanceGains, gains, source=source)
@@ -201,8 +201,8 @@ class Policy:
 
     def env_config(self, source: str | None = None):
         """The manifest's ``env`` as an :class:`~formation_bridge.env.EnvConfig` (what to evaluate it
-        in), its base law's gains those this policy flies: a manifest from before a gain existed
-        keeps the law it was trained on (``__init__``), not today's default for that gain. The
+        in), its base law's gains those this policy flies: a manifest that does not name a gain
+        keeps the law it was trained on (``__init__``), not the current default for that gain. The
         sensor it trained behind (the ``default`` preset's ``estimate``) is dropped: a scenario is
         scored behind its own sensor (noise, rate, dropouts, latency), as ``sim`` and the bridge
         fly it, unless the caller names one (``eval --noise``)."""

@@ -63,9 +63,10 @@ from formation_bridge.errors import InputError
 from formation_bridge.guidance import LEGACY_GAIN_DEFAULTS, GuidanceGains
 
 PRE_LEAD_GAINS = GuidanceGains(**LEGACY_GAIN_DEFAULTS)
-"""The law of runs whose bridge.json "config" does not hold its gains: recorded before the airspeed
-lead (session 5); with it their setpoints replay bit for bit. (A run with no "config" at all is
-older than the law's later changes too: it is rebuilt from its scenario with today's law.)"""
+"""The law of runs whose bridge.json "config" does not hold its gains (each gain at its value
+without it, :data:`~formation_bridge.guidance.LEGACY_GAIN_DEFAULTS`); with it their setpoints
+replay bit for bit. A run with no "config" at all is rebuilt from its scenario with the default
+law."""
 
 ROLL, AIRSPEED, ALTITUDE = "roll", "airspeed", "altitude"
 KINDS = (ROLL, AIRSPEED, ALTITUDE)

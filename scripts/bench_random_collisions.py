@@ -5,7 +5,7 @@ turns down to 1.3x the tightest radius either way, reversals, airspeed steps and
 flown in JSBSim by the law alone (the residual env with a zero correction: exactly the base law),
 under the preset's EKF-level sensing, from each scenario's own starts. Per seed: collisions (the
 env's 3 m), the closest approach, and the pooled steady-state RMS errors, for
-``clear_by_turning`` on (the law since session 8) and off (the side-step before it). The worlds
+``clear_by_turning`` on (the default) and off (the side-step). The worlds
 are the same for both (the env draws them from the seed before the first action).
 
     python scripts/bench_random_collisions.py                      # seeds 100-102: 32 + 64 + 64 worlds

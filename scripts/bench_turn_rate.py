@@ -1,8 +1,8 @@
 """Turn rates banked about the velocity, or ``g tan(phi) / V``: the law and the EKF, A/B.
 
-Variants: ``none`` (both the law and the estimator take ``g tan(phi) / V``: before session 10),
+Variants: ``none`` (both the law and the estimator take ``g tan(phi) / V``),
 ``law`` (the law's ``omega_l`` about the leader's velocity only), ``ekf`` (the estimator's course
-rates only), ``both`` (today's default). `eval`'s figures (the SPEC's steady window: the last 60 s), the
+rates only), ``both`` (the default). `eval`'s figures (the SPEC's steady window: the last 60 s), the
 RMS errors after 90 s, and the mean (signed) range and azimuth errors after 90 s, which show a bias
 the RMS hides. The same episodes as ``formation-bridge eval --controller baseline --sim jsbsim
 --noise paper --seed 0`` with the same scenario list.

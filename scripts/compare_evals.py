@@ -11,7 +11,7 @@ a scenario may appear in only one of a controller's files. The first name is the
 ``--ref`` names another. Prints one markdown table (a row per scenario, each metric as
 ``ref / other / ...``), then, for every other controller, the count of figures where it **leads**
 (lower than the reference), **ties** or **trails**, compared at ``--decimals`` decimals as
-printed (the rounding BENCHMARKS.md has used since session 6), and the ratio other / reference
+printed (BENCHMARKS.md's rounding), and the ratio other / reference
 of each figure. Only scenarios every controller has are compared; a metric that is null in
 either (a median settling time that never came) is not counted.
 

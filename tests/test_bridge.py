@@ -516,7 +516,8 @@ def test_the_leaders_heartbeat_switches_the_feed_forward(case):
 def test_the_leaders_broadcast_pitch_turns_its_turn_rate_about_its_velocity():
     """A banked leader broadcasting its pitch: the law and the estimator take its turn banked about the
     airspeed vector (``relative.turn_rate_about_velocity`` of its roll, pitch, climb and airspeed,
-    float32 on the wire), not ``g tan(phi) / V``; the commands differ from the legacy law's."""
+    float32 on the wire), not ``g tan(phi) / V``; the commands differ from the law's with the gain
+    off."""
     from formation_bridge.relative import turn_rate_about_velocity
 
     phi, theta = math.radians(16.0), math.radians(6.4)

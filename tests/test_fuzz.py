@@ -200,7 +200,7 @@ def test_bridge_never_sends_a_value_beyond_float32():
                     core.on_message("leader", msg)
             for msg in mc.parse(rx[link], data):
                 for _, out in core.on_message(role[link], msg):
-                    mc.pack(out, tx)  # raised OverflowError before the fix
+                    mc.pack(out, tx)  # a value beyond float32 must not raise OverflowError here
                     sent += out.get_type() == "SET_ATTITUDE_TARGET"
     assert sent == 40 and core.stats["nonfinite_skipped"] == 20
     with pytest.raises(mc.NonFiniteFieldError):
@@ -319,9 +319,10 @@ def _feed(core, stream, k0, k1, clock_offset_s=0.0, heartbeat=True):
 
 
 def test_autopilot_reboot_restarts_the_estimate_and_waits_for_a_heartbeat():
-    """After the autopilot clock went back (a reboot) the estimate stayed on the old clock (never
-    predicted again until the new clock caught up) and a heartbeat stamped on the old clock kept
-    passing the heartbeat timeout: the bridge commanded a rebooted autopilot it had not heard."""
+    """When the autopilot clock goes back (a reboot) the estimate restarts and the bridge waits for a
+    new heartbeat: kept on the old clock, the estimate would not predict again until the new clock
+    caught up, and a heartbeat stamped on it would pass the timeout, so the bridge would command a
+    rebooted autopilot it has not heard."""
     core, stream = fuzz.make_core(), fuzz.FormationStream(0)
     _feed(core, stream, 0, 200)  # 10 s
     assert core.commanding

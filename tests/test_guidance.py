@@ -180,8 +180,8 @@ def test_a_follower_the_leader_turns_into_banks_with_it_instead_of_unbanking():
     collided 2 s later. Turning to clear at its present speed, the law banks it further left (the
     leader's way) than even the law without any cone, onto the nearest course whose straight path
     at that speed keeps out of the 10 m circle for the 10 s looked ahead: 4 deg left of its own
-    (2 deg left does not clear; the nearest clear course to the right is 52 deg away) -- session 8's
-    search, which charged the other-side margin to opening courses too (since session 9 the
+    (2 deg left does not clear; the nearest clear course to the right is 52 deg away) -- with the
+    other-side margin charged to opening courses too (``opening_free=False``; with them free the
     16 deg course that opens from the leader wins: the next test)."""
     x = {k: np.array([v]) for k, v in REVERSAL.items()}
     _, roll_turn = _commands(x, GuidanceGains())
@@ -426,7 +426,7 @@ def test_followers_overtaking_from_close_behind(tmp_path):
 
 def test_the_leaders_airspeed_error_fades_with_the_age_of_its_target():
     """``k_ff e_V exp(-age / fade)`` on the airspeed command: the whole error at age 0, 1/e of it one
-    fade later, all of it at any age with fade 0 (the law before session 9); the roll is untouched.
+    fade later, all of it at any age with fade 0 (no fading); the roll is untouched.
     Array and scalar law agree."""
     x = _random_relative(500, 3)
     lo, hi, roll_max = 17.5, 34.0, np.radians(45.0)
@@ -451,7 +451,7 @@ def test_the_leaders_airspeed_error_fades_with_the_age_of_its_target():
 def test_the_leaders_measured_turn_rate_replaces_the_coordinated_one():
     """``omega_l`` enters the law only as the leader's turn rate: a given rate ``w`` (``turn_rate_l``)
     flies exactly what the coordinated turn of the roll ``atan(V_l w / g)`` flies; NaN (not known) and
-    the gain off (the law before session 10) fly the broadcast roll's ``g tan(phi_l) / V_l``."""
+    the gain off fly the broadcast roll's ``g tan(phi_l) / V_l``."""
     x = _random_relative(3000, 11)
     rng = np.random.default_rng(12)
     w = rng.uniform(-0.3, 0.3, 3000)

@@ -130,7 +130,7 @@ def test_bad_residual_manifest_is_refused(tmp_path, edit, phrase):
 
 def test_a_manifest_from_before_the_airspeed_lead_keeps_the_law_it_was_trained_on(tmp_path):
     """A residual manifest whose base gains predate ``airspeed_lead`` flies the law without it
-    (1), not today's default; a manifest written now records the lead and gets it back."""
+    (1), not the current default; a manifest written now records the lead and gets it back."""
     import yaml
 
     from formation_bridge.guidance import GuidanceGains

@@ -1,5 +1,5 @@
-# Held out: written after the guidance law was final (session 4) to check that it generalises
-# beyond the shipped scenarios; nothing was tuned on it (BENCHMARKS.md, "held-out scenarios").
+# Held out: no gain of the guidance law is tuned on it; it checks that the law generalises
+# beyond the shipped scenarios (BENCHMARKS.md, "Held-out scenarios").
 name: wind_circle
 duration_s: 240
 control_hz: 20

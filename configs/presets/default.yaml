@@ -12,8 +12,8 @@ env:
   observation: [e_along_5m, e_cross_5m, e_along_m, e_cross_m, sin_dchi, cos_dchi, e_xi, dV, V_f_n,
                 phi_l, phi_f, climb_l, prev_action]
   action: {roll_deg: 45.0, base: baseline, residual_scale: [0.05, 0.05]}   # +-0.4 m/s, +-2.3 deg of correction
-  # (0.15 until session 8: on the law with the leader's airspeed target fed forward, a +-1.2 m/s /
-  # +-6.8 deg residual trailed it ~10x on the circles in two seeds; docs/learning.md)
+  # (a +-1.2 m/s / +-6.8 deg residual, scale 0.15, trails the law with the leader's airspeed target
+  # fed forward ~10x on the circles in two seeds; docs/learning.md)
   # bounded costs: fine position and azimuth terms dominate near the set-point; the log pull keeps
   # a gradient far away; ending an episode early (-500) never pays
   reward: {position_log: 1.0, position_fine: 1.0, eta_fine: 0.3, xi_fine: 0.1, action_rate_sq: 0.1,
@@ -38,7 +38,7 @@ train:
   tau: 0.005
   batch_size: 256
   buffer_size: 1000000
-  total_steps: 160000                    # ~8.5 min on this 2-core VM while another run trains (docs/learning.md)
+  total_steps: 160000                    # 16 min on the shared 2-core CI-class VM (BENCHMARKS.md, "Training")
   n_envs: 16
   random_steps: 0                        # the base law already flies: explore around it
   learning_starts: 10000
