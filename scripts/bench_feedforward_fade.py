@@ -6,8 +6,11 @@ steady window misses (the spiral's descending orbit). The same
 episodes as ``formation-bridge eval --controller baseline --sim jsbsim --noise paper --seed 0``
 with the same scenario list (each scenario's seed follows its place in the list).
 
-    python scripts/bench_feedforward_fade.py --fade 0 4 8 16 --scenario spiral speed_steps
-    python scripts/bench_feedforward_fade.py --fade 0 4 --scenario spiral --sigma-v 0   # airspeed noise off
+    python scripts/bench_feedforward_fade.py --fade none 4 8 16 --scenario spiral speed_steps
+    python scripts/bench_feedforward_fade.py --fade none 4 --scenario spiral --sigma-v 0   # airspeed noise off
+
+``none``: a feed-forward that does not fade (a fade of 1e12 s: exp(-age / fade) is 1 to 1e-9 over
+any episode).
 
 docs/guidance.md, "Fading the feed-forward"; ~40 s per scenario and fade for 8 episodes on one core.
 """
@@ -24,6 +27,12 @@ from formation_bridge.learning import env as env_module
 from formation_bridge.learning import evaluate
 from formation_bridge.learning.env import EnvConfig
 
+NO_FADE_S = 1e12
+
+
+def fade_arg(text: str) -> float:
+    return NO_FADE_S if text == "none" else float(text)
+
 
 def run(fade: float, scenarios: list[str], episodes: int, noise: str) -> list[str]:
     gains = GuidanceGains(leader_airspeed_feedforward_fade_s=fade)
@@ -36,7 +45,8 @@ def run(fade: float, scenarios: list[str], episodes: int, noise: str) -> list[st
     lines = []
     for s in result["scenarios"]:
         post = s["post_settle"]
-        lines.append(f"fade {fade:4g} s  {s['scenario']:14s} steady {s['range_rms_m']:.3f} m "
+        label = "none" if fade == NO_FADE_S else f"{fade:g} s"
+        lines.append(f"fade {label:>6s}  {s['scenario']:14s} steady {s['range_rms_m']:.3f} m "
                      f"{s['azimuth_rms_deg']:.3f} deg {s['elevation_rms_deg']:.3f} deg | after settle_by_s "
                      f"{f(post['range_rms_m'])} m {f(post['azimuth_rms_deg'])} deg | "
                      f"closest {s['closest_approach_m']:.1f} m")
@@ -45,7 +55,8 @@ def run(fade: float, scenarios: list[str], episodes: int, noise: str) -> list[st
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--fade", type=float, nargs="+", default=[0.0, 4.0], help="fade times (s; 0: never fades)")
+    ap.add_argument("--fade", type=fade_arg, nargs="+", default=[NO_FADE_S, 4.0],
+                    help="fade times (s; none: no fading)")
     ap.add_argument("--scenario", nargs="+", default=["spiral", "speed_steps"])
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--noise", default="paper")
