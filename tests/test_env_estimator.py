@@ -178,7 +178,7 @@ def test_eval_cli_refuses_an_unknown_estimator():
 def test_check_env_with_the_ekf():
     from gymnasium.utils.env_checker import check_env
 
-    from formation_bridge.learning.env import FormationEnv
+    from formation_bridge.learning.gym_env import FormationEnv
 
     check_env(FormationEnv(EnvConfig(estimator="ekf", sensor="stereo")), skip_render_check=True)
 

@@ -13,7 +13,8 @@ import yaml
 from gymnasium.utils.env_checker import check_env
 
 from formation_bridge import paths
-from formation_bridge.learning.env import ActionConfig, EnvConfig, FormationEnv, FormationVecEnv
+from formation_bridge.learning.env import ActionConfig, EnvConfig, FormationVecEnv
+from formation_bridge.learning.gym_env import FormationEnv
 from formation_bridge.physics.relative import formation_offset_ned, relative_state
 from formation_bridge.sim.kinematic import CHI_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_
 
