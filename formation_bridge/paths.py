@@ -20,6 +20,11 @@ def project_root() -> Path:
     return PACKAGE_DIR.parent
 
 
+def runs_dir() -> Path:
+    """Where run directories go by default: ``runs/`` under the current working directory (SPEC)."""
+    return Path.cwd() / "runs"
+
+
 def configs_dir() -> Path:
     return project_root() / "configs"
 

@@ -1,7 +1,7 @@
 # The paper's 5 x 5 learning-rate grid (Sec. IV: 1e-6 ... 1e-10 for actor and critic) on the
-# paper preset, with each trial cut to 20 episodes of 1000 steps so the grid fits an
-# afternoon on a 2-core machine (~4 min per trial). Without --config, `sweep` runs the same
-# grid at the paper's full 400 episodes per trial.
+# paper preset, with each trial cut to 20 episodes of 1000 steps (the sweep prints each trial's
+# score and its ETA as it goes). Without --config, `sweep` runs the same grid at the paper's
+# full 400 episodes per trial.
 preset: paper
 study_name: paper-lr-grid-short
 objective: mean_return_last_10
