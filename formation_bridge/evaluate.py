@@ -31,12 +31,14 @@ ControllerFactory = Callable[[FormationVecEnv], Controller]
 
 
 def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, episodes: int, seed: int,
-                 episode_steps: int | None = None, *, factory: bool = False
+                 episode_steps: int | None = None, *, factory: bool = False,
+                 progress: Callable[[float], None] | None = None
                  ) -> tuple[list[EpisodeMetrics], list[float], dict[str, Any]]:
     """Fly ``episodes`` episodes of ``config`` (one scenario) at once; per-episode metrics and returns.
 
     With ``factory``, ``controller(env)`` builds the controller for this scenario's env (the
-    baseline reads the formation set-point from it).
+    baseline reads the formation set-point from it). ``progress(fraction)`` is called after every
+    step (it may raise, e.g. KeyboardInterrupt, to stop the evaluation).
     """
     cfg = replace(config, episode_steps=episode_steps)
     env = FormationVecEnv(cfg, episodes, seed=seed, autoreset=False)
@@ -63,6 +65,8 @@ def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, 
         length += alive
         failed |= alive & terminated
         alive &= ~(terminated | truncated)
+        if progress is not None:
+            progress((k + 1) / steps)
         if not alive.any():
             break
     metrics = []
@@ -94,11 +98,13 @@ def policy_step_us(controller: Controller, obs_size: int, repeats: int = 2000) -
 def evaluate_controller(controller: Controller | ControllerFactory, config: EnvConfig, *,
                         scenarios: tuple[str, ...] | None = None, episodes: int = 10, seed: int = 0,
                         noise: str | None = None, episode_steps: int | None = None, time_policy: bool = False,
-                        factory: bool = False, estimator: str | None = None) -> dict[str, Any]:
+                        factory: bool = False, estimator: str | None = None,
+                        progress: Callable[[float], None] | None = None) -> dict[str, Any]:
     """The SPEC's eval JSON: per scenario and pooled; plus ``mean_return`` over all episodes.
 
     ``noise``: a sensor profile overriding the config's; ``estimator``: ``EnvConfig.estimator``
-    (``"ekf"`` or ``"none"``) overriding the config's (None: keep it).
+    (``"ekf"`` or ``"none"``) overriding the config's (None: keep it). ``progress(fraction)``:
+    called after every step of every scenario with the fraction of the evaluation done.
 
     Episode ``k`` of scenario ``j`` sees the same initial conditions for every controller
     evaluated with the same seed (the env draws them before the first action).
@@ -110,8 +116,11 @@ def evaluate_controller(controller: Controller | ControllerFactory, config: EnvC
         # the scenario's own initial conditions: a training curriculum's start_range_m is not evaluated
         cfg = replace(config, scenarios=(name,), sensor=noise or config.sensor,
                       estimator=estimator or config.estimator, start_range_m=None)
+        def scenario_progress(fraction: float, j: int = j) -> None:
+            progress((j + fraction) / len(names))
+
         metrics, returns, extra = run_scenario(controller, cfg, episodes, seed + 7919 * j, episode_steps,
-                                               factory=factory)
+                                               factory=factory, progress=scenario_progress if progress else None)
         if time_policy and step_us is None:
             one = FormationVecEnv(cfg, 1, seed=0)
             step_us = policy_step_us(controller(one) if factory else controller, one.observation_size)

@@ -433,6 +433,17 @@ def _plot_returns(path: Path, returns: list[float], title: str) -> None:
     plt.close(fig)
 
 
+def evaluations_planned(total_steps: int, every: int) -> int:
+    """Evaluations of a run: one at each multiple of ``every`` up to ``total_steps``, plus the final
+    one unless ``total_steps`` is such a multiple (then that evaluation is the final one)."""
+    return total_steps // every + (1 if total_steps % every else 0)
+
+
+def _clock(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
 def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = False,
           progress: bool = True, log=sys.stderr) -> TrainResult:
     """Train ``preset`` into the policy directory ``out_dir`` (its training records in out_dir/train).
@@ -532,10 +543,45 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
         manifest = policy_manifest(preset, envs, seed, global_step, metrics)
         save_policy_keep_records(out_dir, manifest, actor.numpy_weights())
 
+    eval_wall_s: list[float] = []
+    """Wall time of each evaluation so far (the ETA counts the evaluations still to run)."""
+    # env steps (calls, each of eval_episodes worlds) of one evaluation: its duration before one is measured
+    eval_env_steps = len(preset.env.scenarios) * (preset.env.episode_steps or int(envs.episode_steps.max()))
+
+    def eta_s(eval_done: float = 0.0, eval_elapsed_s: float = 0.0) -> float | None:
+        """Seconds to the end of the run: the training steps left at the measured rate, plus the
+        evaluations left (``eval_done`` of the one running) at their measured duration; before the
+        first is measured, at the training's env-step rate (an overestimate: no updates in an evaluation)."""
+        train_s = time.perf_counter() - t_start - sum(eval_wall_s) - eval_elapsed_s
+        if global_step <= steps_at_start or train_s <= 0:
+            return None
+        rate = (global_step - steps_at_start) / train_s
+        per_eval = float(np.mean(eval_wall_s)) if eval_wall_s else eval_env_steps * cfg.n_envs / rate
+        done = steps_at_start // cfg.eval_every_steps + len(eval_wall_s) + eval_done  # (a resumed run's included)
+        left = max(evaluations_planned(cfg.total_steps, cfg.eval_every_steps) - done, 0.0)
+        return max(cfg.total_steps - global_step, 0) / rate + left * per_eval
+
     def evaluate() -> dict[str, Any]:
         policy = Policy(policy_manifest(preset, envs, seed, global_step, None), actor.numpy_weights())
-        return evaluate_controller(policy.act, preset.env, episodes=cfg.eval_episodes, seed=int(eval_seed),
-                                   episode_steps=preset.env.episode_steps)
+        t0 = time.perf_counter()
+        shown = [t0 - refresh_s]  # the first call shows at once
+
+        def show(fraction: float) -> None:
+            if stop["requested"]:  # Ctrl-C/SIGTERM also stops an evaluation
+                raise KeyboardInterrupt
+            now = time.perf_counter()
+            if now - shown[0] >= refresh_s:
+                shown[0] = now
+                eta = eta_s(fraction, now - t0)
+                bar.set_postfix_str(f"evaluating {fraction:.0%}" + (f", eta {_clock(eta)}" if eta else ""))
+
+        show(0.0)
+        result = evaluate_controller(policy.act, preset.env, episodes=cfg.eval_episodes, seed=int(eval_seed),
+                                     episode_steps=preset.env.episode_steps, progress=show)
+        eval_wall_s.append(time.perf_counter() - t0)
+        bar.set_postfix_str(f"evaluated in {eval_wall_s[-1]:.0f} s: return {result['mean_return']:.1f}, success "
+                            f"{result['overall']['success_rate']:.0%}", refresh=False)
+        return result
 
     rec_dir.mkdir(parents=True, exist_ok=True)
     csv_path = rec_dir / "metrics.csv"
@@ -568,9 +614,11 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
 
     interactive = hasattr(log, "isatty") and log.isatty()
     # On a terminal the bar redraws in place; in a log file it writes a line every 30 s.
+    refresh_s = 0.5 if interactive else 30.0
+    # tqdm's own remaining time is left out: it knows nothing of the evaluations (the postfix's eta does)
     bar = tqdm(total=cfg.total_steps, initial=global_step, unit="step", file=log, disable=not progress,
-               dynamic_ncols=interactive, ncols=None if interactive else 110, mininterval=0.5 if interactive else 30.0,
-               desc=f"train {preset.name}")
+               dynamic_ncols=interactive, ncols=None if interactive else 130, mininterval=refresh_s,
+               desc=f"train {preset.name}", bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
     t_start = time.perf_counter()
     ep_return = np.zeros(cfg.n_envs)
     ep_length = np.zeros(cfg.n_envs, dtype=np.int64)
@@ -579,6 +627,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
     next_eval = (global_step // cfg.eval_every_steps + 1) * cfg.eval_every_steps
     next_ckpt = (global_step // cfg.checkpoint_every_steps + 1) * cfg.checkpoint_every_steps
     steps_at_start, sps = global_step, 0.0
+    last_eval_step = None
     try:
         while global_step < cfg.total_steps:
             if stop["requested"]:
@@ -598,6 +647,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
             rb.add(obs, real_next_obs, actions, rewards, terminated)
             obs = next_obs
             global_step += cfg.n_envs
+            bar.update(cfg.n_envs)
             ep_return += rewards
             ep_length += 1
             for i in np.nonzero(done)[0]:
@@ -649,7 +699,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
 
             if global_step >= next_eval:
                 next_eval += cfg.eval_every_steps
-                last_eval = evaluate()
+                last_eval, last_eval_step = evaluate(), global_step
                 writer.writerow([global_step, episodes, "", "", f"{last_eval['mean_return']:.6g}",
                                  last_eval["overall"]["success_rate"], last_eval["overall"]["range_rms_m"],
                                  last_eval["overall"]["azimuth_rms_deg"],
@@ -665,7 +715,6 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
             elapsed = time.perf_counter() - t_start
             if elapsed > 0:
                 sps = (global_step - steps_at_start) / elapsed
-            bar.update(cfg.n_envs)
             if global_step % (50 * cfg.n_envs) < cfg.n_envs:
                 post = {"sps": f"{sps:.0f}"}
                 if episode_returns:
@@ -673,7 +722,12 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
                 if last_eval:
                     post["eval"] = f"{last_eval['mean_return']:.1f}"
                     post["ok"] = f"{last_eval['overall']['success_rate']:.0%}"
+                eta = eta_s()
+                if eta is not None:
+                    post["eta"] = _clock(eta)
                 bar.set_postfix(post, refresh=False)
+        if last_eval_step != global_step:  # the final evaluation, unless the last one was at this step
+            last_eval, last_eval_step = evaluate(), global_step
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -681,9 +735,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
         for sig, handler in previous_handlers.items():
             signal.signal(sig, handler)
     wall = wall_before + time.perf_counter() - t_start
-    final_metrics = last_eval if not interrupted else None
-    if not interrupted:
-        final_metrics = evaluate()
+    final_metrics = None if interrupted else last_eval
     save_checkpoint()
     export_policy(_summary_metrics(final_metrics, episode_returns, wall))
     _plot_returns(rec_dir / "returns.png", episode_returns, f"{preset.name}: episode reward")

@@ -302,3 +302,29 @@ def test_an_anchor_without_set_point_error_features_is_refused_before_anything_i
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "train.actor_anchor" in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("total_steps, evaluated_at", [(400, [200, 400]), (500, [200, 400, 500])])
+def test_one_final_evaluation_each_shown_with_an_eta(tmp_path, monkeypatch, total_steps, evaluated_at):
+    """The evaluation at the last step is the final one (no second one after it); every evaluation
+    shows on the progress bar as it starts, with the run's ETA."""
+    import io
+
+    import formation_bridge.learn as learn
+
+    steps = []
+    real = learn.evaluate_controller
+
+    def counting(controller, *args, **kwargs):
+        steps.append(controller.__self__.manifest["global_step"])
+        return real(controller, *args, **kwargs)
+
+    monkeypatch.setattr(learn, "evaluate_controller", counting)
+    preset = load_preset("paper", overrides={"train": {**TINY["train"], "total_steps": total_steps,
+                                                       "eval_episodes": 1}, "env": TINY["env"]})
+    log = io.StringIO()
+    result = train(preset, tmp_path / "run", seed=0, log=log)
+    assert steps == evaluated_at
+    assert load_policy(result.policy_dir).manifest["metrics"]["eval"]["mean_return"] is not None
+    text = log.getvalue()
+    assert text.count("evaluating 0%, eta ") == len(evaluated_at), text

@@ -38,7 +38,7 @@ train:
   tau: 0.005
   batch_size: 256
   buffer_size: 1000000
-  total_steps: 160000                    # ~8.5 min on this 2-core VM while another run trains (docs/learning.md)
+  total_steps: 160000                    # 10,000 steps of the 16 worlds
   n_envs: 16
   random_steps: 0                        # the base law already flies: explore around it
   learning_starts: 10000
