@@ -139,7 +139,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         seed = args.seed
         from formation_bridge.simrun import utc_stamp
 
-        out = Path(args.out) if args.out else paths.project_root() / "runs" / f"train-{utc_stamp()}-{preset.name}"
+        out = Path(args.out) if args.out else paths.runs_dir() / f"train-{utc_stamp()}-{preset.name}"
         if (out / "train" / "checkpoint").exists():
             raise InputError("already holds a training run; use --resume to continue it or pick another --out",
                              source=str(out))
@@ -237,7 +237,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
-    from formation_bridge.flyrun import FlyOptions, format_fly_summary, run_fly
+    from formation_bridge.flyrun import STOP_SIGNALS, FlyOptions, format_fly_summary, run_fly
 
     opts = FlyOptions(connect=args.connect, sensor=args.sensor, leader=args.leader, policy=args.policy,
                       scenario=args.scenario, sysid=args.sysid, target_sysid=args.target_sysid,
@@ -248,7 +248,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     sys.stderr.write(format_fly_summary(summary) + "\n")
     if args.json:
         _emit_json(summary)
-    return 0
+    return 130 if summary["end_reason"] in STOP_SIGNALS else 0  # Ctrl-C/SIGTERM: a clean stop (SPEC)
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -351,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Fly the follower through a MAVLink endpoint: the bridge of `sim` against a "
                        "real or SITL ArduPlane in GUIDED. Connection strings: udpin:HOST:PORT, udpout:HOST:PORT, "
                        "tcp:HOST:PORT, tcpin:HOST:PORT or a serial device /dev/...[,BAUD]. Ctrl-C (or SIGTERM) ends "
-                       "the flight and writes the summary.")
+                       "the flight and writes the summary (exit 130).")
     p.add_argument("--connect", required=True, metavar="URL", help="the link to the follower's autopilot")
     p.add_argument("--sensor", metavar="URL", help="relative sensor (LANDING_TARGET); default: --connect")
     p.add_argument("--leader", metavar="URL", help="datalink with the leader's broadcast; default: --connect")

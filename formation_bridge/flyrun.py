@@ -15,9 +15,12 @@ record, which ``replay`` reads) and ``summary.json`` (the ``--json`` object). No
 GPS there is no trajectory to draw, and the run has no truth; the summary's ``estimate`` block is
 computed on the bridge's own estimate and says so.
 
-It ends on SIGINT/SIGTERM (the normal way to end a flight: exit 0) or after ``--idle-timeout``
-seconds without a packet (exit 0 if the autopilot had been heard, else the run failed: exit 1);
-the summary is written in every case. ``--profile px4`` is refused (:data:`PX4_REFUSAL`).
+While nothing has been heard from the autopilot it says what it is waiting for, every
+:data:`WAIT_REPEAT_S` seconds. It ends on SIGINT/SIGTERM (the normal way to end a flight: a clean
+stop, exit 130 per the SPEC) or after ``--idle-timeout`` seconds without a packet (exit 0 if the
+autopilot had been heard, else the run failed: exit 1); the summary is printed in every case. A
+flight that received nothing on any link leaves no run directory (if it made it). ``--profile
+px4`` is refused (:data:`PX4_REFUSAL`).
 """
 
 from __future__ import annotations
@@ -25,7 +28,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -37,6 +42,10 @@ PX4_REFUSAL = ("not supported yet: PX4 fixed-wing OFFBOARD takes only full attit
                "the altitude and airspeed loops itself; use --profile arduplane (ArduPlane GUIDED)")
 ESTIMATE_WINDOW_S = 10.0
 """The summary's estimate block: RMS over the last this-many seconds of the flight."""
+WAIT_REPEAT_S = 10.0
+"""While the autopilot is silent, the waiting line is repeated this often."""
+STOP_SIGNALS = ("SIGINT", "SIGTERM")
+"""End reasons of a flight stopped by the user (exit 130)."""
 
 
 @dataclass(frozen=True)
@@ -87,7 +96,7 @@ def _run_dir(log: str | None, scenario: str) -> Path:
     from formation_bridge.simrun import make_run_dir
 
     if log is None:
-        return make_run_dir(paths.project_root() / "runs", scenario)
+        return make_run_dir(paths.runs_dir(), scenario)
     d = Path(log)
     if d.exists() and not d.is_dir():
         raise InputError("exists and is not a directory", source=f"--log {log}")
@@ -100,12 +109,30 @@ def _run_dir(log: str | None, scenario: str) -> Path:
     return d
 
 
-def _status_printer(stream: TextIO):
-    """Events as lines; on a terminal also a one-line status that rewrites itself."""
+def _status_printer(stream: TextIO, waiting_for: str):
+    """Events as lines; what the bridge waits for; on a terminal also a one-line status that rewrites itself.
+
+    ``waiting_for`` names what the bridge waits for before anything else (the autopilot's heartbeat):
+    said at the first call (half a second into the flight) and every :data:`WAIT_REPEAT_S` until the autopilot is heard. After
+    that, off a terminal, each new reason for not commanding is a line (on a terminal the status
+    line shows it)."""
     from formation_bridge import mavlink_codec as mc
 
     seen = [0]
     tty = stream.isatty()
+    t0 = time.monotonic()
+    said = {"wait_s": -math.inf, "reason": ""}
+
+    def say_waiting(core) -> None:
+        now = time.monotonic()
+        if core.last_heartbeat_s is None and core.t_s is None:
+            if now - said["wait_s"] >= WAIT_REPEAT_S:
+                since = f" ({now - t0:.0f} s so far)" if said["wait_s"] > -math.inf else ""
+                said["wait_s"] = now
+                stream.write(f"waiting for {waiting_for}{since}; Ctrl-C ends\n")
+        elif not tty and not core.commanding and core.reason and core.reason != said["reason"]:
+            said["reason"] = core.reason
+            stream.write(f"not commanding yet: {core.reason}\n")
 
     def status(core) -> None:
         try:
@@ -115,6 +142,7 @@ def _status_printer(stream: TextIO):
                 stream.write("\r\033[K")
             for t, text in events:
                 stream.write(f"[t {t:8.2f} s] {text}\n")
+            say_waiting(core)
             if tty and core.t_s is not None:
                 mode = mc.MODE_NAMES.get(core.mode, core.mode) if core.mode is not None else "-"
                 cmd = core.last_command
@@ -232,14 +260,22 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
                  f"{opts.leader_sysid}, controller {who}{law}, set-point {scn.name} (r {f.range_m:g} m, eta_l "
                  f"{math.degrees(f.eta_l_rad):g} deg, xi_f {math.degrees(f.xi_f_rad):g} deg), {setup.rate_hz:g} Hz, "
                  f"signing {'on' if key else 'off'}; logging to {run_dir}; Ctrl-C ends the flight\n")
-    status = _status_printer(stream)
+    waiting_for = f"a HEARTBEAT from the autopilot (sysid {opts.target_sysid}) on {opts.connect}"
+    status = _status_printer(stream, waiting_for)
     bridge = run_bridge(core, log_dir=run_dir, idle_timeout_s=opts.idle_timeout_s, status=status, links=links)
     status(core)
     if stream.isatty():
         stream.write("\n")
     heard = core.last_heartbeat_s is not None or core.t_s is not None
+    received = sum(lk["received"] + lk["bad"] for lk in bridge["links"].values())
+    estimate = estimate_summary(run_dir / "telemetry.csv", f.range_m, f.eta_l_rad, f.xi_f_rad)
+    kept = received > 0 or not created
+    if not kept:  # nothing of a flight to keep: no run directory left behind
+        shutil.rmtree(run_dir, ignore_errors=True)
+        if opts.log is None and not any(run_dir.parent.iterdir()):
+            run_dir.parent.rmdir()  # (the runs/ folder this flight made)
     summary = _clean({
-        "run_dir": str(run_dir), "profile": opts.profile, "policy": who, "scenario": scn.name,
+        "run_dir": str(run_dir) if kept else None, "profile": opts.profile, "policy": who, "scenario": scn.name,
         "set_point": {"range_m": f.range_m, "eta_l_deg": math.degrees(f.eta_l_rad),
                       "xi_f_deg": math.degrees(f.xi_f_rad)},
         "rate_hz": setup.rate_hz, "sysid": opts.sysid, "target_sysid": opts.target_sysid,
@@ -247,18 +283,20 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
         "signing": key is not None, "law_gains": law_gains, "end_reason": bridge["end_reason"],
         "autopilot_heard": heard,
         "wall_s": bridge["wall_s"], "autopilot_time_s": bridge.get("t_s"),
-        "estimate": estimate_summary(run_dir / "telemetry.csv", f.range_m, f.eta_l_rad, f.xi_f_rad),
+        "estimate": estimate,
         "bridge": {k: bridge.get(k) for k in ("ticks", "commands", "denied", "failed_holds", "fixes",
                                               "fixes_fused", "nonfinite_skipped", "ignored", "timesync_answered",
                                               "step_us_median", "step_us_p90", "events", "tlog_packets",
                                               "estimator", "links")}})
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
-    if not heard:
+    if kept:
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
+    if not heard and summary["end_reason"] not in STOP_SIGNALS:
         bad = sum(lk["bad"] for lk in bridge["links"].values())
         hint = (f"; {bad} frames failed the signature check: wrong --signing-key, or the autopilot does not sign?"
                 if key is not None and bad else "")
+        where = f"summary in {run_dir}" if kept else "no run directory kept: nothing was received"
         raise NoAutopilot(f"nothing heard from the autopilot (sysid {opts.target_sysid}) on {opts.connect} "
-                          f"({bridge['end_reason']}{hint}); summary in {run_dir}")
+                          f"({bridge['end_reason']}{hint}); {where}")
     return summary
 
 
@@ -276,7 +314,10 @@ def format_fly_summary(summary: dict) -> str:
                      f"{est['window_s']:g} s RMS range {est['range_rms_m']:.2f} m, azimuth "
                      f"{est['azimuth_rms_deg']:.2f} deg, elevation {est['elevation_rms_deg']:.2f} deg; final e_r "
                      f"{fin['e_r_m']:+.2f} m, e_eta {fin['e_eta_deg']:+.2f} deg, e_xi {fin['e_xi_deg']:+.2f} deg")
-    lines.append(f"run directory: {summary['run_dir']}")
+    if not summary["autopilot_heard"]:
+        lines.append(f"nothing heard from the autopilot (sysid {summary['target_sysid']}) on {summary['connect']}")
+    lines.append(f"run directory: {summary['run_dir']}" if summary["run_dir"] else
+                 "no run directory kept: nothing was received")
     return "\n".join(lines)
 
 

@@ -169,7 +169,7 @@ def prepare_run(scenario: str, policy: str | None, duration_s: float | None, out
     policy_dir, who, note_due, law_gains = check_controller(policy, controller, law_gains)
     # written under <name>.partial (a SIGKILL leaves it there, its logs readable to the last
     # packet) and renamed to <name> once complete: a run directory is never half-written under its name
-    run_dir = make_run_dir(Path(out or paths.project_root() / "runs"), scn.name, PARTIAL)
+    run_dir = make_run_dir(Path(out) if out else paths.runs_dir(), scn.name, PARTIAL)
     return RunSetup(scn, float(duration_s or scn.duration_s), run_dir, run_dir.with_name(run_dir.name[:-len(PARTIAL)]),
                     str(scenario_path(scenario).resolve()), {**os.environ, "MAVLINK20": "1"}, policy_dir, who,
                     signing_key, law_gains, note_due)

@@ -198,7 +198,7 @@ def test_fly_signed_on_one_link_stops_cleanly_on_sigterm(tmp_path):
         if fly.poll() is None:
             fly.kill()
         fc.close()
-    assert fly.returncode == 0, err
+    assert fly.returncode == 130, err  # a clean stop by the user (SPEC)
     summary = json.loads(out)
     assert summary["end_reason"] == "SIGTERM" and summary["signing"] is True
     # everything on --connect: the shared link carried the sensor and the leader too
@@ -258,7 +258,7 @@ def test_sigkill_leaves_tlog_and_csv_readable_to_the_last_packet(tmp_path):
 # -- how a flight starts and ends, bad input -----------------------------------------------------------
 
 
-def test_nothing_heard_fails_with_a_summary(tmp_path, capsys):
+def test_nothing_heard_fails_and_leaves_no_run_directory(tmp_path, capsys):
     quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     quiet.bind(("127.0.0.1", 0))  # a peer that never answers
     try:
@@ -268,9 +268,39 @@ def test_nothing_heard_fails_with_a_summary(tmp_path, capsys):
         quiet.close()
     captured = capsys.readouterr()
     assert rc == 1 and captured.out == ""
-    assert "nothing heard from the autopilot" in captured.err.strip().splitlines()[-1]
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["autopilot_heard"] is False and summary["end_reason"].startswith("idle timeout")
+    last = captured.err.strip().splitlines()[-1]
+    assert "nothing heard from the autopilot" in last and "idle timeout" in last and "nothing was received" in last
+    assert not (tmp_path / "run").exists()
+
+
+def test_sigint_while_waiting_for_the_autopilot_is_a_clean_stop(tmp_path):
+    """fly says what it waits for; Ctrl-C then ends it with the summary and exit 130, and a flight
+    that received nothing leaves no run directory (the default one, under the working directory)."""
+    quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    quiet.bind(("127.0.0.1", 0))  # a peer that never answers
+    connect = url(quiet.getsockname()[1])
+    fly = subprocess.Popen(fly_cmd("--connect", connect, "--json"), cwd=tmp_path, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        waiting, seen = f"waiting for a HEARTBEAT from the autopilot (sysid 1) on {connect}", []
+        deadline = time.monotonic() + 60
+        while not any(waiting in line for line in seen) and time.monotonic() < deadline:
+            if select.select([fly.stderr], [], [], 1.0)[0]:
+                seen.append(fly.stderr.readline())
+        assert any(waiting in line for line in seen), "".join(seen)
+        fly.send_signal(signal.SIGINT)
+        out, err = fly.communicate(timeout=30)
+    finally:
+        if fly.poll() is None:
+            fly.kill()
+        quiet.close()
+    err = "".join(seen) + err
+    assert fly.returncode == 130, err
+    summary = json.loads(out)
+    assert summary["end_reason"] == "SIGINT" and summary["autopilot_heard"] is False and summary["run_dir"] is None
+    assert "fly ended: SIGINT" in err and "no run directory kept" in err
+    assert "Traceback" not in err and "failed" not in err
+    assert not (tmp_path / "runs").exists()
 
 
 @pytest.mark.parametrize(("args", "names"), [
@@ -375,8 +405,9 @@ def test_status_lines_on_a_terminal():
     core = make_bridge(None, "circle_paper").core
     rx, fc = mc.new_mav(1, 191), mc.new_mav(1, 1)
     out = Terminal()
-    status = _status_printer(out)
-    status(core)  # nothing heard yet: nothing to say
+    status = _status_printer(out, "a HEARTBEAT from the autopilot")
+    status(core)  # nothing heard yet: what it waits for
+    assert out.getvalue() == "waiting for a HEARTBEAT from the autopilot; Ctrl-C ends\n"
     for msg in (mc.heartbeat_autopilot(mc.MODE_GUIDED, True), mc.attitude(0.05, 0.0, 0.0, 0.0)):
         core.on_message(AUTOPILOT, mc.parse(rx, mc.pack(msg, fc))[0])
     status(core)
