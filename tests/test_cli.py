@@ -29,6 +29,21 @@ def test_eval_help_lists_the_scenarios(capsys):
     assert "circle_paper" in capsys.readouterr().out
 
 
+def test_train_help_lists_every_preset_and_eval_help_its_defaults(capsys):
+    from formation_bridge import paths
+
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    presets = sorted(f.stem for f in paths.presets_dir().glob("*.yaml"))
+    assert len(presets) >= 3 and all(name in out for name in presets)
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for default in ("(default: kinematic)", "(default: circle_paper)", "(default: 10)", "(default: 0)"):
+        assert default in out
+
+
 @pytest.mark.parametrize("args", [
     ["sim", "--duration", "-3"],
     ["sim", "--duration", "nan"],

@@ -231,8 +231,13 @@ def test_companion_side_reads_no_gps_field():
     this keeps the code that would read them away too."""
     field = re.compile(r"\.(lat|lon|relative_alt|groundspeed|groundspeed_mps)\b|GLOBAL_POSITION|GPS_RAW|FOLLOW_TARGET|"
                        r"ADSB_VEHICLE")
-    for name in ("bridge", "estimator", "observations", "policy", "baseline", "guidance", "flyrun", "replay"):
-        text = (ROOT / "formation_bridge" / f"{name}.py").read_text()
+    pkg = ROOT / "formation_bridge"
+    # every module of the companion side but the codec, which also encodes the simulated FCs' GPS messages
+    files = [*sorted(f for f in (pkg / "companion").glob("*.py") if f.name != "codec.py"),
+             *sorted((pkg / "control").glob("*.py")), pkg / "commands" / "fly.py"]
+    assert {"bridge.py", "estimator.py", "guidance.py", "fly.py", "replay.py"} <= {f.name for f in files}
+    for f in files:
+        name, text = f.name, f.read_text()
         code = re.sub(r'"""(.|\n)*?"""', "", text)  # docstrings may say "no GPS"
         assert not field.search(code), (name, field.search(code).group(0))
 

@@ -164,3 +164,17 @@ def test_follower_altitude_hold_converges(airframe):
     for _ in range(1200):
         world.step(np.zeros(1), np.full(1, 20.0), np.full(1, 320.0))
     assert world.follower.altitude_m[0] == pytest.approx(320.0, abs=0.05)
+
+
+def test_bank_limit_at_zero_airspeed_is_zero_without_a_warning():
+    import warnings
+
+    import numpy as np
+
+    from formation_bridge.physics.airframe import load_airframe
+    from formation_bridge.sim.kinematic import bank_limit, params_for
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        limit = bank_limit(params_for(load_airframe(), 0.05, (2,)), np.array([0.0, 20.0]))
+    assert limit[0] == 0.0 and 0.3 < limit[1] < 1.2

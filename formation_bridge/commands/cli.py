@@ -299,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument("--policy", metavar="DIR", help="policy directory (default: policies/default)")
     who.add_argument("--controller", choices=["baseline"], help=CONTROLLER_HELP)
     p.add_argument("--duration", type=_positive_float, metavar="S", help="simulated seconds (default: the scenario's)")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--seed", type=_seed, default=0, help="the one seed of every random generator (default: 0)")
     p.add_argument("--realtime", action="store_true", help="run at wall-clock speed (default: lockstep)")
     p.add_argument("--out", metavar="DIR", help="parent of the run directory (default: runs/)")
     p.add_argument("--json", action="store_true")
@@ -314,21 +314,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_sim)
 
     p = sub.add_parser("train", help="train a policy", description="Train a policy; writes a policy directory.")
-    p.add_argument("--preset", default="default", metavar="default|paper|FILE")
+    from formation_bridge import paths
+
+    presets = sorted(f.stem for f in paths.presets_dir().glob("*.yaml"))
+    p.add_argument("--preset", default="default", metavar="|".join([*presets, "FILE"]),
+                   help=f"a preset of configs/presets ({', '.join(presets)}) or a preset file (default: default)")
     p.add_argument("--config", metavar="FILE", help="YAML overriding the preset")
     p.add_argument("--out", metavar="DIR")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--seed", type=_seed, default=0, help="the one seed of every random generator (default: 0)")
     p.add_argument("--resume", metavar="DIR", help="continue from the last checkpoint in DIR")
     p.set_defaults(run=_cmd_train)
 
     p = sub.add_parser("eval", help="score a policy or the classical baseline", epilog=epilog,
-                       description="Score a policy or the classical baseline on scenarios (SPEC metrics).")
+                       description="Score a policy or the classical baseline on scenarios (the metrics of "
+                       "docs/reference.md).")
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--policy", metavar="DIR")
     who.add_argument("--controller", choices=["baseline"])
-    p.add_argument("--sim", choices=["kinematic", "jsbsim"], default="kinematic")
-    p.add_argument("--scenario", nargs="+", default=["circle_paper"], metavar="NAME|FILE")
-    p.add_argument("--episodes", type=_count, default=10, metavar="N")
+    p.add_argument("--sim", choices=["kinematic", "jsbsim"], default="kinematic",
+                   help="the world: the batched kinematic model or the JSBSim 6-DOF twin (default: kinematic)")
+    p.add_argument("--scenario", nargs="+", default=["circle_paper"], metavar="NAME|FILE",
+                   help="scenarios of configs/scenarios or scenario files (default: circle_paper)")
+    p.add_argument("--episodes", type=_count, default=10, metavar="N", help="episodes per scenario (default: 10)")
     p.add_argument("--noise", metavar="NAME", help="sensor profile overriding the scenarios' (configs/sensors.yaml); "
                    "the controller then observes through the sensor, also a policy trained on truth")
     p.add_argument("--estimator", choices=["ekf", "none"], default="ekf",
@@ -336,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "of the relative-state EKF, one per world, fed every fix with its latency (it also runs with "
                    "--noise none); none the raw inversion of the last delivered fix, held (the training env's "
                    "default). No effect on a truth observation (a truth-trained policy without --noise)")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--seed", type=_seed, default=0, help="the one seed of every random generator (default: 0)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_cmd_eval)
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from formation_bridge import paths
 from formation_bridge.errors import InputError
+from formation_bridge.metrics import BAND_AZIMUTH_RAD, BAND_ELEVATION_RAD, BAND_RANGE_M
 
 TRUTH_FILE = "truth.csv"
 
@@ -396,6 +397,22 @@ def join_truth(telemetry: Path, truth: dict[str, np.ndarray], index_of=None) -> 
     tmp.replace(telemetry)
 
 
+def _break_at_wraps(e_deg: np.ndarray) -> np.ndarray:
+    """An angle error with NaN where it jumps across the +-180 deg wrap, so no line is drawn there."""
+    out = e_deg.copy()
+    jumps = np.flatnonzero(np.abs(np.diff(e_deg)) > 180.0)
+    out[jumps + 1] = np.nan
+    return out
+
+
+def _error_limits(e: np.ndarray, band: float) -> tuple[float, float]:
+    """y-limits that show the steady state: the second half of the run (at least 3 bands), with margin."""
+    tail = e[len(e) // 2:]
+    tail = tail[np.isfinite(tail)]
+    span = max(3.0 * band, float(np.max(np.abs(tail))) * 1.3 if tail.size else 0.0)
+    return -span, span
+
+
 def make_plots(run_dir: Path, truth: dict[str, np.ndarray]) -> None:
     import matplotlib
 
@@ -406,13 +423,14 @@ def make_plots(run_dir: Path, truth: dict[str, np.ndarray]) -> None:
     fig, ax = plt.subplots(figsize=(7, 7))
     ax.plot(truth["leader_e_m"], truth["leader_n_m"], color="red", label="leader")
     ax.plot(truth["follower_e_m"], truth["follower_n_m"], color="blue", label="follower")
-    ax.plot(truth["leader_e_m"][:1], truth["leader_n_m"][:1], "o", color="red")
-    ax.plot(truth["follower_e_m"][:1], truth["follower_n_m"][:1], "o", color="blue")
+    for who, color in (("leader", "red"), ("follower", "blue")):  # o: start, square: end
+        ax.plot(truth[f"{who}_e_m"][:1], truth[f"{who}_n_m"][:1], "o", color=color)
+        ax.plot(truth[f"{who}_e_m"][-1:], truth[f"{who}_n_m"][-1:], "s", color=color)
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal")
     ax.legend()
-    ax.set_title("top-down trajectory (truth)")
+    ax.set_title("top-down trajectory (truth; o start, square end)")
     fig.savefig(run_dir / "trajectory.png", dpi=100)
     plt.close(fig)
 
@@ -436,14 +454,21 @@ def make_plots(run_dir: Path, truth: dict[str, np.ndarray]) -> None:
     plt.close(fig)
 
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    for a, key, unit, band in ((axes[0], "e_r_m", "m", 2.0), (axes[1], "e_eta_deg", "deg", 3.0),
-                               (axes[2], "e_xi_deg", "deg", 3.0)):
-        a.plot(t, truth[key])
+    clipped = False
+    for a, key, label, band in ((axes[0], "e_r_m", "e_r (m)", BAND_RANGE_M),
+                                (axes[1], "e_eta_deg", "e_eta (deg)", math.degrees(BAND_AZIMUTH_RAD)),
+                                (axes[2], "e_xi_deg", "e_xi (deg)", math.degrees(BAND_ELEVATION_RAD))):
+        e = np.asarray(truth[key], dtype=float)
+        a.plot(t, _break_at_wraps(e) if key != "e_r_m" else e)
         a.axhspan(-band, band, color="green", alpha=0.15)
-        a.set_ylabel(f"{key.split('_')[1]} ({unit})")
+        lo, hi = _error_limits(e, band)
+        clipped |= bool(np.any((e < lo) | (e > hi)))
+        a.set_ylim(lo, hi)
+        a.set_ylabel(label)
         a.grid(alpha=0.3)
     axes[2].set_xlabel("t (s)")
-    fig.suptitle("formation errors (truth; settle band shaded)")
+    fig.suptitle("formation errors (truth; settle band shaded)"
+                 + ("\ny-axis scaled to the run's second half: the approach runs off it" if clipped else ""))
     fig.savefig(run_dir / "errors.png", dpi=100)
     plt.close(fig)
 

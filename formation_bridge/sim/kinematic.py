@@ -97,8 +97,10 @@ def _sinc(x: np.ndarray) -> np.ndarray:
 
 
 def bank_limit(params: Params, airspeed: np.ndarray) -> np.ndarray:
-    """Largest bank for a level coordinated turn at this airspeed (see Envelope.bank_limit_rad)."""
-    cos_min = np.minimum(np.maximum(params.stall_sq / (airspeed * airspeed), params.cos_bank_min), 1.0)
+    """Largest bank for a level coordinated turn at this airspeed (see Envelope.bank_limit_rad);
+    0 at zero airspeed (no lift to bank with)."""
+    v2 = np.maximum(airspeed * airspeed, 1e-12)  # (the floor only keeps 0 m/s from dividing by zero)
+    cos_min = np.minimum(np.maximum(params.stall_sq / v2, params.cos_bank_min), 1.0)
     return np.minimum(params.roll_limit, np.arccos(cos_min))
 
 
