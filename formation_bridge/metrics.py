@@ -12,6 +12,8 @@ All functions are pure. Inputs are one episode's arrays sampled every control st
   first): every manoeuvre after the time an episode must have settled by, where the steady
   window sees only its last ``steady_window_s`` (a scenario's leader may do its hardest part
   before that window opens).
+- ``in_band_pct``: % of the post-settle window spent inside the settle band: how much of the
+  time the formation was held; on manoeuvring scenarios the figure to read beside ``success``.
 - ``overshoot_pct``: largest excursion of e_r past zero after its first zero crossing, in %
   of |e_r(0)| (0 if it never crosses).
 - ``control_effort``: RMS of the per-step change of each command (roll in deg, airspeed m/s).
@@ -51,6 +53,10 @@ class EpisodeMetrics(NamedTuple):
     """RMS range error from ``settle_by_s`` to the end (NaN if the episode ends before it)."""
     post_settle_azimuth_rms_deg: float = float("nan")
     post_settle_elevation_rms_deg: float = float("nan")
+    in_band_pct: float = float("nan")
+    """% of the samples from ``settle_by_s`` to the end inside the settle band (NaN if none)."""
+    post_settle_samples: int = 0
+    """How many samples that window holds (``aggregate`` weighs ``in_band_pct`` by it)."""
 
 
 def in_band(e_r: np.ndarray, e_eta: np.ndarray, e_xi: np.ndarray) -> np.ndarray:
@@ -123,6 +129,8 @@ def episode_metrics(
         post_settle_range_rms_m=_rms(e_r[post]),
         post_settle_azimuth_rms_deg=math.degrees(_rms(e_eta[post])),
         post_settle_elevation_rms_deg=math.degrees(_rms(e_xi[post])),
+        in_band_pct=float(100.0 * np.mean(band[post])) if post.any() else float("nan"),
+        post_settle_samples=int(np.count_nonzero(post)),
     )
 
 
@@ -176,4 +184,11 @@ def aggregate(scenario: str, episodes: list[EpisodeMetrics], policy_step_us: flo
             "azimuth_rms_deg": _pooled_rms([m.post_settle_azimuth_rms_deg for m in episodes]),
             "elevation_rms_deg": _pooled_rms([m.post_settle_elevation_rms_deg for m in episodes]),
         },
+        "in_band_pct": _weighted_mean([(m.in_band_pct, m.post_settle_samples) for m in episodes]),
     }
+
+
+def _weighted_mean(pairs: list[tuple[float, int]]) -> float | None:
+    """Mean of the finite values weighted by their counts: ``in_band_pct`` pooled over time."""
+    kept = [(v, n) for v, n in pairs if math.isfinite(v) and n > 0]
+    return float(sum(v * n for v, n in kept) / sum(n for _, n in kept)) if kept else None

@@ -102,3 +102,17 @@ def test_post_settle_window_includes_the_sample_at_settle_by_and_pools_episodes(
     c = episode_metrics(t, np.full_like(t, 2.0), zeros, zeros, zeros, zeros, settle_by_s=20, steady_window_s=10,
                         post_settle_from_s=90)
     assert math.isnan(c.post_settle_range_rms_m) and c.success == b.success
+
+
+def test_in_band_pct_is_the_share_of_the_post_settle_window_in_the_band_pooled_over_time():
+    t = np.arange(0.0, 10.0, 1.0)
+    e_r = np.array([9.0, 9.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 3.0, 0.0])  # from 2 s: 6 of 8 samples in the band
+    zeros = np.zeros_like(t)
+    m = episode_metrics(t, e_r, zeros, zeros, zeros, zeros, settle_by_s=2.0, steady_window_s=5.0)
+    assert m.in_band_pct == pytest.approx(75.0) and m.post_settle_samples == 8
+    short = episode_metrics(t[:2], e_r[:2], zeros[:2], zeros[:2], zeros[:2], zeros[:2], settle_by_s=5.0,
+                            steady_window_s=1.0)
+    assert math.isnan(short.in_band_pct) and aggregate("x", [short], None)["in_band_pct"] is None
+    half = episode_metrics(t[:6], np.r_[0.0, 0.0, 9.0, 9.0, 0.0, 0.0], zeros[:6], zeros[:6], zeros[:6], zeros[:6],
+                           settle_by_s=2.0, steady_window_s=1.0)  # 2 of 4 samples in the band
+    assert aggregate("x", [m, half, short], None)["in_band_pct"] == pytest.approx((6 + 2) / (8 + 4) * 100)

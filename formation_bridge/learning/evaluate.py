@@ -138,7 +138,7 @@ def evaluate_controller(controller: Controller | ControllerFactory, config: EnvC
 
 def format_table(result: dict[str, Any]) -> str:
     """Human table of an evaluation (stderr)."""
-    head = (f"{'scenario':<16}{'eps':>4}{'success':>9}{'range rms':>11}{'az rms':>9}{'el rms':>9}"
+    head = (f"{'scenario':<16}{'eps':>4}{'success':>9}{'in band':>9}{'range rms':>11}{'az rms':>9}{'el rms':>9}"
             f"{'settle s':>10}{'overshoot':>11}{'closest':>10}{'return':>10}")
     lines = [head, "-" * len(head)]
 
@@ -146,7 +146,8 @@ def format_table(result: dict[str, Any]) -> str:
         return "-" if v is None else format(v, fmt)
 
     for e in [*result["scenarios"], {**result["overall"], "scenario": "overall"}]:
-        lines.append(f"{e['scenario']:<16}{e['episodes']:>4}{e['success_rate']:>9.0%}"
+        in_band = "-" if e.get("in_band_pct") is None else f"{e['in_band_pct']:.0f}%"
+        lines.append(f"{e['scenario']:<16}{e['episodes']:>4}{e['success_rate']:>9.0%}{in_band:>9}"
                      f"{f(e['range_rms_m'], '.2f'):>9} m{f(e['azimuth_rms_deg'], '.2f'):>7} °"
                      f"{f(e['elevation_rms_deg'], '.2f'):>7} °{f(e['settling_time_s'], '.1f'):>10}"
                      f"{f(e['overshoot_pct'], '.1f'):>10}%{f(e.get('closest_approach_m'), '.1f'):>8} m"
