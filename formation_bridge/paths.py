@@ -25,6 +25,16 @@ def runs_dir() -> Path:
     return Path.cwd() / "runs"
 
 
+def shown(path: str | Path | None) -> str | None:
+    """A path as the summaries print it: relative to the working directory when it lies under it."""
+    if path is None or not Path(path).is_absolute():
+        return None if path is None else str(path)
+    try:
+        return str(Path(path).relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def configs_dir() -> Path:
     return project_root() / "configs"
 

@@ -302,6 +302,8 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
 
 
 def format_fly_summary(summary: dict) -> str:
+    from formation_bridge import paths
+
     b = summary.get("bridge") or {}
     est = summary.get("estimate") or {}
     lines = [f"fly ended: {summary['end_reason']} after {summary.get('autopilot_time_s') or 0:.1f} s autopilot time "
@@ -317,7 +319,7 @@ def format_fly_summary(summary: dict) -> str:
                      f"{fin['e_r_m']:+.2f} m, e_eta {fin['e_eta_deg']:+.2f} deg, e_xi {fin['e_xi_deg']:+.2f} deg")
     if not summary["autopilot_heard"]:
         lines.append(f"nothing heard from the autopilot (sysid {summary['target_sysid']}) on {summary['connect']}")
-    lines.append(f"run directory: {summary['run_dir']}" if summary["run_dir"] else
+    lines.append(f"run directory: {paths.shown(summary['run_dir'])}" if summary["run_dir"] else
                  "no run directory kept: nothing was received")
     return "\n".join(lines)
 

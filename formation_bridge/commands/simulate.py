@@ -480,25 +480,15 @@ def format_summary(summary: dict) -> str:
     lat = summary.get("setpoint_latency_us") or {}
     b = summary.get("bridge") or {}
     law = f" (law gains {summary['law_gains']})" if summary.get("law_gains") else ""
-    lines.append(f"controller: {_shown(summary['policy'])}{law}   "
+    lines.append(f"controller: {paths.shown(summary['policy'])}{law}   "
                  f"sim speed-up x{summary.get('sim_speedup') or 0:.1f} ({summary.get('clock', 'lockstep')})   "
                  f"bridge step {b.get('step_us_median') or 0:.0f} µs median   setpoint latency "
                  f"{lat.get('median', float('nan')):.0f} µs median   "
                  f"lockstep timeouts {summary.get('lockstep_timeouts')}")
     if summary.get("end_reason"):
         lines.append(f"ended early: {summary['end_reason']}")
-    lines.append(f"run directory: {_shown(summary['run_dir'])}")
+    lines.append(f"run directory: {paths.shown(summary['run_dir'])}")
     return "\n".join(lines)
-
-
-def _shown(path: str | None) -> str | None:
-    """A path as the table shows it: relative to the working directory when it lies under it."""
-    if not path or not os.path.isabs(path):
-        return path
-    try:
-        return str(Path(path).relative_to(Path.cwd()))
-    except ValueError:
-        return path
 
 
 __all__ = ["format_summary", "join_truth", "make_plots", "read_truth", "resolve_controller", "run_sim", "summarize"]
