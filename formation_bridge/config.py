@@ -71,79 +71,111 @@ def _type_name(tp: Any) -> str:
 
 def _convert(value: Any, tp: Any, path: str) -> Any:
     """Convert YAML data ``value`` to annotation ``tp``; raise FieldError(path, ...) if impossible."""
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-
     if tp is Any:
         return value
+    origin = typing.get_origin(tp)
     if origin in (Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        if isinstance(value, dict):
-            # A mapping can only mean the dataclass member: report its own errors directly.
-            for arg in args:
-                if dataclasses.is_dataclass(arg):
-                    return from_dict(arg, value, _path=path)
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _convert(value, arg, path)
-            except FieldError as err:
-                errors.append(err.message)
-        raise FieldError(path, " or ".join(dict.fromkeys(errors)))
+        return _convert_union(value, typing.get_args(tp), path)
     if origin is Literal:
-        if value not in args:
-            choices = ", ".join(repr(a) for a in args)
-            raise FieldError(path, f"must be one of {choices} (got {value!r})")
-        return value
+        return _convert_literal(value, typing.get_args(tp), path)
     if tp is Interval:
-        if isinstance(value, (list, tuple)):
-            if len(value) != 2:
-                raise FieldError(path, f"an interval is [lo, hi] (got {len(value)} items)")
-            lo = _convert(value[0], float, _join(path, 0))
-            hi = _convert(value[1], float, _join(path, 1))
-            if lo > hi:
-                raise FieldError(path, f"interval [lo, hi] needs lo <= hi (got [{lo}, {hi}])")
-            return Interval(lo, hi)
-        x = _convert(value, float, path)
-        return Interval(x, x)
+        return _convert_interval(value, path)
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, _path=path)
     if origin is dict:
-        if not isinstance(value, dict):
-            raise FieldError(path, f"must be a mapping (got {type(value).__name__})")
-        key_type, value_type = args or (str, Any)
-        return {_convert(k, key_type, path): _convert(v, value_type, _join(path, str(k))) for k, v in value.items()}
+        return _convert_dict(value, typing.get_args(tp), path)
     if origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise FieldError(path, f"must be a list (got {type(value).__name__})")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(v, args[0], _join(path, i)) for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise FieldError(path, f"must have {len(args)} items (got {len(value)})")
-        return tuple(_convert(v, a, _join(path, i)) for i, (v, a) in enumerate(zip(value, args, strict=True)))
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise FieldError(path, f"must be true or false (got {value!r})")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise FieldError(path, f"must be an integer (got {value!r})")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise FieldError(path, f"must be a number (got {value!r})")
-        x = float(value)
-        if not math.isfinite(x):
-            raise FieldError(path, f"must be finite (got {value!r})")
-        return x
-    if tp is str:
-        if not isinstance(value, str):
-            raise FieldError(path, f"must be a string (got {value!r})")
-        return value
+        return _convert_tuple(value, typing.get_args(tp), path)
+    if tp in _SCALARS:
+        return _SCALARS[tp](value, path)
     raise TypeError(f"config.py cannot convert to {_type_name(tp)} at {path}")
+
+
+def _convert_union(value: Any, args: tuple, path: str) -> Any:
+    if value is None and type(None) in args:
+        return None
+    if isinstance(value, dict):
+        # A mapping can only mean the dataclass member: report its own errors directly.
+        for arg in args:
+            if dataclasses.is_dataclass(arg):
+                return from_dict(arg, value, _path=path)
+    errors = []
+    for arg in args:
+        if arg is type(None):
+            continue
+        try:
+            return _convert(value, arg, path)
+        except FieldError as err:
+            errors.append(err.message)
+    raise FieldError(path, " or ".join(dict.fromkeys(errors)))
+
+
+def _convert_literal(value: Any, args: tuple, path: str) -> Any:
+    if value not in args:
+        choices = ", ".join(repr(a) for a in args)
+        raise FieldError(path, f"must be one of {choices} (got {value!r})")
+    return value
+
+
+def _convert_interval(value: Any, path: str) -> Interval:
+    if not isinstance(value, (list, tuple)):
+        x = _convert(value, float, path)
+        return Interval(x, x)
+    if len(value) != 2:
+        raise FieldError(path, f"an interval is [lo, hi] (got {len(value)} items)")
+    lo = _convert(value[0], float, _join(path, 0))
+    hi = _convert(value[1], float, _join(path, 1))
+    if lo > hi:
+        raise FieldError(path, f"interval [lo, hi] needs lo <= hi (got [{lo}, {hi}])")
+    return Interval(lo, hi)
+
+
+def _convert_dict(value: Any, args: tuple, path: str) -> dict:
+    if not isinstance(value, dict):
+        raise FieldError(path, f"must be a mapping (got {type(value).__name__})")
+    key_type, value_type = args or (str, Any)
+    return {_convert(k, key_type, path): _convert(v, value_type, _join(path, str(k))) for k, v in value.items()}
+
+
+def _convert_tuple(value: Any, args: tuple, path: str) -> tuple:
+    if not isinstance(value, (list, tuple)):
+        raise FieldError(path, f"must be a list (got {type(value).__name__})")
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(_convert(v, args[0], _join(path, i)) for i, v in enumerate(value))
+    if len(value) != len(args):
+        raise FieldError(path, f"must have {len(args)} items (got {len(value)})")
+    return tuple(_convert(v, a, _join(path, i)) for i, (v, a) in enumerate(zip(value, args, strict=True)))
+
+
+def _to_bool(value: Any, path: str) -> bool:
+    if not isinstance(value, bool):
+        raise FieldError(path, f"must be true or false (got {value!r})")
+    return value
+
+
+def _to_int(value: Any, path: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise FieldError(path, f"must be an integer (got {value!r})")
+    return value
+
+
+def _to_float(value: Any, path: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise FieldError(path, f"must be a number (got {value!r})")
+    x = float(value)
+    if not math.isfinite(x):
+        raise FieldError(path, f"must be finite (got {value!r})")
+    return x
+
+
+def _to_str(value: Any, path: str) -> str:
+    if not isinstance(value, str):
+        raise FieldError(path, f"must be a string (got {value!r})")
+    return value
+
+
+_SCALARS = {bool: _to_bool, int: _to_int, float: _to_float, str: _to_str}
+"""The YAML scalars a config field may be, each with its check."""
 
 
 def from_dict(cls: type[T], data: Any, *, source: str = "", _path: str = "") -> T:

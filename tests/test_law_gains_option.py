@@ -188,9 +188,8 @@ def test_fly_records_the_gains_files_absolute_path_and_notes_once(tmp_path, caps
         quiet.close()
     err = capsys.readouterr().err
     assert rc == 1 and err.count("note: no policy") == 1, err
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["law_gains"] == str(tmp_path / "gains.yaml") and summary["policy"] == "baseline"
-    assert f"(law gains {tmp_path / 'gains.yaml'})" in err
+    assert not (tmp_path / "run").exists()  # nothing was received: no run directory kept
+    assert f"controller baseline (law gains {tmp_path / 'gains.yaml'})" in err, err
 
 
 def test_check_controller_reads_each_input_once(tmp_path, monkeypatch):
