@@ -29,19 +29,6 @@ def _checkout_files() -> set[str]:
     return files
 
 
-def pytest_sessionstart(session):
-    session.config.stash[_BEFORE] = _checkout_files()
-
-
-def pytest_sessionfinish(session, exitstatus):
-    before = session.config.stash.get(_BEFORE, None)
-    if before is None or getattr(session.config.option, "collectonly", False):
-        return
-    left = sorted(_checkout_files() - before)
-    if left:
-        session.config.pluginmanager.get_plugin("terminalreporter").write_line(
-            f"the test suite left files in the checkout: {', '.join(left)}", red=True)
-        session.exitstatus = pytest.ExitCode.TESTS_FAILED
-
-
-_BEFORE = pytest.StashKey[set]()
+CHECKOUT_BEFORE = _checkout_files()
+"""The checkout as the suite found it (conftest is imported before any test runs);
+tests/test_zz_checkout.py, collected last, compares it with what the suite leaves."""

@@ -652,7 +652,7 @@ def _after(plane, what, t_s):
 
 def test_a_pilots_mode_is_never_overridden(tmp_path):
     """A pilot takes the aircraft to RTL mid-run: the run ends, and the world sends no DO_SET_MODE
-    after that (it used to push LOITER until LOITER showed, undoing the RTL)."""
+    after that (pushing LOITER until LOITER showed would undo the pilot's RTL)."""
     plane = FakePlane()
     at = _after(plane, lambda p: setattr(p, "mode", mc.MODE_RTL), 0.6)
     world, events = _world(plane, tmp_path)

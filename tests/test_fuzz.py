@@ -266,8 +266,8 @@ def _udp_pair():
 
 
 def test_fc_endpoint_and_bridge_link_survive_a_truncated_datagram():
-    """Over UDP, a truncated or length-corrupted frame used to swallow the next (legitimate)
-    datagram in both fc_sim's endpoint and the bridge's pymavlink link."""
+    """Over UDP, a truncated or length-corrupted frame must not swallow the next (legitimate)
+    datagram, neither in the simulated FC's endpoint nor in the bridge's pymavlink link."""
     tx = mc.new_mav(1, 191)
     ep = Endpoint("127.0.0.1", 0, 1, 1)
     sender = _udp_pair()
