@@ -58,6 +58,17 @@ import numpy as np
 
 from formation_bridge import mavlink_codec as mc
 from formation_bridge.airframe import Envelope
+from formation_bridge.autopilot_limits import (
+    LIMIT_PARAMS,
+    OPTIONAL_LIMITS,
+    REQUESTED_PARAMS,
+    FlightLimits,
+    airframe_limits,
+    flight_limits,
+    reported_value,
+    speed_refusal,
+    tecs_height_for_speed_m,
+)
 from formation_bridge.errors import InputError
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
 from formation_bridge.guidance import LEADER_TARGET_STEP_MPS, GuidanceGains, guidance_action_scalar
@@ -80,6 +91,10 @@ next ATTITUDE confirms the new time (a reboot or an outage, not a stray packet).
 
 GUIDED_CHANGE_COMMANDS = (mc.mavlink.MAV_CMD_GUIDED_CHANGE_SPEED, mc.mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE)
 """The GUIDED-only commands the bridge sends: ArduPlane answers them FAILED outside GUIDED."""
+
+RATE_GAP_S = 0.5
+"""Two setpoints further apart than this (autopilot time) are two spells of commanding: the gap
+between them does not count in the achieved control rate."""
 
 GUARD_ENGAGE, GUARD_RELEASE = 1.5, 1.75
 """The separation guard's thresholds, in units of the guidance law's keep-out radius (hysteresis)."""
@@ -175,6 +190,14 @@ class BaselineController(Controller):
         self.law = Baseline(self.airspeed_range, self.roll_max_rad, r_d, eta_l_d, xi_f_d, gains)
         self.name = "baseline"
 
+    def fly_within(self, limits: FlightLimits) -> None:
+        """Scale the law's airspeed command to the autopilot's and the airframe's common range (the
+        law then never asks for a speed outside it; its bank stays its own, inside the limit)."""
+        self.airspeed_range = (limits.airspeed_min_mps.value, limits.airspeed_max_mps.value)
+        self.law.airspeed_range = self.airspeed_range
+        self.roll_max_rad = min(self.roll_max_rad, limits.roll_limit_rad)
+        self.law.roll_max_rad = self.roll_max_rad
+
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
         """The law in scalar math on the inputs of one world, as floats (obs is empty: features ==
         ()), ~10x the array version's speed."""
@@ -241,6 +264,14 @@ class BridgeConfig:
     law_gains: GuidanceGains = field(default_factory=GuidanceGains)
     """The guidance law's gains: the baseline controller's, and the separation guard's (recorded in
     bridge.json, so that ``replay`` rebuilds the law that flew)."""
+    params_timeout_s: float = 5.0
+    """How long (autopilot time from the first request) the bridge waits for the PARAM_VALUEs of the
+    autopilot's limits (:mod:`formation_bridge.autopilot_limits`) before it flies on our airframe's
+    for the ones not answered. No command goes out before."""
+    tecs_height_max_m: float = 10.0
+    """Bound on the altitude demand added for TECS's height-for-speed trade (:meth:`BridgeCore._decide`)."""
+    rate_warning_fraction: float = 0.95
+    """An achieved control rate below this fraction of ``control_hz`` is a warning."""
 
 
 # -- the decision logic -----------------------------------------------------------------------------------
@@ -322,6 +353,19 @@ class BridgeCore:
             radius = min(g.separation_m, g.separation_fraction * cfg.r_d_m)
             self._guard_in_m, self._guard_out_m = GUARD_ENGAGE * radius, GUARD_RELEASE * radius
         self.stats["guard_ticks"] = 0
+        self.params: dict[str, float] = {}
+        """The autopilot's answers to the limits' PARAM_REQUEST_READs (name -> value)."""
+        self._params_asked_s: float | None = None
+        """Autopilot time of the first tick after the first request (None: not asked yet)."""
+        self._params_requested = False
+        self.limits: FlightLimits = airframe_limits(cfg.envelope)
+        self.limits_settled = False
+        self._reread_limits = False
+        """A refusal named the value: ask for every limit again at the next heartbeat."""
+        """All limits answered, or ``params_timeout_s`` passed: commanding may start."""
+        self._rate_span_s = 0.0
+        self._rate_intervals = 0
+        self._last_setpoint_s: float | None = None
 
     # -- messages -------------------------------------------------------------------------------
 
@@ -357,6 +401,9 @@ class BridgeCore:
         if kind == "COMMAND_ACK":
             self._on_ack(msg)
             return []
+        if kind == "PARAM_VALUE":
+            self._on_param(msg)
+            return []
         if kind == "TIMESYNC" and msg.tc1 == 0 and self.cfg.answer_timesync:
             self.stats["timesync_answered"] += 1
             now_ns = int(round((self.t_s or 0.0) * 1e9)) + 1
@@ -391,8 +438,8 @@ class BridgeCore:
             self._stop(f"mode {mc.MODE_NAMES.get(self.mode, self.mode)}")  # at once, not at the next tick
         elif not self.armed:
             self._stop("disarmed")
-        out = []
         now = self.last_heartbeat_s
+        out = self._ask_limits()
         self._check_streams()
         for msg_id, interval in self.cfg.streams_s.items():
             sent = self.streams_requested.get(msg_id, -math.inf)
@@ -401,6 +448,54 @@ class BridgeCore:
                 out.append((AUTOPILOT, mc.set_message_interval(self.cfg.target_sysid, msg_id, interval)))
         out.append((AUTOPILOT, mc.heartbeat_companion()))
         return out
+
+    def _ask_limits(self) -> list:
+        """PARAM_REQUEST_READ of every limit's parameters not answered yet, at each autopilot heartbeat
+        until all are (or, after a refusal that named the value, of all of them once again). The wait
+        for the answers is timed in :meth:`_limits_gate`."""
+        if self._reread_limits:
+            self._reread_limits = False
+            return [(AUTOPILOT, mc.param_request_read(self.cfg.target_sysid, name)) for name in REQUESTED_PARAMS]
+        if self.limits_settled:
+            return []
+        self._params_requested = True
+        unanswered = [limit for limit in LIMIT_PARAMS if reported_value(limit, self.params) is None]
+        return [(AUTOPILOT, mc.param_request_read(self.cfg.target_sysid, p.name))
+                for limit in unanswered for p in LIMIT_PARAMS[limit]]
+
+    def _limits_gate(self) -> str:
+        """'' once the limits are settled; until then the reason not to command. The wait runs from the
+        first tick after the first request: ``params_timeout_s`` later the airframe's limits stand in for
+        the ones not answered."""
+        if self.limits_settled:
+            return ""
+        t = self.t_s
+        if self._params_asked_s is None or t < self._params_asked_s:  # (a clock that went back: a reboot)
+            self._params_asked_s = t if self._params_requested else None
+        if self._params_asked_s is not None and t - self._params_asked_s >= self.cfg.params_timeout_s:
+            self._settle_limits("not all answered")
+            return ""
+        return "reading the autopilot's limits"
+
+    def _on_param(self, msg) -> None:
+        name, value = mc.decode_param_value(msg)
+        if name not in REQUESTED_PARAMS or not math.isfinite(value):
+            return
+        changed = self.params.get(name) != value
+        self.params[name] = value
+        if self.limits_settled and changed:  # changed on the autopilot (a ground station): fly the new ones
+            self._settle_limits(f"{name} = {value:g}")
+        elif not self.limits_settled and all(reported_value(limit, self.params) is not None
+                                             for limit in LIMIT_PARAMS if limit not in OPTIONAL_LIMITS):
+            self._settle_limits("all answered")
+
+    def _settle_limits(self, why: str) -> None:
+        self.limits = flight_limits(self.cfg.envelope, self.params)
+        self.limits_settled = True
+        for law in (self.controller, self._guard):
+            if isinstance(law, BaselineController):
+                law.fly_within(self.limits)
+        self._event(f"limits ({why}): {self.limits.describe()}")
 
     def _check_streams(self) -> None:
         """Every few autopilot heartbeats (1 Hz, ArduPilot's fixed rate: the clock here, since a
@@ -426,14 +521,14 @@ class BridgeCore:
         self._streams_seen.clear()
 
     def _on_ack(self, msg) -> None:
-        """A speed or altitude change answered FAILED (ArduPlane's answer outside GUIDED; on 4.7 also
-        to a value out of its range) holds the next ones *of that command* back until the next
-        autopilot heartbeat: the heartbeat is 1 Hz, and without the hold every change of the ~1 s
-        before it reported the new mode was sent and answered FAILED. Per command, because a FAILED
-        about the value (an AIRSPEED_MAX narrower than our envelope) must not hold the altitude too.
-        The roll setpoints go on (ArduPlane drops them silently outside GUIDED). The heartbeat then
-        settles it: in GUIDED both changes are sent again, in any other mode commanding stops
-        (:meth:`_on_heartbeat`)."""
+        """A refused speed or altitude change, reported with its cause (:meth:`_refusal`). ArduPlane
+        answers FAILED outside GUIDED, and (4.7) to an airspeed outside AIRSPEED_MIN..MAX. A refusal
+        whose cause is not the value holds the next changes *of that command* back until the next
+        autopilot heartbeat settles the mode (1 Hz: without the hold every change of the ~1 s before
+        it reported the new mode was sent and refused); per command, because a refusal about the
+        value must not hold the altitude too. The roll setpoints go on (ArduPlane drops them silently
+        outside GUIDED). In GUIDED both changes are then sent again, in any other mode commanding
+        stops (:meth:`_on_heartbeat`)."""
         if (msg.target_system and msg.target_system != self.cfg.sysid) or (
                 msg.target_component and msg.target_component != self.cfg.compid):
             # An answer to another sender on a shared link (a ground station's command): not ours to
@@ -443,13 +538,8 @@ class BridgeCore:
         ok = msg.result == mc.RESULT_ACCEPTED
         if not ok:
             self.stats["denied"] += 1
-            text = f"command {msg.command} {mc.RESULT_NAMES.get(msg.result, msg.result)}"
-            if msg.result == mc.RESULT_FAILED and msg.command in GUIDED_CHANGE_COMMANDS and \
-                    msg.command not in self.change_hold:
-                self.change_hold.add(msg.command)
-                self.stats["failed_holds"] += 1
-                text += ": held until the next autopilot heartbeat (out of GUIDED?)"
-            self._event(text)
+            self._event(f"command {msg.command} {mc.RESULT_NAMES.get(msg.result, msg.result)}: "
+                        f"{self._refusal(msg.command, msg.result)}")
         if msg.command == mc.mavlink.MAV_CMD_GUIDED_CHANGE_SPEED:
             self.airspeed_acked = ok
         elif msg.command == mc.mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE:
@@ -458,6 +548,26 @@ class BridgeCore:
             # which stream is not in the ACK; the requests go out together, so one ACK settles them all
             for msg_id in self.streams_requested:
                 self.streams_requested[msg_id] = None
+
+    def _refusal(self, command: int, result: int) -> str:
+        """The cause of a refused command, as far as the bridge can tell, and what it does about it:
+        a speed outside the autopilot's reported AIRSPEED_MIN..MAX names them (and they are read
+        again: a ground station may have changed them); a FAILED otherwise means the mode (ArduPlane's
+        answer outside GUIDED): the hold."""
+        if command not in GUIDED_CHANGE_COMMANDS:
+            return "not a GUIDED change"
+        if command == mc.mavlink.MAV_CMD_GUIDED_CHANGE_SPEED and self.sent_airspeed is not None and (
+                cause := speed_refusal(self.sent_airspeed, self.params)):
+            self._reread_limits = True
+            return f"{cause}; re-reading the autopilot's limits"
+        mode = f"mode {mc.MODE_NAMES.get(self.mode, self.mode)}"
+        if result != mc.RESULT_FAILED:
+            return f"cause unknown ({mode}, value inside the limits flown)"
+        if command not in self.change_hold:
+            self.change_hold.add(command)
+            self.stats["failed_holds"] += 1
+        why = "not in GUIDED" if self.mode != mc.MODE_GUIDED else "out of GUIDED since the last heartbeat?"
+        return f"{why} ({mode}): held until the next autopilot heartbeat"
 
     def _on_attitude(self, msg) -> list:
         att = mc.decode_attitude(msg)
@@ -485,11 +595,21 @@ class BridgeCore:
         self._use_held()
         if self.t_s + 1e-9 < self.next_tick_s:
             return []
-        self.next_tick_s = (math.floor(self.t_s / self.period_s + 1e-6) + 1) * self.period_s
+        self.next_tick_s = self._next_tick(self.t_s)
         out = self._tick()
         if self.cfg.until_s is not None and self.t_s >= self.cfg.until_s - 1e-9:
             self.done = True
         return out
+
+    def _next_tick(self, t_s: float) -> float:
+        """The next tick's time on the grid of ``period_s``: one slot on from the slot this tick served,
+        but never more than a period behind ``t_s``. A tick runs on the first ATTITUDE at or after its
+        slot, so a stream at the control rate whose phase or jitter is off the grid (ArduPlane's 40/60 ms
+        at 20 Hz) still gives every slot its tick, on the freshest attitude; a stream slower than the
+        control rate ticks on every ATTITUDE, without a backlog of ticks to catch up."""
+        p = self.period_s
+        slot = self.next_tick_s if self.next_tick_s > 0.0 else math.floor(t_s / p + 1e-6) * p
+        return max(slot + p, (math.floor(t_s / p + 1e-6)) * p)
 
     def _rebooted(self) -> None:
         self._event("autopilot clock went back: reboot? re-requesting streams, restarting the estimate")
@@ -578,6 +698,8 @@ class BridgeCore:
             return f"mode {mc.MODE_NAMES.get(self.mode, self.mode)}"
         if not self.armed:
             return "disarmed"
+        if limits := self._limits_gate():
+            return limits
         if not t_fresh(self.last_leader_s, t, c.leader_timeout_s):
             return "leader broadcast lost"
         if not t_fresh(self.last_fix_s, t, c.leader_timeout_s):
@@ -665,21 +787,36 @@ class BridgeCore:
             normalise = getattr(self.controller, "normalise", None)
             self.prev_action = (normalise(cmd) if normalise is not None
                                 else np.zeros_like(self.prev_action))
-        env = c.envelope
-        airspeed = min(max(cmd.airspeed_mps, env.airspeed_min_mps), env.airspeed_max_mps)
-        roll = min(max(cmd.roll_rad, -env.roll_limit_rad), env.roll_limit_rad)
+        lim = self.limits  # the autopilot's and the airframe's (autopilot_limits)
+        airspeed = min(max(cmd.airspeed_mps, lim.airspeed_min_mps.value), lim.airspeed_max_mps.value)
+        roll = min(max(cmd.roll_rad, -lim.roll_limit_rad), lim.roll_limit_rad)
         altitude = None
         if "altitude" in o:
             if cmd.altitude_offset_m is not None:
                 altitude = o["altitude"] + cmd.altitude_offset_m
             elif controller.altitude_mode == "formation":  # the one flying this tick (the guard's law: formation)
+                # the leader's climb fed forward only as far as the autopilot climbs or sinks (TECS_CLMB_MAX/SINK_MAX)
+                climb_l = min(max(ld.get("climb", 0.0), -lim.sink_max_mps.value), lim.climb_max_mps.value)
                 altitude = float(formation_altitude_setpoint(o["altitude"], est.r, est.xi_f, c.r_d_m, c.xi_f_d_rad,
-                                                             ld.get("climb", 0.0), c.altitude_gain_per_s))
+                                                             climb_l, c.altitude_gain_per_s))
+            if altitude is not None and lim.tecs_speed_weight is not None:
+                altitude += self._tecs_height_m(airspeed, o["airspeed"])
         values = (airspeed, roll) if altitude is None else (airspeed, roll, altitude)
         if not all(mc.wire_finite(v) for v in values):  # finite but beyond float32 (a leader climb of 3e38 / 0.405)
             self.stats["nonfinite_skipped"] += 1
             return None
         return Setpoint(airspeed, roll, altitude)
+
+    def _tecs_height_m(self, airspeed_cmd_mps: float, airspeed_mps: float) -> float:
+        """The height ArduPlane's TECS trades for a speed not yet reached (below its height demand
+        while slower than the speed demand, above while faster:
+        :func:`~formation_bridge.autopilot_limits.tecs_height_for_speed_m`), added to the altitude
+        demand so the height holds; bounded by ``tecs_height_max_m``. The speed demand is the one the
+        autopilot holds (the last sent), else this tick's."""
+        demand = self.sent_airspeed if self.sent_airspeed is not None else airspeed_cmd_mps
+        h = tecs_height_for_speed_m(self.limits.tecs_speed_weight.value, demand, airspeed_mps)
+        bound = self.cfg.tecs_height_max_m
+        return min(max(h, -bound), bound)
 
     def _guarded(self, r_m: float) -> Controller:
         """The controller for this tick: the policy, or the guidance law inside the separation guard."""
@@ -701,6 +838,10 @@ class BridgeCore:
         out = self._changes(cmd)  # (none of a command held since a FAILED: the roll goes on)
         out.append((AUTOPILOT, mc.set_attitude_target_roll(self.t_s, self.cfg.target_sysid, cmd.roll_rad)))
         self.stats["commands"] += 1
+        last, self._last_setpoint_s = self._last_setpoint_s, self.t_s
+        if last is not None and self.t_s - last <= RATE_GAP_S:  # a pause in commanding is not a slow rate
+            self._rate_span_s += self.t_s - last
+            self._rate_intervals += 1
         self.last_command = cmd
         return out
 
@@ -746,10 +887,24 @@ class BridgeCore:
         est = type(self.estimator.stats)(*(a + b for a, b in zip(self._estimator_past, self.estimator.stats,
                                                                   strict=True)))
         steps = step_stats(self.step_us) or {"median": None, "p90": None}
-        return {**self.stats, "estimator": est._asdict(),
+        return {**self.stats, "estimator": est._asdict(), "control_rate_hz": self.control_rate_hz(),
+                "control_rate_warning": self.control_rate_warning(), "limits": self.limits.as_record(),
+                "limits_settled": self.limits_settled,
                 "step_us_median": steps["median"], "step_us_p90": steps["p90"],
                 "events": [{"t_s": t, "event": e} for t, e in self.events], "t_s": self.t_s,
                 "config": self.config_record()}
+
+    def control_rate_hz(self) -> float | None:
+        """Setpoints sent per autopilot second while commanding (None: fewer than two)."""
+        return self._rate_intervals / self._rate_span_s if self._rate_span_s > 0 else None
+
+    def control_rate_warning(self) -> str | None:
+        """A line when the achieved rate is short of ``control_hz`` by more than 5 % (None: it is not)."""
+        rate = self.control_rate_hz()
+        if rate is None or rate >= self.cfg.rate_warning_fraction * self.cfg.control_hz:
+            return None
+        return (f"warning: control rate {rate:.1f} Hz achieved, {self.cfg.control_hz:g} Hz configured "
+                f"({100 * (1 - rate / self.cfg.control_hz):.0f} % short)")
 
     def config_record(self) -> dict:
         """The configuration as plain JSON data (``bridge.json`` "config"): what ``replay`` needs to

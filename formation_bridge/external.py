@@ -89,13 +89,15 @@ GCS_SYSID = 255
 GCS_COMPID = mc.mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190: the world talks to the autopilot as a ground station
 MSG_ID_GLOBAL_POSITION_INT = mc.mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 
-ROUTED_MESSAGES = frozenset({"HEARTBEAT", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "COMMAND_ACK", "TIMESYNC"})
+ROUTED_MESSAGES = frozenset({"HEARTBEAT", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "COMMAND_ACK", "TIMESYNC",
+                             "PARAM_VALUE"})
 """What the router hands on from the autopilot to the bridge: an allowlist, exactly what
 :meth:`~formation_bridge.bridge.BridgeCore.on_message` reads (HEARTBEAT, ATTITUDE, VFR_HUD,
-COMMAND_ACK, TIMESYNC) plus SYS_STATUS (a stream the bridge asks for and counts). Everything else
-stays with the world: GLOBAL_POSITION_INT and every other message with a position in it, but also
-NAV_CONTROLLER_OUTPUT (``wp_dist`` / ``xtrack_error`` come from the position solution; the bridge
-reads nothing in it), STATUSTEXT (logged to world.log instead) and PARAM_VALUE. VFR_HUD is the one
+COMMAND_ACK, TIMESYNC, PARAM_VALUE: the autopilot's limits) plus SYS_STATUS (a stream the bridge
+asks for and counts). Everything else stays with the world: GLOBAL_POSITION_INT and every other
+message with a position in it, but also NAV_CONTROLLER_OUTPUT (``wp_dist`` / ``xtrack_error`` come
+from the position solution; the bridge reads nothing in it) and STATUSTEXT (logged to world.log
+instead). VFR_HUD is the one
 message here with a navigation-derived field: ``groundspeed`` (GPS velocity on a real autopilot;
 the bridge never reads it) and ``alt`` (the EKF's altitude, baro-led by ArduPlane's default
 ``EK3_SRC1_POSZ`` = 1; the bridge reads it only as the base of a GUIDED_CHANGE_ALTITUDE command,
@@ -1133,6 +1135,11 @@ def format_external_summary(summary: dict) -> str:
              f"bridge step {b.get('step_us_median') or 0:.0f} µs median   "
              f"router: {router.get('set_attitude_target', 0)} roll setpoints relayed, "
              f"{router.get('kept', 0)} autopilot messages kept from the bridge (GPS among them)"]
+    from formation_bridge.simrun import bridge_lines
+
+    lines.extend(bridge_lines(summary))
+    hand_back = ext.get("hand_back") or {}
+    lines.append(f"hand-back: {hand_back.get('result', 'n/a')}")
     if summary.get("end_reason"):
         lines.append(f"ended early: {summary['end_reason']}")
     lines.append(f"run directory: {summary['run_dir']}")

@@ -9,7 +9,8 @@ from, as ArduPilot's ``udpin`` serial ports do):
   NAV_CONTROLLER_OUTPUT; SET_ATTITUDE_TARGET only in GUIDED with ArduPlane's type_mask
   reading (198 = roll only), the 3 s override timeout after which the roll returns to a loiter
   around the point where GUIDED was entered; GUIDED_CHANGE_SPEED / GUIDED_CHANGE_ALTITUDE as
-  COMMAND_INT with ArduPlane's checks (FAILED outside GUIDED, DENIED outside the envelope).
+  COMMAND_INT with ArduPlane's checks (FAILED outside GUIDED, DENIED outside the envelope);
+  PARAM_REQUEST_READ of its limits by their ArduPlane names (:meth:`FcParams.parameters`).
 - **leader FC** (sysid 2): broadcasts HEARTBEAT, ATTITUDE, VFR_HUD, NAV_CONTROLLER_OUTPUT (its
   airspeed target as ArduPlane's cm/s error) while flying the
   scenario's programme (its own autopilot, as in :class:`~formation_bridge.jsbsim_world.JSBSimWorld`).
@@ -85,7 +86,7 @@ STREAMABLE = (*STREAMABLE, MSG_ID_GLOBAL_POSITION_INT)
 DEFAULT_INTERVAL_US[MSG_ID_GLOBAL_POSITION_INT] = -1
 STREAM_ORDER = (*STREAM_ORDER[:-1], MSG_ID_GLOBAL_POSITION_INT, STREAM_ORDER[-1])
 # the messages this FC acts on that name a target system
-ADDRESSED = frozenset(("SET_ATTITUDE_TARGET", "COMMAND_INT", "COMMAND_LONG", "SET_MODE"))
+ADDRESSED = frozenset(("SET_ATTITUDE_TARGET", "COMMAND_INT", "COMMAND_LONG", "SET_MODE", "PARAM_REQUEST_READ"))
 ACCEPTED_MODES = (mc.MODE_GUIDED, mc.MODE_LOITER, mc.MODE_RTL, mc.MODE_AUTO, mc.MODE_CIRCLE)
 """Modes the simulated FC flies; MANUAL/FBWA etc. need RC sticks and are DENIED."""
 FORCE_DISARM_MAGIC = 21196
@@ -107,6 +108,19 @@ class FcParams:
     altitude_min_m: float = 20.0
     """Our floor for GUIDED_CHANGE_ALTITUDE (height above home): DENIED below. ArduPlane only refuses 0 and -1."""
     home_altitude_amsl_m: float = 0.0
+    pitch_limit_deg: float = 25.0
+    """What this FC answers for PTCH_LIM_MAX_DEG and (negated) PTCH_LIM_MIN_DEG (its pitch command
+    limit, ``theta_max_rad`` in autopilot.yaml, rounded down)."""
+
+    def parameters(self) -> dict[str, float]:
+        """The parameters this FC answers a PARAM_REQUEST_READ for (ArduPlane 4.5+ names): its
+        envelope's limits, which it enforces as ArduPlane enforces its own. No TECS_SPDWEIGHT: its
+        altitude hold is not TECS and trades no height for speed."""
+        env = self.envelope
+        return {"AIRSPEED_MIN": env.airspeed_min_mps, "AIRSPEED_MAX": env.airspeed_max_mps,
+                "ROLL_LIMIT_DEG": env.roll_limit_deg, "PTCH_LIM_MAX_DEG": self.pitch_limit_deg,
+                "PTCH_LIM_MIN_DEG": -self.pitch_limit_deg, "TECS_CLMB_MAX": env.climb_rate_max_mps,
+                "TECS_SINK_MAX": env.sink_rate_max_mps}
 
 
 class OwnState(NamedTuple):
@@ -199,6 +213,12 @@ class FlightController:
             return [self._ack(msg, self._command_int(msg, t_s))]
         if kind == "COMMAND_LONG":
             return [self._ack(msg, self._command_long(msg, t_s, own))]
+        if kind == "PARAM_REQUEST_READ":  # by name; an unknown one is not answered (ArduPilot's GCS_Param.cpp)
+            params = self.p.parameters()
+            name = mc.decode_param_request_read(msg)
+            if name not in params:
+                return []
+            return [mc.param_value(name, params[name], list(params).index(name), len(params))]
         if kind == "SET_MODE":
             result = self._set_mode(int(msg.custom_mode), t_s, own)
             return [mc.command_ack(mc.MSG_ID_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent())]

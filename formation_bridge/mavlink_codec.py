@@ -305,6 +305,31 @@ def command_ack(command: int, result: int, target_system: int = 0, target_compon
     return mavlink.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component)
 
 
+def param_request_read(target_system: int, name: str,
+                       target_component: int = AUTOPILOT_COMPONENT) -> mavlink.MAVLink_message:
+    """PARAM_REQUEST_READ of one parameter by name (param_index -1). ArduPilot answers with a
+    PARAM_VALUE, or not at all for a name it does not know (``GCS_Param.cpp``)."""
+    return mavlink.MAVLink_param_request_read_message(target_system, target_component, name.encode(), -1)
+
+
+def param_value(name: str, value: float, index: int = 0, count: int = 1) -> mavlink.MAVLink_message:
+    """PARAM_VALUE (REAL32), as an autopilot answers a PARAM_REQUEST_READ or a PARAM_SET."""
+    return mavlink.MAVLink_param_value_message(name.encode(), float(value), mavlink.MAV_PARAM_TYPE_REAL32,
+                                               count, index)
+
+
+def decode_param_value(msg) -> tuple[str, float]:
+    """A PARAM_VALUE's (name, value); the name without its NUL padding."""
+    name = msg.param_id.decode(errors="replace") if isinstance(msg.param_id, bytes) else str(msg.param_id)
+    return name.rstrip("\x00"), float(msg.param_value)
+
+
+def decode_param_request_read(msg) -> str:
+    """The name a PARAM_REQUEST_READ asks for."""
+    name = msg.param_id.decode(errors="replace") if isinstance(msg.param_id, bytes) else str(msg.param_id)
+    return name.rstrip("\x00")
+
+
 def landing_target_body_frd(t_sample_s: float, range_m: float, azimuth_rad: float,
                             elevation_rad: float) -> mavlink.MAVLink_message:
     """LANDING_TARGET in MAV_FRAME_BODY_FRD from a range/azimuth/elevation fix of the leader.

@@ -364,7 +364,9 @@ def summarize(scn, truth: dict[str, np.ndarray], fc_done: dict, bridge: dict, wh
                   "setpoint_latency_us": fc_done.get("setpoint_latency_us"),
                   "bridge": {k: bridge.get(k) for k in ("ticks", "commands", "denied", "failed_holds", "fixes",
                                                         "fixes_fused", "step_us_median", "step_us_p90", "events",
-                                                        "tlog_packets", "estimator")},
+                                                        "tlog_packets", "estimator", "control_rate_hz",
+                                                        "control_rate_warning", "limits")},
+                  "control_rate_hz": bridge.get("control_rate_hz"),
                   "fc": fc_done.get("fc")})
 
 
@@ -459,10 +461,28 @@ def format_summary(summary: dict) -> str:
                  f"bridge step {b.get('step_us_median') or 0:.0f} µs median   setpoint latency "
                  f"{lat.get('median', float('nan')):.0f} µs median   "
                  f"lockstep timeouts {summary.get('lockstep_timeouts')}")
+    lines.extend(bridge_lines(summary))
     if summary.get("end_reason"):
         lines.append(f"ended early: {summary['end_reason']}")
     lines.append(f"run directory: {summary['run_dir']}")
     return "\n".join(lines)
 
 
-__all__ = ["format_summary", "join_truth", "make_plots", "read_truth", "resolve_controller", "run_sim", "summarize"]
+def bridge_lines(summary: dict) -> list[str]:
+    """The achieved control rate (and its warning), the limits flown inside with their sources, and
+    the refused commands, for the human summaries of ``sim`` (both kinds)."""
+    b = summary.get("bridge") or {}
+    rate = b.get("control_rate_hz")
+    lines = [f"control rate {rate:.2f} Hz achieved (setpoints per autopilot second)" if rate is not None
+             else "control rate: no setpoints sent"]
+    if b.get("control_rate_warning"):
+        lines.append(b["control_rate_warning"])
+    limits = b.get("limits") or {}
+    if limits:
+        lines.append("limits: " + ", ".join(f"{name} {v['value']:g} ({v['source']})" for name, v in limits.items()))
+    lines.append(f"refused commands: {b.get('denied') or 0}")
+    return lines
+
+
+__all__ = ["bridge_lines", "format_summary", "join_truth", "make_plots", "read_truth", "resolve_controller", "run_sim",
+           "summarize"]

@@ -112,10 +112,14 @@ class FormationStream:
     small noise; per step the leader's VFR_HUD + ATTITUDE, its NAV_CONTROLLER_OUTPUT at 4 Hz (the
     airspeed target 24 m/s, so the bridge's leader feed-forward path runs; ArduPlane streams it in
     EXTENDED_STATUS, at a few Hz) and its HEARTBEAT (1 Hz, AUTO, armed), a LANDING_TARGET, and the
-    autopilot's HEARTBEAT (1 Hz), VFR_HUD and ATTITUDE, each in its own datagram as fc_sim sends
+    autopilot's HEARTBEAT (1 Hz), its limits' PARAM_VALUEs (once, after the first heartbeat), VFR_HUD and
+    ATTITUDE, each in its own datagram as fc_sim sends
     them. Deterministic per seed."""
 
     DT_S = 0.05
+    PARAMETERS = {"AIRSPEED_MIN": 17.5, "AIRSPEED_MAX": 34.0, "ROLL_LIMIT_DEG": 45.0, "PTCH_LIM_MAX_DEG": 25.0,
+                  "PTCH_LIM_MIN_DEG": -25.0, "TECS_CLMB_MAX": 4.0, "TECS_SINK_MAX": 4.0}
+    """The autopilot's limits it answers (our airframe's, as fc_sim answers them)."""
 
     def __init__(self, seed: int = 0) -> None:
         self.rng = np.random.default_rng([seed, 0x57])
@@ -136,6 +140,8 @@ class FormationStream:
                                                                  0.005 * n[3]), sensor)))
         if k % 20 == 0:
             out.append(("autopilot", mc.pack(mc.heartbeat_autopilot(mc.MODE_GUIDED, True), ap)))
+        if k == 0:  # the answers to the PARAM_REQUEST_READs the bridge sends on the first heartbeat, in its step
+            out += [("autopilot", mc.pack(mc.param_value(name, value), ap)) for name, value in self.PARAMETERS.items()]
         out.append(("autopilot", mc.pack(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), ap)))
         out.append(("autopilot", mc.pack(mc.attitude(t, 0.0, 0.0, 0.0), ap)))
         return out

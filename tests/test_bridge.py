@@ -30,6 +30,10 @@ def wire(msg, sysid, compid):
 
 
 def make_core(gains=None, **overrides):
+    """A core flying the law; ``params_timeout_s`` 0 unless given: these synthetic autopilots answer no
+    PARAM_REQUEST_READ, so the airframe's limits stand from the first tick (tests/test_limits.py has the
+    autopilot that answers)."""
+    overrides.setdefault("params_timeout_s", 0.0)
     cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), **overrides)
     return BridgeCore(cfg, BaselineController(ENV, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad, gains=gains))
 
@@ -186,7 +190,7 @@ def _fly_range_profile(core, ranges_m):
 def test_separation_guard_hands_a_learned_controller_over_to_the_law_near_the_leader(guard):
     """Range 30 m -> 12 m -> 16 m -> 25 m (the law's keep-out radius is 10 m: the guard engages
     below 15 m, releases above 17.5 m). Inside it the law flies, not the constant full-right roll."""
-    cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), separation_guard=guard)
+    cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), separation_guard=guard, params_timeout_s=0.0)
     core = BridgeCore(cfg, _Constant())
     profile = np.concatenate([np.full(60, 30.0), np.linspace(30, 12, 100), np.full(60, 12.0),
                               np.linspace(12, 16, 20), np.full(60, 16.0), np.linspace(16, 25, 40), np.full(60, 25.0)])
@@ -282,7 +286,8 @@ def test_a_failed_change_holds_speed_and_altitude_until_the_heartbeat_reports_th
     assert len(_rolls(sent, 2.15, 3.0)) == 17 and _rolls(sent, 3.0, 4.0) == []
     assert not core.commanding and core.reason == "mode LOITER"
     assert core.stats["failed_holds"] == 1 and core.stats["denied"] == 1
-    assert any("43000 FAILED: held until the next autopilot heartbeat" in e for _, e in core.events)
+    assert any("43000 FAILED: out of GUIDED since the last heartbeat? (mode GUIDED): held until the next autopilot "
+               "heartbeat" in e for _, e in core.events)
 
 
 def test_without_the_hold_every_change_before_the_heartbeat_was_answered_failed(monkeypatch):

@@ -25,6 +25,7 @@ from formation_bridge.airframe import load_airframe
 from formation_bridge.bridge import AUTOPILOT, SENSOR, Link
 from formation_bridge.fc_sim import Endpoint, FcParams, FlightController, OwnState
 
+ALTITUDE = mc.mavlink.MAV_CMD_GUIDED_CHANGE_ALTITUDE
 _SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "fuzz_mavlink.py"
 _spec = importlib.util.spec_from_file_location("fuzz_mavlink", _SCRIPT)
 fuzz = importlib.util.module_from_spec(_spec)
@@ -184,15 +185,17 @@ def test_fc_refuses_commands_with_nonfinite_integer_params(bad):
 def test_bridge_never_sends_a_value_beyond_float32():
     """A spoofed leader VFR_HUD climb of 3e38 made the formation altitude setpoint (climb fed
     forward through the altitude gain, / 0.405) 7e38: finite in float64, but ``struct.pack('f')``
-    raised OverflowError in the shell's send and the bridge died. Now a value beyond float32
-    counts as non-finite: the tick is skipped."""
+    raised OverflowError in the shell's send and the bridge died. The leader's climb is now fed
+    forward only within the autopilot's climb/sink limits (TECS_CLMB_MAX 4 m/s here): the altitude
+    sent stays within 300 m + r sin(xi) + 4 / 0.405; a value beyond float32 that still got through
+    would count as non-finite (the tick skipped), and the codec refuses one."""
     core = fuzz.make_core()
     stream = fuzz.FormationStream(0)
     rx = {n: mc.new_mav(1, 191) for n in ("autopilot", "sensor", "leader")}
     role = {"autopilot": AUTOPILOT, "sensor": SENSOR, "leader": "leader"}
     climb = mc.mavlink.MAVLink_vfr_hud_message(24.0, 24.0, 0, 50, 300.0, 3e38)
     tx = mc.new_mav(1, 191)
-    sent = 0
+    sent, altitudes = 0, []
     for k in range(60):
         for link, data in stream.step(k):
             if k >= 40 and link == "sensor":
@@ -201,8 +204,11 @@ def test_bridge_never_sends_a_value_beyond_float32():
             for msg in mc.parse(rx[link], data):
                 for _, out in core.on_message(role[link], msg):
                     mc.pack(out, tx)  # raised OverflowError before the fix
-                    sent += out.get_type() == "SET_ATTITUDE_TARGET"
-    assert sent == 40 and core.stats["nonfinite_skipped"] == 20
+                    sent += k >= 40 and out.get_type() == "SET_ATTITUDE_TARGET"
+                    if k >= 40 and out.get_type() == "COMMAND_INT" and out.command == ALTITUDE:
+                        altitudes.append(out.z)
+    assert sent == 20 and core.stats["nonfinite_skipped"] == 0
+    assert altitudes and max(altitudes) <= 300.0 + 30.0 * math.sin(0.02) + 4.0 / 0.405 + 0.1
     with pytest.raises(mc.NonFiniteFieldError):
         mc.change_altitude(1, 1e39)
 
