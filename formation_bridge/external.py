@@ -201,7 +201,7 @@ def leader_start(scenario, p_follower: np.ndarray, course_follower_rad: float, r
 
 class StartAction(NamedTuple):
     kind: str
-    """"param" (name, value), "mode" (custom mode), "arm"."""
+    """"param" (name, value), "mode" (custom mode), "arm", "disarm"."""
     value: Any = None
     name: str = ""
 
@@ -214,7 +214,9 @@ class StartSequence:
     Phases: ``wait`` (a heartbeat and a fix) -> ``takeoff_param`` (PARAM_SET TKOFF_ALT until its
     PARAM_VALUE echo; the echoed value becomes :attr:`takeoff_alt_m`, the climb target) ->
     ``takeoff_mode`` -> ``arm`` -> ``climb`` (ground) -> ``guided`` -> ``started``; ``failed`` with
-    ``reason`` after a timeout."""
+    ``reason`` after a timeout. It arms only while the heartbeat shows TAKEOFF: a mode that leaves
+    TAKEOFF before arming, or on the runway after it (SITL's boot reverts to MANUAL), sends it back to
+    ``takeoff_mode``, through ``disarm`` if it was armed."""
 
     takeoff_alt_m: float
     retry_s: float = 1.0
@@ -226,6 +228,10 @@ class StartSequence:
     phase: str = "wait"
     reason: str = ""
     took_off: bool = False
+    prearm: str = ""
+    """The autopilot's last pre-arm complaint (STATUSTEXT "Arm: ..."), for the arm timeout's reason."""
+    mode_lost: int = 0
+    """How often the mode left TAKEOFF before the climb (the boot's MANUAL)."""
     _since: float | None = None
     _last_sent: float = -math.inf
     log: list = field(default_factory=list)
@@ -246,6 +252,20 @@ class StartSequence:
             self.log.append((now, f"failed: {self.reason}"))
             return True
         return False
+
+    def _back_to_takeoff_mode(self, now: float, armed: bool, where: str) -> list[StartAction]:
+        """The mode left TAKEOFF before the climb (SITL's boot puts MANUAL back): disarm first if armed,
+        then ask for TAKEOFF again; the arm timeout keeps running (``_since`` of ``arm`` is kept)."""
+        self.mode_lost += 1
+        self.log.append((now, f"mode left TAKEOFF {where}" + (": disarming" if armed else "")))
+        since = self._since
+        if armed:
+            self.phase = "disarm"
+            self._last_sent = now
+            return [StartAction("disarm")]
+        self._go("takeoff_mode", now)
+        self._since = since if since is not None else now
+        return []
 
     def update(self, now: float, mode: int | None, armed: bool, relative_alt_m: float | None,
                bridge_ready: bool, takeoff_alt_echo_m: float | None = None) -> list[StartAction]:
@@ -271,6 +291,13 @@ class StartSequence:
                 return []
             else:
                 return [StartAction("param", float(self.takeoff_alt_m), "TKOFF_ALT")] if self._due(now) else []
+        if self.phase == "disarm":  # armed in a mode we did not ask for, on the ground
+            if not armed:
+                self._go("takeoff_mode", now)
+            elif self._timeout(now, self.guided_timeout_s, "the autopilot armed outside TAKEOFF and did not disarm"):
+                return []
+            else:
+                return [StartAction("disarm")] if self._due(now) else []
         if self.phase == "takeoff_mode":
             if mode == MODE_TAKEOFF:
                 self._go("arm", now)
@@ -281,13 +308,19 @@ class StartSequence:
             else:
                 return []
         if self.phase == "arm":
+            if mode != MODE_TAKEOFF:  # the autopilot's boot (or a pilot) changed the mode: follow it, never race it
+                return self._back_to_takeoff_mode(now, armed, "before arming")
             if armed:
                 self._go("climb", now)
-            elif self._timeout(now, self.arm_timeout_s, "the autopilot did not arm (pre-arm checks?)"):
+            elif self._timeout(now, self.arm_timeout_s,
+                               f"the autopilot did not arm ({self.prearm or 'pre-arm checks?'})"):
                 return []
             else:
                 return [StartAction("arm")] if self._due(now) else []
         if self.phase == "climb":
+            on_ground = relative_alt_m is None or relative_alt_m < AIRBORNE_MIN_ALT_M
+            if mode != MODE_TAKEOFF and on_ground and self.took_off:
+                return self._back_to_takeoff_mode(now, armed, "on the runway")
             if relative_alt_m is not None and relative_alt_m >= self.takeoff_alt_m - self.climb_margin_m:
                 self._go("guided", now)
             elif self._timeout(now, self.climb_timeout_s, f"the takeoff did not reach {self.takeoff_alt_m:g} m"):
@@ -340,6 +373,8 @@ class ExternalConfig:
     """No frame from the bridge this long during the scenario: the run ends (the bridge is gone)."""
     hand_back_s: float = 3.5
     """How long the hand-back to ``end_mode`` waits for a heartbeat showing it (DO_SET_MODE once a second)."""
+    frozen_wait_s: float = 30.0
+    """How long the hand-back waits for a silent (frozen) autopilot to come back (:meth:`ExternalWorld._hand_back`)."""
     truth_log: str | None = None
     signing_key: Any = None
     status_interval_s: float = 0.5
@@ -412,7 +447,11 @@ class ExternalWorld:
         self.stats = {"from_autopilot": 0, "to_bridge": 0, "kept": 0, "from_bridge": 0, "set_attitude_target": 0,
                       "change_speed": 0, "change_altitude": 0, "samples_skipped": 0}
         self.stop_signal = 0
+        self.seq: StartSequence | None = None
         self.failed = False
+        self.run_failed = ""
+        """Why the run itself failed (the autopilot, its link or its telemetry lost; the start; the bridge):
+        exit 1. Empty for a flight that ran (a collision or a lost leader is the formation's failure)."""
         self.end_reason = ""
         self._truth_file = None
         self._truth = None
@@ -479,6 +518,9 @@ class ExternalWorld:
                 self.params[name.rstrip("\x00")] = float(msg.param_value)
             elif kind == "STATUSTEXT":
                 sys.stderr.write(f"autopilot: {msg.text}\n")
+                text = str(msg.text)
+                if text.startswith(("Arm: ", "PreArm: ")) and self.seq is not None:
+                    self.seq.prearm = text
         if self.router is not None and routed_to_bridge(msg):
             self.router.transmit(msg.get_msgbuf())
             self.stats["to_bridge"] += 1
@@ -643,7 +685,7 @@ class ExternalWorld:
             if int(action.value) == mc.MODE_GUIDED and self.mode != mc.MODE_GUIDED:
                 self._guided_asked = True
             return mc.do_set_mode(t, int(action.value))
-        return mc.arm(t, True)
+        return mc.arm(t, action.kind == "arm")
 
     # -- the scenario ------------------------------------------------------------------------------------
 
@@ -783,11 +825,14 @@ class ExternalWorld:
             wall0 = self._fly(result)
         except AutopilotLost:
             self.failed, self.end_reason = True, f"autopilot lost: {self.lost}"
+            self.run_failed = self.end_reason
         finally:  # whatever ended the run (an exception included): the hand-back, by rule 1 (_hand_back)
             self._hand_back()
         k = self._k
         result["start"] = {"phases": [p for _, p in seq.log], "took_off": seq.took_off,
-                           "takeoff_alt_m": seq.takeoff_alt_m if seq.took_off else None}
+                           "takeoff_alt_m": seq.takeoff_alt_m if seq.took_off else None,
+                           "mode_lost": seq.mode_lost, "prearm": seq.prearm or None,
+                           "left": self.left_state()}
         wall = time.monotonic() - wall0
         t_s = k * self.dt_s
         result.update({"t_s": t_s, "steps": k, "wall_s": wall, "sim_speedup": t_s / wall if wall > 0 else None,
@@ -796,6 +841,7 @@ class ExternalWorld:
                        "leader_sysid": getattr(self, "leader_sysid", None), "modes": self.modes_seen,
                        "router": dict(self.stats), "fc": None, "external": self.cfg.url,
                        "link": self.ext.stats(), "hand_back": self.hand_back, "autopilot_lost": self.lost or None,
+                       "run_failed": self.run_failed or None,
                        "torch_imported": "torch" in sys.modules})
         self.close()
         self._say("done", **result)
@@ -809,6 +855,8 @@ class ExternalWorld:
         seq = self._start()
         if seq.phase == "failed":
             self.failed, self.end_reason = True, f"start failed: {seq.reason}"
+            self.run_failed = self.end_reason
+            self._disarm_on_ground(seq)
             return time.monotonic()
         t0_wall = self._place()
         if cfg.truth_log:
@@ -845,6 +893,8 @@ class ExternalWorld:
                 self.failed, self.end_reason = True, f"attitude stream lost (no ATTITUDE for {cfg.stream_lost_s:g} s)"
             elif now - self.last_bridge_wall > cfg.bridge_silent_s and not self.end_reason:
                 self.failed, self.end_reason = True, f"the bridge went silent for {cfg.bridge_silent_s:g} s"
+            if self.failed and not self.run_failed:  # (each of the above: the run itself failed)
+                self.run_failed = self.end_reason
             elif self.mode != mc.MODE_GUIDED and not self.end_reason:
                 self.end_reason = f"the external follower left GUIDED (mode {self.modes_seen[-1]})"
             if k >= self.n_steps or self.failed or self.end_reason or self.leader.ended:
@@ -869,11 +919,39 @@ class ExternalWorld:
         result["follower_start"] = self.follower_start
         return wall0
 
+    def left_state(self) -> str:
+        """The state the autopilot was last seen in (armed or not, mode, height above home)."""
+        if self.target_sysid is None or self.mode is None:
+            return "never heard"
+        mode = mc.MODE_NAMES.get(self.mode, "TAKEOFF" if self.mode == MODE_TAKEOFF else str(self.mode))
+        height = f" at {self.fix.relative_alt_m:.0f} m" if self.fix is not None else ""
+        stale = " (then lost)" if self.lost else ""
+        return f"{'armed' if self.armed else 'disarmed'} in {mode}{height}{stale}"
+
+    def _disarm_on_ground(self, seq: StartSequence) -> None:
+        """After a failed start: a plane the world armed that is still on the ground is disarmed
+        (MAV_CMD_COMPONENT_ARM_DISARM once a second until a heartbeat shows it, for ``hand_back_s``)."""
+        on_ground = self.fix is None or self.fix.relative_alt_m < AIRBORNE_MIN_ALT_M
+        if not (seq.took_off and self.armed and on_ground) or self.lost:
+            return
+        until, next_send = time.monotonic() + self.cfg.hand_back_s, -math.inf
+        try:
+            while self.armed and (now := time.monotonic()) < until:
+                if now >= next_send:
+                    next_send = now + 1.0
+                    self._send_ext(mc.arm(self.target_sysid, False))
+                self._pump(min(until, next_send), stop_early=False)
+        except (AutopilotLost, ExternalUnreachable):
+            pass
+
     def _hand_back(self) -> None:
         """Off the bridge's overrides into ``end_mode`` (LOITER): only if the world itself put the
         aircraft into GUIDED and the last heartbeat still shows GUIDED -- a pilot's RTL, a failsafe's
         mode or a GUIDED somebody else chose are left alone -- and never over a lost link.
-        DO_SET_MODE at most once a second (a heartbeat shows the mode at 1 Hz), for ``hand_back_s``."""
+        DO_SET_MODE at most once a second (a heartbeat shows the mode at 1 Hz), for ``hand_back_s``.
+        An autopilot that went silent (frozen, not disconnected) is waited for up to ``frozen_wait_s``:
+        when its heartbeats come back, still in GUIDED with nothing commanding it, it gets the hand-back
+        then (``hand_back_s`` from its first heartbeat back)."""
         cfg = self.cfg
         if self.lost or self.target_sysid is None or cfg.end_mode is None:
             self.hand_back = {"sent": 0, "result": "link lost" if self.lost else "not needed"}
@@ -882,9 +960,16 @@ class ExternalWorld:
             self.hand_back = {"sent": 0, "result": "left alone (not in a GUIDED the world chose)"}
             return
         sent, next_send = 0, -math.inf
-        until = time.monotonic() + cfg.hand_back_s
+        start = time.monotonic()
+        silent = self.last_heartbeat_wall is None or start - self.last_heartbeat_wall > cfg.stream_lost_s
+        heard_before = self.last_heartbeat_wall
+        until = start + (cfg.frozen_wait_s if silent else cfg.hand_back_s)
+        came_back = False
+        """A silent autopilot's heartbeats came back during the wait."""
         try:
             while self.mode == mc.MODE_GUIDED and (now := time.monotonic()) < until:
+                if silent and self.last_heartbeat_wall != heard_before:  # back: the hand-back's own time from now
+                    silent, came_back, until, next_send = False, True, now + cfg.hand_back_s, -math.inf
                 if now >= next_send:
                     next_send = now + 1.0
                     self._send_ext(mc.do_set_mode(self.target_sysid, cfg.end_mode))
@@ -895,8 +980,13 @@ class ExternalWorld:
         except ExternalUnreachable:
             pass
         mode = mc.MODE_NAMES.get(self.mode, str(self.mode))
-        self.hand_back = {"sent": sent, "result": (f"{mode}" if self.mode != mc.MODE_GUIDED
-                                                   else f"still GUIDED after {cfg.hand_back_s:g} s")}
+        if self.mode != mc.MODE_GUIDED:
+            result = mode if not silent else f"{mode} (not heard since)"
+        elif silent:
+            result = f"still GUIDED: the autopilot stayed silent for {cfg.frozen_wait_s:g} s"
+        else:
+            result = f"still GUIDED after {cfg.hand_back_s:g} s"
+        self.hand_back = {"sent": sent, "result": result, "came_back": came_back}
 
     def close(self) -> None:
         if self._truth_file:
