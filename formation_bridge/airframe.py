@@ -94,7 +94,9 @@ class Response:
     roll_rate_max_deg_s: float = 60.0
     airspeed_tau_s: float = 2.0
     accel_max_mps2: float = 2.0
-    """Largest |dV/dt| (thrust- and drag-limited), m/s^2."""
+    """Largest dV/dt speeding up (thrust-limited), m/s^2; also slowing down unless ``decel_max_mps2``."""
+    decel_max_mps2: float | None = None
+    """Largest -dV/dt slowing down (drag-limited), m/s^2; None: ``accel_max_mps2``."""
     altitude_gain_per_s: float = 0.25
     """Altitude hold: climb-rate command = gain * (h_cmd - h), clipped to the envelope."""
     climb_tau_s: float = 1.0
@@ -105,6 +107,13 @@ class Response:
                      "altitude_gain_per_s", "climb_tau_s"):
             value = getattr(self, name)
             require(value > 0, name, f"must be > 0 (got {value})")
+        require(self.decel_max_mps2 is None or self.decel_max_mps2 > 0, "decel_max_mps2",
+                f"must be > 0 (got {self.decel_max_mps2})")
+
+    @property
+    def decel_mps2(self) -> float:
+        """The deceleration limit in force, m/s^2."""
+        return self.accel_max_mps2 if self.decel_max_mps2 is None else self.decel_max_mps2
 
 
 @dataclass(frozen=True)

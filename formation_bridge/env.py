@@ -57,6 +57,7 @@ import gymnasium as gym
 import numpy as np
 
 from formation_bridge.airframe import Airframe, load_airframe
+from formation_bridge.autopilot_profile import AutopilotProfile, load_profile
 from formation_bridge.config import FieldError, Interval, require
 from formation_bridge.estimator import EstimatorParams, RelativeEstimator
 from formation_bridge.guidance import LEADER_TARGET_STEP_MPS, GuidanceGains, compose_residual, guidance_action
@@ -144,6 +145,11 @@ class EnvConfig:
     (training curricula; evaluation keeps the scenarios')."""
     random_duration_s: float = 120.0
     """Length of the programme of a "random" scenario (it repeats after)."""
+    autopilot_profile: str | None = None
+    """The follower autopilot's measured response (a profile name in ``configs/autopilots`` or a
+    YAML file, :mod:`formation_bridge.autopilot_profile`): the kinematic world's follower flies its
+    lags, rate limits and climb/sink limits; the JSBSim twin's follower setpoints are shaped to it.
+    None: the airframe's ``response`` (our own flight controller)."""
     sim: Literal["kinematic", "jsbsim"] = "kinematic"
     """World backend: the batched kinematic lag model, or JSBSim 6-DOF twins (evaluation)."""
     estimator: Literal["none", "ekf"] = "none"
@@ -169,13 +175,15 @@ class EnvConfig:
                 "ekf needs obs_source: sensor (there is nothing to estimate from truth)")
 
 
-def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float) -> Any:
-    """The world backend: a :class:`KinematicWorld`, or a JSBSim world (imported only here)."""
+def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float,
+               follower_profile: AutopilotProfile | None = None) -> Any:
+    """The world backend: a :class:`KinematicWorld`, or a JSBSim world (imported only here);
+    ``follower_profile``: the follower's autopilot response (None: the airframe's)."""
     if sim == "jsbsim":
         from formation_bridge.jsbsim_world import JSBSimWorld  # imports jsbsim: only on demand
 
-        return JSBSimWorld(airframe, n_worlds, dt_s)
-    return KinematicWorld(airframe, n_worlds, dt_s)
+        return JSBSimWorld(airframe, n_worlds, dt_s, follower_profile=follower_profile)
+    return KinematicWorld(airframe, n_worlds, dt_s, follower_profile)
 
 
 class FormationVecEnv:
@@ -208,7 +216,8 @@ class FormationVecEnv:
         self.action_size = config.action.size
         self.observation_size = _observation_size(config.observation, self.action_size)
 
-        self.world = make_world(config.sim, self.airframe, n_worlds, self.dt_s)
+        self.autopilot_profile = None if config.autopilot_profile is None else load_profile(config.autopilot_profile)
+        self.world = make_world(config.sim, self.airframe, n_worlds, self.dt_s, self.autopilot_profile)
         self._jsbsim = config.sim == "jsbsim"
         self._no_failure = np.zeros(n_worlds, dtype=bool)
         self._read_world()

@@ -19,6 +19,11 @@ Same interface as :class:`~formation_bridge.kinematic.KinematicWorld`, so
   contact; reason in ``end_reason``). A failed world keeps its last finite state until it is
   placed again.
 
+With a follower autopilot profile (``follower_profile``, ``EnvConfig.autopilot_profile``) the
+follower's setpoints pass through that autopilot's reference model first
+(:mod:`formation_bridge.setpoint_shaping`): the twin answers with the profile's lags and limits
+where they are slower than our own loop's.
+
 Start states: the aircraft start at zero sideslip with the angle of attack and autopilot
 integrators of a steady level turn at their airspeed and bank, interpolated in a trim table
 flown once per model (:func:`trim_table`), so the start transient is small.
@@ -39,8 +44,10 @@ import numpy as np
 
 from formation_bridge.airframe import Airframe
 from formation_bridge.autopilot import Setpoints
+from formation_bridge.autopilot_profile import AutopilotProfile
 from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, AircraftView
 from formation_bridge.scenarios import ProgramTable
+from formation_bridge.setpoint_shaping import ShapedSetpoints, shape, shaper_params
 from formation_bridge.sim import DEFAULT_ORIGIN, AircraftState, InitialState, NedOrigin
 from formation_bridge.twin import AutopilotTrim, PilotedAircraft, TwinSim
 
@@ -137,7 +144,7 @@ class JSBSimWorld:
     """N JSBSim leader-follower twins stepped in a Python loop (N small: evaluation, not training)."""
 
     def __init__(self, airframe: Airframe, n_worlds: int, dt_s: float, *,
-                 origin: NedOrigin = DEFAULT_ORIGIN) -> None:
+                 origin: NedOrigin = DEFAULT_ORIGIN, follower_profile: AutopilotProfile | None = None) -> None:
         if not airframe.jsbsim_model:
             raise ValueError(f"airframe {airframe.name!r} names no JSBSim model (jsbsim_model)")
         self.airframe = airframe
@@ -165,6 +172,9 @@ class JSBSimWorld:
         self._vel_air = np.zeros((2, n_worlds, 3))
         self._placed = np.zeros(n_worlds, dtype=bool)
         self.program: ProgramTable | None = None  # set by the caller before stepping
+        self._shaper = None if follower_profile is None else shaper_params(follower_profile, airframe.response, dt_s)
+        self.shaped = ShapedSetpoints(np.zeros(n_worlds), np.zeros(n_worlds), np.zeros(n_worlds))
+        """The follower's shaped setpoints (roll rad, airspeed m/s, altitude m up), with a profile."""
 
     # -- placing -------------------------------------------------------------------------
 
@@ -194,6 +204,10 @@ class JSBSimWorld:
             self._placed[i] = True
             self._record(i, states.leader, states.follower)
             self.altitude_cmd_m[i] = -self.x[D_, FOLLOWER, i]
+            # the shaping reference starts where the follower flies
+            self.shaped.roll_rad[i] = self.x[PHI_, FOLLOWER, i]
+            self.shaped.airspeed_mps[i] = self.x[V_, FOLLOWER, i]
+            self.shaped.altitude_m[i] = -self.x[D_, FOLLOWER, i]
 
     # -- stepping ------------------------------------------------------------------------
 
@@ -225,6 +239,10 @@ class JSBSimWorld:
         airspeed = np.asarray(airspeed_cmd_mps, dtype=float).reshape(self.n)
         if altitude_cmd_m is not None:
             self.altitude_cmd_m = np.array(altitude_cmd_m, dtype=float).reshape(self.n)
+        altitude = self.altitude_cmd_m
+        if self._shaper is not None:
+            self.shaped = shape(self.shaped, roll, airspeed, altitude, self._shaper)
+            roll, airspeed, altitude = self.shaped
         flown, self._leaders_flown = self._leaders_flown, False  # (cleared even if a twin raises)
         leader = None if flown else self.program.commands(self.t_s)  # (flown ahead: read then)
         for i, twin in enumerate(self.twins):
@@ -235,7 +253,7 @@ class JSBSimWorld:
             h_offset = twin.follower.aircraft.measure().altitude_m + self.x[D_, FOLLOWER, i]
             leader_cmd = (0.0, 0.0, None) if leader is None else (leader.roll_rad[i], leader.airspeed_mps[i],
                                                                   leader.climb_mps[i])
-            states = twin.step(*leader_cmd, roll[i], airspeed[i], float(self.altitude_cmd_m[i] + h_offset),
+            states = twin.step(*leader_cmd, roll[i], airspeed[i], float(altitude[i] + h_offset),
                                leader_flown=flown)
             if twin.ended:
                 self.failed[i] = True

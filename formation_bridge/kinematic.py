@@ -6,15 +6,18 @@ first-order lags with rate limits (:class:`~formation_bridge.airframe.Response`)
 the airframe's envelope (:class:`~formation_bridge.airframe.Envelope`):
 
 - roll:       phi' = clip((phi_c - phi) / tau_phi, +-p_max), |phi| <= bank_limit(V)
-- airspeed:   V'   = clip((V_c - V) / tau_V, +-a_max),        V in [V_min, V_max]
+- airspeed:   V'   = clip((V_c - V) / tau_V, -a_down, +a_up), V in [V_min, V_max]
 - climb rate: h''  = (h'_c - h') / tau_climb,                 h'_c in [-sink_max, climb_max]
 - altitude hold (follower): h'_c = k_h (h_c - h)
 - kinematics: chi' = g tan(phi) / V; gamma = asin(h' / V);
               p'   = V (cos gamma cos chi, cos gamma sin chi, -sin gamma) + wind.
 
-Lags use their exact discretisation (1 - exp(-dt/tau)); the position update integrates the
-arc exactly for the step's mean airspeed, bank and climb (a sinc chord), so a steady turn is
-a circle of radius V^2 / (g tan phi) to rounding error. Attitude for the sensor model:
+The follower's lags and climb/sink limits may come from a measured autopilot response profile
+(:mod:`formation_bridge.autopilot_profile`, ``EnvConfig.autopilot_profile``) instead of the
+airframe's ``response``; the leader keeps the airframe's. Lags use their exact discretisation
+(1 - exp(-dt/tau)); the position update integrates the arc exactly for the step's mean
+airspeed, bank and climb (a sinc chord), so a steady turn is a circle of radius
+V^2 / (g tan phi) to rounding error. Attitude for the sensor model:
 theta = gamma (angle of attack neglected), psi = chi (no sideslip).
 
 State layout: ``x`` has shape (7, 2, N): rows :data:`STATE_ROWS`, column 0 the leader and 1
@@ -27,7 +30,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from formation_bridge.airframe import G_MPS2, Airframe
+from formation_bridge.airframe import G_MPS2, Airframe, Response
+from formation_bridge.autopilot_profile import AutopilotProfile
 from formation_bridge.relative import velocity_ned
 
 STATE_ROWS = ("north_m", "east_m", "down_m", "airspeed_mps", "chi_rad", "climb_mps", "phi_rad")
@@ -44,7 +48,9 @@ class Params(NamedTuple):
     """Largest roll change per step, rad."""
     airspeed_alpha: np.ndarray
     airspeed_step_max: np.ndarray
-    """Largest airspeed change per step, m/s."""
+    """Largest airspeed increase per step, m/s."""
+    airspeed_step_down_max: np.ndarray
+    """Largest airspeed decrease per step, m/s (positive)."""
     climb_alpha: np.ndarray
     airspeed_min: np.ndarray
     airspeed_max: np.ndarray
@@ -60,28 +66,59 @@ class Params(NamedTuple):
     """Altitude hold gain, 1/s."""
 
 
-def params_for(airframe: Airframe, dt_s: float, shape: tuple[int, ...] = (1, 1)) -> Params:
-    """Constants of one airframe (the same for leader and follower), broadcast to ``shape``."""
-    r, e = airframe.response, airframe.envelope
+def params_for(airframe: Airframe, dt_s: float, shape: tuple[int, ...] = (1, 1),
+               follower_profile: AutopilotProfile | None = None) -> Params:
+    """Constants of one airframe, broadcast to ``shape`` ((2, N) or broadcastable to it).
+
+    With ``follower_profile`` the follower's column (row 1 of the leading axis) takes that
+    autopilot's measured lags, rate limits and climb/sink limits; the leader keeps the airframe's.
+    """
+    e = airframe.envelope
+    leader = _channel_values(airframe.response, e.climb_rate_max_mps, e.sink_rate_max_mps, dt_s)
+    follower = leader
+    if follower_profile is not None:
+        alt = follower_profile.altitude
+        follower = _channel_values(follower_profile.response(airframe.response), alt.climb_rate_max_mps,
+                                   alt.sink_rate_max_mps, dt_s)
+
+    def per_aircraft(name: str) -> np.ndarray:
+        if follower is leader:
+            return np.full(shape, leader[name])
+        return np.broadcast_to(np.array([[leader[name]], [follower[name]]]), shape).copy()
 
     def full(value: float) -> np.ndarray:
         return np.full(shape, float(value))
 
     return Params(
-        roll_alpha=full(-np.expm1(-dt_s / r.roll_tau_s)),
-        roll_step_max=full(np.radians(r.roll_rate_max_deg_s) * dt_s),
-        airspeed_alpha=full(-np.expm1(-dt_s / r.airspeed_tau_s)),
-        airspeed_step_max=full(r.accel_max_mps2 * dt_s),
-        climb_alpha=full(-np.expm1(-dt_s / r.climb_tau_s)),
+        **{name: per_aircraft(name) for name in leader},
         airspeed_min=full(e.airspeed_min_mps),
         airspeed_max=full(e.airspeed_max_mps),
-        climb_max=full(e.climb_rate_max_mps),
-        sink_max=full(e.sink_rate_max_mps),
         roll_limit=full(e.roll_limit_rad),
         cos_bank_min=full(1.0 / e.load_factor_max),
         stall_sq=full((e.stall_margin * e.stall_mps) ** 2),
-        altitude_gain=full(r.altitude_gain_per_s),
     )
+
+
+def _channel_values(r: Response, climb_max_mps: float, sink_max_mps: float, dt_s: float) -> dict[str, float]:
+    """The per-aircraft :class:`Params` fields of one autopilot response, for steps of ``dt_s``."""
+    return {
+        "roll_alpha": float(-np.expm1(-dt_s / r.roll_tau_s)),
+        "roll_step_max": float(np.radians(r.roll_rate_max_deg_s) * dt_s),
+        "airspeed_alpha": float(-np.expm1(-dt_s / r.airspeed_tau_s)),
+        "airspeed_step_max": r.accel_max_mps2 * dt_s,
+        "airspeed_step_down_max": r.decel_mps2 * dt_s,
+        "climb_alpha": float(-np.expm1(-dt_s / r.climb_tau_s)),
+        "climb_max": float(climb_max_mps),
+        "sink_max": float(sink_max_mps),
+        "altitude_gain": r.altitude_gain_per_s,
+    }
+
+
+def lag_step(x: np.ndarray, target: np.ndarray, alpha: np.ndarray | float, step_down_max: np.ndarray | float,
+             step_up_max: np.ndarray | float) -> np.ndarray:
+    """The change over one step of a first-order lag with a rate limit: (target - x) * alpha
+    (alpha = 1 - exp(-dt / tau), the exact discretisation) clipped to [-step_down_max, step_up_max]."""
+    return np.minimum(np.maximum((target - x) * alpha, -step_down_max), step_up_max)
 
 
 def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -115,8 +152,8 @@ def transition(x: np.ndarray, cmd: np.ndarray, params: Params, wind_ned: np.ndar
     airspeed_cmd = _clip(cmd[1], params.airspeed_min, params.airspeed_max)
     climb_cmd = _clip(cmd[2], -params.sink_max, params.climb_max)
 
-    d_phi = _clip((roll_cmd - phi) * params.roll_alpha, -params.roll_step_max, params.roll_step_max)
-    d_v = _clip((airspeed_cmd - V) * params.airspeed_alpha, -params.airspeed_step_max, params.airspeed_step_max)
+    d_phi = lag_step(phi, roll_cmd, params.roll_alpha, params.roll_step_max, params.roll_step_max)
+    d_v = lag_step(V, airspeed_cmd, params.airspeed_alpha, params.airspeed_step_down_max, params.airspeed_step_max)
     d_climb = (climb_cmd - climb) * params.climb_alpha
 
     # Mean values over the step drive the exact-arc position update: over a step of constant
@@ -176,11 +213,12 @@ class KinematicWorld:
     airspeed and altitude setpoints (altitude hold through the climb-rate loop).
     """
 
-    def __init__(self, airframe: Airframe, n_worlds: int, dt_s: float) -> None:
+    def __init__(self, airframe: Airframe, n_worlds: int, dt_s: float,
+                 follower_profile: AutopilotProfile | None = None) -> None:
         self.airframe = airframe
         self.n = n_worlds
         self.dt_s = dt_s
-        self.params = params_for(airframe, dt_s, (2, n_worlds))
+        self.params = params_for(airframe, dt_s, (2, n_worlds), follower_profile)
         self.x = np.zeros((7, 2, n_worlds))
         self.x[V_] = airframe.envelope.airspeed_min_mps  # placeholder until reset
         self.t_s = np.zeros(n_worlds)
