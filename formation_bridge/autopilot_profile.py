@@ -5,7 +5,7 @@ A profile is measured against a real autopilot by ``scripts/sysid_autopilot.py``
 holds the same lag-with-rate-limit model the kinematic world flies
 (:mod:`formation_bridge.kinematic`), per channel:
 
-- roll:      phi' = clip((phi_c - phi) / roll.tau_s, +-roll.rate_max_deg_s)
+- roll:      phi' = clip((phi_c(t - roll.delay_s) - phi) / roll.tau_s, +-roll.rate_max_deg_s)
 - airspeed:  V'   = clip((V_c - V) / airspeed.tau_s, -airspeed.accel_down_mps2, +airspeed.accel_up_mps2)
 - altitude:  h'_c = clip((h_c - h) / altitude.tau_s, -altitude.sink_rate_max_mps, +altitude.climb_rate_max_mps),
              h''  = (h'_c - h') / altitude.climb_tau_s
@@ -39,6 +39,9 @@ REMEASURE = "measure it again with scripts/sysid_autopilot.py --connect URL --ou
 
 @dataclass(frozen=True)
 class RollResponse:
+    delay_s: float
+    """Dead time between a roll setpoint's tick and the start of the response (link, loop and
+    attitude-controller latency as the bridge sees it), s."""
     tau_s: float
     """First-order time constant of roll to a roll setpoint (before the rate limit), s."""
     rate_max_deg_s: float
@@ -49,6 +52,7 @@ class RollResponse:
     """RMS of measured minus fitted roll over the roll steps, deg."""
 
     def __post_init__(self) -> None:
+        require(0 <= self.delay_s <= 2, "delay_s", f"must be in [0, 2] s (got {self.delay_s})")
         require(0 < self.tau_s <= 30, "tau_s", f"must be in (0, 30] s (got {self.tau_s})")
         require(0 < self.rate_max_deg_s <= 2000, "rate_max_deg_s", f"must be in (0, 2000] (got {self.rate_max_deg_s})")
         require(0 <= self.overshoot_pct <= 1000, "overshoot_pct", f"must be in [0, 1000] (got {self.overshoot_pct})")

@@ -45,7 +45,7 @@ import numpy as np
 from formation_bridge.airframe import Airframe
 from formation_bridge.autopilot import Setpoints
 from formation_bridge.autopilot_profile import AutopilotProfile
-from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, AircraftView
+from formation_bridge.kinematic import CHI_, CLIMB_, D_, E_, FOLLOWER, LEADER, N_, PHI_, V_, AircraftView, CommandDelay
 from formation_bridge.scenarios import ProgramTable
 from formation_bridge.setpoint_shaping import ShapedSetpoints, shape, shaper_params
 from formation_bridge.sim import DEFAULT_ORIGIN, AircraftState, InitialState, NedOrigin
@@ -174,6 +174,8 @@ class JSBSimWorld:
         self.program: ProgramTable | None = None  # set by the caller before stepping
         self._shaper = None if follower_profile is None else shaper_params(follower_profile, airframe.response, dt_s)
         self.shaped = ShapedSetpoints(np.zeros(n_worlds), np.zeros(n_worlds), np.zeros(n_worlds))
+        self.follower_roll_delay = CommandDelay(0.0 if follower_profile is None else follower_profile.roll.delay_s,
+                                                dt_s, n_worlds)
         """The follower's shaped setpoints (roll rad, airspeed m/s, altitude m up), with a profile."""
 
     # -- placing -------------------------------------------------------------------------
@@ -208,6 +210,7 @@ class JSBSimWorld:
             self.shaped.roll_rad[i] = self.x[PHI_, FOLLOWER, i]
             self.shaped.airspeed_mps[i] = self.x[V_, FOLLOWER, i]
             self.shaped.altitude_m[i] = -self.x[D_, FOLLOWER, i]
+        self.follower_roll_delay.fill(rows, self.x[PHI_, FOLLOWER, rows])
 
     # -- stepping ------------------------------------------------------------------------
 
@@ -241,6 +244,7 @@ class JSBSimWorld:
             self.altitude_cmd_m = np.array(altitude_cmd_m, dtype=float).reshape(self.n)
         altitude = self.altitude_cmd_m
         if self._shaper is not None:
+            roll = self.follower_roll_delay.push(roll)
             self.shaped = shape(self.shaped, roll, airspeed, altitude, self._shaper)
             roll, airspeed, altitude = self.shaped
         flown, self._leaders_flown = self._leaders_flown, False  # (cleared even if a twin raises)

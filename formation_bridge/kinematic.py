@@ -12,7 +12,7 @@ the airframe's envelope (:class:`~formation_bridge.airframe.Envelope`):
 - kinematics: chi' = g tan(phi) / V; gamma = asin(h' / V);
               p'   = V (cos gamma cos chi, cos gamma sin chi, -sin gamma) + wind.
 
-The follower's lags and climb/sink limits may come from a measured autopilot response profile
+The follower's roll delay, lags and climb/sink limits may come from a measured autopilot response profile
 (:mod:`formation_bridge.autopilot_profile`, ``EnvConfig.autopilot_profile``) instead of the
 airframe's ``response``; the leader keeps the airframe's. Lags use their exact discretisation
 (1 - exp(-dt/tau)); the position update integrates the arc exactly for the step's mean
@@ -175,6 +175,30 @@ def transition(x: np.ndarray, cmd: np.ndarray, params: Params, wind_ned: np.ndar
     return out
 
 
+class CommandDelay:
+    """A fixed dead time of whole control steps on one command of N worlds (the follower's roll
+    under a measured autopilot: ``AutopilotProfile.roll.delay_s``): :meth:`push` returns the
+    command given ``steps`` steps before (0 steps: the command itself)."""
+
+    def __init__(self, delay_s: float, dt_s: float, n_worlds: int) -> None:
+        self.steps = int(round(delay_s / dt_s))
+        self._ring = np.zeros((self.steps, n_worlds))
+        self._k = 0
+
+    def fill(self, mask: np.ndarray, value: np.ndarray) -> None:
+        """The worlds in ``mask`` start as if ``value`` (M,) had been commanded all along."""
+        self._ring[:, mask] = value
+
+    def push(self, cmd: np.ndarray) -> np.ndarray:
+        if self.steps == 0:
+            return cmd
+        k = self._k % self.steps
+        out = self._ring[k].copy()
+        self._ring[k] = cmd
+        self._k += 1
+        return out
+
+
 class AircraftView(NamedTuple):
     """One aircraft of every world, read from the state (copies, shapes (N,) or (N, 3))."""
 
@@ -219,6 +243,8 @@ class KinematicWorld:
         self.n = n_worlds
         self.dt_s = dt_s
         self.params = params_for(airframe, dt_s, (2, n_worlds), follower_profile)
+        self.follower_roll_delay = CommandDelay(0.0 if follower_profile is None else follower_profile.roll.delay_s,
+                                                dt_s, n_worlds)
         self.x = np.zeros((7, 2, n_worlds))
         self.x[V_] = airframe.envelope.airspeed_min_mps  # placeholder until reset
         self.t_s = np.zeros(n_worlds)
@@ -233,6 +259,7 @@ class KinematicWorld:
         self.wind_ned[:, mask] = wind_ned
         self.t_s[mask] = 0.0
         self.altitude_cmd_m[mask] = -x_new[D_, FOLLOWER]
+        self.follower_roll_delay.fill(mask, x_new[PHI_, FOLLOWER])
 
     def step(self, roll_cmd_rad: np.ndarray, airspeed_cmd_mps: np.ndarray,
              altitude_cmd_m: np.ndarray | None = None) -> None:
@@ -242,7 +269,7 @@ class KinematicWorld:
         leader = self.program.commands(self.t_s)
         cmd = self._cmd
         cmd[0, LEADER], cmd[1, LEADER], cmd[2, LEADER] = leader.roll_rad, leader.airspeed_mps, leader.climb_mps
-        cmd[0, FOLLOWER] = roll_cmd_rad
+        cmd[0, FOLLOWER] = self.follower_roll_delay.push(np.asarray(roll_cmd_rad, dtype=float))
         cmd[1, FOLLOWER] = airspeed_cmd_mps
         cmd[2, FOLLOWER] = self.params.altitude_gain[FOLLOWER] * (self.altitude_cmd_m + self.x[D_, FOLLOWER])
         self.x = transition(self.x, cmd, self.params, self.wind_ned, self.dt_s)

@@ -3,7 +3,9 @@
 The JSBSim twin flies our own inner-loop autopilot (:mod:`formation_bridge.autopilot`), whose
 closed-loop response is the airframe's ``response`` (roll tau 0.14 s, ...). To fly the twin
 as if behind another autopilot (an :class:`~formation_bridge.autopilot_profile.AutopilotProfile`,
-e.g. ArduPlane's), its setpoints first pass through a reference model of that profile: the
+e.g. ArduPlane's), its roll setpoint is first delayed by the profile's ``roll.delay_s``
+(:class:`~formation_bridge.kinematic.CommandDelay`, in the world; our own loop has none), then
+its setpoints pass through a reference model of that profile: the
 same lag-with-rate-limit channels as the kinematic world
 (:func:`~formation_bridge.kinematic.lag_step`), with each time constant reduced by our own
 loop's (two first-order lags in series respond, to first order, like one with the sum of the

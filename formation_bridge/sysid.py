@@ -6,7 +6,7 @@ and records one :class:`LogRow` per ATTITUDE tick. This module fits the lag-with
 model of :mod:`formation_bridge.autopilot_profile` (the kinematic world's,
 :func:`formation_bridge.kinematic.lag_step`) to each channel of that log:
 
-- roll (phase ``roll``):         tau_s, rate_max_deg_s; plus the overshoot of every step;
+- roll (phase ``roll``):         delay_s, tau_s, rate_max_deg_s; plus the overshoot of every step;
 - airspeed (phase ``airspeed``): tau_s, accel_up_mps2, accel_down_mps2;
 - altitude (phase ``altitude``): tau_s, climb_tau_s, climb_rate_max_mps, sink_rate_max_mps.
 
@@ -32,6 +32,8 @@ GRID_POINTS = {2: 25, 3: 13, 4: 8}
 """Grid points per parameter by number of parameters (~600-4,100 candidates a stage)."""
 SEARCH_TOL_LOG = 0.002
 """The pattern search stops when its step is below this in log units (0.2 %)."""
+DELAY_OFFSET_S = 0.01
+"""The roll fit searches delay + this on its log-spaced grid (a log grid cannot reach 0)."""
 ROLL_STEP_MIN_DEG = 5.0
 """A roll-command change at least this large counts as a step (for the overshoot)."""
 
@@ -152,10 +154,17 @@ def _alpha(dt_s: np.ndarray, tau_s: np.ndarray) -> np.ndarray:
     return -np.expm1(-dt_s[:, None] / tau_s[None, :])
 
 
+def delayed(t_s: np.ndarray, cmd: np.ndarray, delay_s: np.ndarray, at_s: np.ndarray) -> np.ndarray:
+    """(T, K): the command (``cmd`` (M,) sent at ``t_s`` (M,), held to the next) in force
+    ``delay_s`` (K,) before each time of ``at_s`` (T,); before the first, the first command."""
+    idx = np.searchsorted(t_s, at_s[:, None] - delay_s[None, :] + 1e-9, side="right") - 1
+    return cmd[np.maximum(idx, 0)]
+
+
 def simulate_lag(t_s: np.ndarray, cmd: np.ndarray, x0: float, tau_s: np.ndarray, up_per_s: np.ndarray,
                  down_per_s: np.ndarray) -> np.ndarray:
     """x' = clip((cmd - x) / tau, -down, +up) over the sample times, the command held from each
-    sample to the next. Arrays of candidates (K,); returns (T, K), row 0 = x0."""
+    sample to the next; ``cmd`` (T,) or (T, K). Arrays of candidates (K,); returns (T, K), row 0 = x0."""
     dt = np.diff(t_s)
     alpha = _alpha(dt, tau_s)
     out = np.empty((len(t_s), len(tau_s)))
@@ -214,13 +223,16 @@ def fit_roll(rows: Sequence[LogRow]) -> RollResponse:
     t = np.array([x.t_s for x in r])
     cmd = np.array([x.roll_cmd_rad for x in r])
     roll = np.array([x.roll_rad for x in r])
+    t_all = np.array([x.t_s for x in rows])  # the commands before the phase, for the dead time at its start
+    cmd_all = np.array([x.roll_cmd_rad for x in rows])
 
     def sim(p: tuple[np.ndarray, ...]) -> np.ndarray:
         rate = np.radians(p[1])
-        return simulate_lag(t, cmd, roll[0], p[0], rate, rate)
+        return simulate_lag(t, delayed(t_all, cmd_all, p[2] - DELAY_OFFSET_S, t), roll[0], p[0], rate, rate)
 
-    (tau, rate_deg), rms = grid_fit(sim, roll, [(0.02, 5.0), (5.0, 500.0)])
-    return RollResponse(tau_s=tau, rate_max_deg_s=rate_deg, overshoot_pct=roll_overshoot_pct(t, cmd, roll),
+    # the delay is searched as DELAY_OFFSET_S + delay on the log grid, so that 0 is reachable
+    (tau, rate_deg, delay), rms = grid_fit(sim, roll, [(0.02, 5.0), (5.0, 500.0), (DELAY_OFFSET_S, 1.0)])
+    return RollResponse(delay_s=round(max(0.0, delay - DELAY_OFFSET_S), 3), tau_s=tau, rate_max_deg_s=rate_deg, overshoot_pct=roll_overshoot_pct(t, cmd, roll),
                         residual_rms_deg=math.degrees(rms))
 
 
