@@ -232,7 +232,8 @@ def fit_roll(rows: Sequence[LogRow]) -> RollResponse:
 
     # the delay is searched as DELAY_OFFSET_S + delay on the log grid, so that 0 is reachable
     (tau, rate_deg, delay), rms = grid_fit(sim, roll, [(0.02, 5.0), (5.0, 500.0), (DELAY_OFFSET_S, 1.0)])
-    return RollResponse(delay_s=round(max(0.0, delay - DELAY_OFFSET_S), 3), tau_s=tau, rate_max_deg_s=rate_deg, overshoot_pct=roll_overshoot_pct(t, cmd, roll),
+    return RollResponse(delay_s=round(max(0.0, delay - DELAY_OFFSET_S), 3), tau_s=tau, rate_max_deg_s=rate_deg,
+                        overshoot_pct=roll_overshoot_pct(t, cmd, roll),
                         residual_rms_deg=math.degrees(rms))
 
 

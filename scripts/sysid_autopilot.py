@@ -190,7 +190,8 @@ def run(args: argparse.Namespace) -> int:
                   header=f"Autopilot response profile '{name}' (formation_bridge.autopilot_profile).\n"
                   "Measured with scripts/sysid_autopilot.py; the model and the fit: formation_bridge/sysid.py.")
     r, a, h = profile.roll, profile.airspeed, profile.altitude
-    say(f"roll: delay {r.delay_s:.3f} s, tau {r.tau_s:.3f} s, rate <= {r.rate_max_deg_s:.0f} deg/s, overshoot {r.overshoot_pct:.1f} %, "
+    say(f"roll: delay {r.delay_s:.3f} s, tau {r.tau_s:.3f} s, rate <= {r.rate_max_deg_s:.0f} deg/s, "
+        f"overshoot {r.overshoot_pct:.1f} %, "
         f"residual {r.residual_rms_deg:.2f} deg")
     say(f"airspeed: tau {a.tau_s:.2f} s, +{a.accel_up_mps2:.2f} / -{a.accel_down_mps2:.2f} m/s^2, "
         f"residual {a.residual_rms_mps:.2f} m/s")

@@ -29,8 +29,8 @@ from formation_bridge.scenarios import ProgramTable
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "sysid_autopilot.py"
-TRUE = {"roll_delay_s": 0.12, "roll_tau_s": 0.45, "roll_rate_deg_s": 55.0, "v_tau_s": 1.7, "up": 1.3, "down": 0.55, "h_tau_s": 4.5,
-        "climb_tau_s": 0.9, "climb_max": 4.5, "sink_max": 2.5}
+TRUE = {"roll_delay_s": 0.12, "roll_tau_s": 0.45, "roll_rate_deg_s": 55.0, "v_tau_s": 1.7, "up": 1.3, "down": 0.55,
+        "h_tau_s": 4.5, "climb_tau_s": 0.9, "climb_max": 4.5, "sink_max": 2.5}
 
 
 def synthetic_log(noise: float, seed: int = 0) -> list[sysid.LogRow]:
