@@ -33,6 +33,7 @@ import csv
 import dataclasses
 import datetime
 import math
+import signal
 import sys
 from pathlib import Path
 
@@ -140,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     start.add_argument("--takeoff-alt", type=float, metavar="M", help="take off first (TAKEOFF mode), then GUIDED")
     start.add_argument("--enter-guided", action="store_true", help="switch the (airborne) autopilot to GUIDED")
     args = p.parse_args(argv)
+    signal.signal(signal.SIGTERM, _interrupt)  # a stop signal ends the flight as Ctrl-C does (LOITER, exit 130)
     try:
         return run(args)
     except InputError as err:
@@ -148,6 +150,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         say("interrupted")
         return 130
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -185,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
                               "date_utc": measured.date_utc,
                               **{f"param {k}": f"{v:g}" for k, v in measured.parameters.items()}})
         say(f"log: {log} ({len(rows)} ticks)")
+        rows = read_log(log)[0]  # fit what the log holds, so that --from-log LOG gives the same profile
     profile = fit_profile(rows, name, measured)
     write_profile(profile, args.out,
                   header=f"Autopilot response profile '{name}' (formation_bridge.autopilot_profile).\n"

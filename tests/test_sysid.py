@@ -250,3 +250,16 @@ def test_sysid_flight_against_our_fc_over_mavlink_sockets():
     assert 0.7 * own.roll_tau_s < roll.tau_s + roll.delay_s < 1.6 * own.roll_tau_s, roll
     assert roll.residual_rms_deg < 1.5
     assert 2.5 < alt.climb_rate_max_mps <= load_airframe().envelope.climb_rate_max_mps + 0.2, alt
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["arduplane_sitl_plane", "formation_bridge_fc"])
+def test_shipped_profiles_refit_from_their_logs(name, tmp_path):
+    """Each shipped profile is what the fit makes of the tick log shipped beside it."""
+    folder = ROOT / "configs" / "autopilots"
+    out = subprocess.run([sys.executable, str(SCRIPT), "--from-log", str(folder / f"{name}.csv"), "--out",
+                          str(tmp_path / f"{name}.yaml")], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    refit, shipped = load_profile(tmp_path / f"{name}.yaml"), load_profile(name)
+    assert (refit.roll, refit.airspeed, refit.altitude) == (shipped.roll, shipped.airspeed, shipped.altitude)
+    assert refit.measured_on.parameters == shipped.measured_on.parameters
