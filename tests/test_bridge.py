@@ -543,3 +543,40 @@ def test_the_leaders_broadcast_pitch_turns_its_turn_rate_about_its_velocity():
     _, inputs_level, roll_level = fly(0.0)
     assert inputs_level.turn_rate_l == pytest.approx(9.80665 * math.tan(on_wire.roll_rad) / 24.0, rel=1e-6)
     assert roll_level != roll
+
+
+def _interval_requests(msgs):
+    return [(int(m.param1), m.param2) for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 511]
+
+
+def test_a_stopped_attitude_stream_is_asked_for_again_with_the_heartbeat():
+    """A SET_MESSAGE_INTERVAL of someone else's (a spoof of the bridge's ids on an unsigned link) that
+    stops ATTITUDE and HEARTBEAT left the bridge without a clock and without the heartbeats its stream
+    check runs on: it never asked again. Counted in the autopilot's other messages, it does."""
+    core = make_core()
+    run(core, 0, 40)
+    out = []
+    for _ in range(39):  # VFR_HUD still flows, ATTITUDE and HEARTBEAT do not
+        out += [m for _, m in core.on_message(AUTOPILOT, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 1, 1))]
+    assert _interval_requests(out) == []
+    out = [m for _, m in core.on_message(AUTOPILOT, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 1, 1))]
+    asked = dict(_interval_requests(out))
+    assert asked[mc.MSG_ID_HEARTBEAT] == 0.0 and asked[mc.MSG_ID_ATTITUDE] == 50_000.0
+    assert set(asked) == {mc.MSG_ID_HEARTBEAT, *core.cfg.streams_s} and core.stats["streams_rerequested"] == 1
+    assert any("no ATTITUDE in 40" in e for _, e in core.events)
+    run(core, 40, 45)  # the clock moves again: the count starts over
+    assert core._without_clock < 10
+
+
+def test_a_stopped_heartbeat_stream_is_asked_for_again():
+    """ATTITUDE flows, the heartbeat stopped: commanding stops, and HEARTBEAT is asked for at its
+    default rate (interval 0) once the timeout passed, again every command_retry_s."""
+    core = make_core()
+    run(core, 0, 40)
+    out = run(core, 40, 140, heartbeat=False)
+    t_asked = [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == 511 and int(m.param1) == 0]
+    assert core.reason == "no autopilot heartbeat"
+    # the last heartbeat at t = 0.95 s, the timeout 3 s: asked at 4, 5 and 6 s (the run ends at 6.95 s)
+    assert len(t_asked) == 3 and all(m.param2 == 0.0 for m in t_asked)
+    out = run(core, 140, 170)  # heartbeats again: no more requests
+    assert not [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == 511 and int(m.param1) == 0]

@@ -85,6 +85,11 @@ WATCHED_STREAMS = (mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD)
 MAX_LEADER_AIRSPEED_ERROR_MPS = 30.0
 """A leader's broadcast airspeed error beyond this (m/s) is not used: no airframe of this size
 has such a range, so it is a corrupt field or a wrong unit."""
+CLOCK_SILENCE_MESSAGES = 40
+"""Autopilot messages in a row with no ATTITUDE moving the clock after which the core asks for its
+streams and the HEARTBEAT again (:meth:`BridgeCore._watch_clock`). At the rates the bridge asks for,
+two or three other messages arrive between two ATTITUDEs; at ArduPilot's default stream rates, before
+the bridge's requests, about twenty."""
 CLOCK_JUMP_S = 1.0
 """An autopilot ATTITUDE further than this from the last one jumps the bridge's clock only if the
 next ATTITUDE confirms the new time (a reboot or an outage, not a stray packet)."""
@@ -360,12 +365,17 @@ class BridgeCore:
         self._params_requested = False
         self.limits: FlightLimits = airframe_limits(cfg.envelope)
         self.limits_settled = False
+        """All limits answered, or ``params_timeout_s`` passed: commanding may start."""
         self._reread_limits = False
         """A refusal named the value: ask for every limit again at the next heartbeat."""
-        """All limits answered, or ``params_timeout_s`` passed: commanding may start."""
         self._rate_span_s = 0.0
         self._rate_intervals = 0
         self._last_setpoint_s: float | None = None
+        self._without_clock = 0
+        """Autopilot messages since the last ATTITUDE that moved the clock (:meth:`_watch_clock`)."""
+        self._heartbeat_asked_s: float | None = None
+        """Autopilot time of the last request for the HEARTBEAT stream (:meth:`_watch_heartbeat`)."""
+        self.stats["streams_rerequested"] = 0
 
     # -- messages -------------------------------------------------------------------------------
 
@@ -388,10 +398,16 @@ class BridgeCore:
             self.stats["ignored"] += 1
             return []
         self._streams_seen[msg.get_msgId()] += 1
+        if kind == "ATTITUDE":
+            t_before = self.t_s
+            out = self._on_attitude(msg)
+            return out if self.t_s != t_before else self._watch_clock() + out  # (held or stale: not the clock)
+        return self._watch_clock() + self._on_autopilot(kind, msg)
+
+    def _on_autopilot(self, kind: str, msg) -> list:
+        """An autopilot message other than its ATTITUDE."""
         if kind == "HEARTBEAT":
             return self._on_heartbeat(msg)
-        if kind == "ATTITUDE":
-            return self._on_attitude(msg)
         if kind == "VFR_HUD":
             hud = mc.decode_vfr_hud(msg)
             self.own.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps, altitude=hud.altitude_amsl_m)
@@ -448,6 +464,43 @@ class BridgeCore:
                 out.append((AUTOPILOT, mc.set_message_interval(self.cfg.target_sysid, msg_id, interval)))
         out.append((AUTOPILOT, mc.heartbeat_companion()))
         return out
+
+    def _watch_clock(self) -> list:
+        """Counts the autopilot's messages since its last ATTITUDE that moved the clock. After
+        ``CLOCK_SILENCE_MESSAGES`` of them its ATTITUDE stream has stopped while its link still
+        carries others: asks again for every stream the core reads and for the HEARTBEAT (its default
+        rate). The stream check of :meth:`_check_streams` cannot do it then: it runs on heartbeats and
+        is timed on the ATTITUDE clock, and a SET_MESSAGE_INTERVAL from someone else (a ground
+        station's, or a spoof of the bridge's own ids on an unsigned link) may have stopped both. Counted
+        in messages, not in wall time, so that ``replay`` makes the same requests from the tlog."""
+        self._without_clock += 1
+        if self._without_clock < CLOCK_SILENCE_MESSAGES or not self.streams_requested:
+            return []  # (nothing asked yet: the first heartbeat asks)
+        if self._without_clock == CLOCK_SILENCE_MESSAGES:
+            self._event(f"no ATTITUDE in {CLOCK_SILENCE_MESSAGES} autopilot messages: asking for the streams "
+                        "and the heartbeat again")
+        elif self._without_clock % CLOCK_SILENCE_MESSAGES:
+            return []
+        self.stats["streams_rerequested"] += 1
+        return [(AUTOPILOT, mc.set_message_interval(self.cfg.target_sysid, mc.MSG_ID_HEARTBEAT, 0.0)),
+                *((AUTOPILOT, mc.set_message_interval(self.cfg.target_sysid, msg_id, interval))
+                  for msg_id, interval in self.cfg.streams_s.items())]
+
+    def _watch_heartbeat(self) -> list:
+        """The ATTITUDE clock runs but the autopilot's heartbeat stopped (``heartbeat_timeout_s``): asks
+        for the HEARTBEAT stream at its default rate, again every ``command_retry_s`` until one comes
+        (a SET_MESSAGE_INTERVAL of someone else's may have stopped it: ArduPilot lets HEARTBEAT be set
+        like any stream, ``GCS_MAVLINK::set_ap_message_interval``)."""
+        t, c = self.t_s, self.cfg
+        if self.last_heartbeat_s is None or t_fresh(self.last_heartbeat_s, t, c.heartbeat_timeout_s):
+            return []
+        if self._heartbeat_asked_s is not None and self.last_heartbeat_s < self._heartbeat_asked_s <= t and \
+                t - self._heartbeat_asked_s < c.command_retry_s:
+            return []
+        self._heartbeat_asked_s = t
+        self.stats["streams_rerequested"] += 1
+        self._event("no autopilot heartbeat: asking for the HEARTBEAT stream again")
+        return [(AUTOPILOT, mc.set_message_interval(c.target_sysid, mc.MSG_ID_HEARTBEAT, 0.0))]
 
     def _ask_limits(self) -> list:
         """PARAM_REQUEST_READ of every limit's parameters not answered yet, at each autopilot heartbeat
@@ -587,16 +640,18 @@ class BridgeCore:
                 self.stats["stale_attitude"] += 1  # reordered or duplicated on the link: time only goes forward
                 return []
         self._clock_jump_s = None
+        self._without_clock = 0
         self.t_s = att.t_s
         self.own.update(roll=att.roll_rad, pitch=att.pitch_rad, yaw=att.yaw_rad)
         self.estimator.on_attitude(att.t_s, att.roll_rad, att.pitch_rad, att.yaw_rad)
         if "airspeed" in self.own:
             self.estimator.on_vfr_hud(att.t_s, self.own["airspeed"], self.own["climb"])
         self._use_held()
+        out = self._watch_heartbeat()
         if self.t_s + 1e-9 < self.next_tick_s:
-            return []
+            return out
         self.next_tick_s = self._next_tick(self.t_s)
-        out = self._tick()
+        out += self._tick()
         if self.cfg.until_s is not None and self.t_s >= self.cfg.until_s - 1e-9:
             self.done = True
         return out
