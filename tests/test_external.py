@@ -223,7 +223,8 @@ def test_no_message_with_a_position_field_reaches_the_bridge():
         if routed_to_bridge(msg):
             passed.add(name)
     assert passed == {"VFR_HUD"}, passed
-    assert ROUTED_MESSAGES == {"HEARTBEAT", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "COMMAND_ACK", "TIMESYNC"}
+    assert ROUTED_MESSAGES == {"HEARTBEAT", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "COMMAND_ACK", "TIMESYNC",
+                               "PARAM_VALUE"}  # (the autopilot's limits: companion/autopilot_limits.py)
 
 
 def test_companion_side_reads_no_gps_field():
@@ -231,7 +232,8 @@ def test_companion_side_reads_no_gps_field():
     this keeps the code that would read them away too."""
     field = re.compile(r"\.(lat|lon|relative_alt|groundspeed|groundspeed_mps)\b|GLOBAL_POSITION|GPS_RAW|FOLLOW_TARGET|"
                        r"ADSB_VEHICLE")
-    for name in ("bridge", "estimator", "observations", "policy", "baseline", "guidance", "flyrun", "replay"):
+    for name in ("companion/bridge", "companion/autopilot_limits", "companion/replay", "control/estimator",
+                 "control/observations", "control/policy", "control/baseline", "control/guidance", "commands/fly"):
         text = (ROOT / "formation_bridge" / f"{name}.py").read_text()
         code = re.sub(r'"""(.|\n)*?"""', "", text)  # docstrings may say "no GPS"
         assert not field.search(code), (name, field.search(code).group(0))
@@ -411,8 +413,10 @@ def test_sim_flies_an_external_follower_into_formation(tmp_path):
     # taken into GUIDED by the world (airborne already: no takeoff), and left in LOITER at the end
     ext = summary["external"]
     assert ext["modes"] == ["LOITER", "GUIDED", "LOITER"]
-    assert ext["start"] == {"phases": ["guided", "started"], "took_off": False, "takeoff_alt_m": None}
-    assert ext["hand_back"] == {"sent": 1, "result": "LOITER"}  # the world chose GUIDED: it hands back
+    assert ext["start"] == {"phases": ["guided", "started"], "took_off": False, "takeoff_alt_m": None,
+                            "mode_lost": 0, "prearm": None, "left": ext["start"]["left"]}
+    assert ext["start"]["left"].startswith("armed in LOITER")
+    assert ext["hand_back"] == {"sent": 1, "result": "LOITER", "came_back": False}  # the world chose GUIDED
     modes = [r["mode"] for r in csv.DictReader(open(tmp_path / "double_truth.csv"))]
     first_guided = modes.index("GUIDED")
     assert set(modes[:first_guided]) == {"LOITER"} and modes[-1] == "LOITER"
@@ -469,7 +473,8 @@ class FakePlane:
     """A TCP server (one client, as a SITL port) speaking MAVLink 2 as a minimal airborne ArduPlane in
     LOITER: HEARTBEAT at 2 Hz, GLOBAL_POSITION_INT and ATTITUDE at 25 Hz (flying north at 24 m/s,
     300 m up), DO_SET_MODE obeyed unless ``mode_lock``; ``script(plane, t_since_guided_s)`` is
-    called each tick to misbehave. Every command received is logged with its time. Plus a stand-in
+    called each tick to misbehave; ``frozen`` stops it as SIGSTOP would. Every command received is logged
+    with its time. Plus a stand-in
     bridge once :meth:`attach_bridge` is given the world's ports: a companion HEARTBEAT to each port
     every 0.2 s (until ``bridge_silent``), LANDING_TARGETs counted."""
 
@@ -488,6 +493,7 @@ class FakePlane:
         self.send_gpi = self.send_att = self.send_hb = True
         self.nan_attitude = False
         self.close_now = False
+        self.frozen = False  # SIGSTOP: nothing sent, nothing read (what arrives waits in the socket)
         self.bridge_silent = False
         self.guided_at = None
         self.bridge_ports = None
@@ -529,6 +535,9 @@ class FakePlane:
                     conn.close()
                     conn = None
                     return
+                if self.frozen:
+                    time.sleep(0.005)
+                    continue
                 out = []
                 if now >= next_hb:
                     next_hb += 0.5
@@ -680,7 +689,7 @@ def test_a_stop_signal_hands_back_at_most_once_a_second(tmp_path):
     loiter = [c[0] for c in plane.do_set_modes(mc.MODE_LOITER)]
     assert 2 <= len(loiter) <= 4, loiter  # 2.5 s at 1/s
     assert all(b - a > 0.8 for a, b in zip(loiter, loiter[1:], strict=False)), loiter
-    assert done["hand_back"] == {"sent": len(loiter), "result": "still GUIDED after 2.5 s"}
+    assert done["hand_back"] == {"sent": len(loiter), "result": "still GUIDED after 2.5 s", "came_back": False}
 
 
 def test_the_hand_back_runs_when_the_world_fails_inside(tmp_path, monkeypatch):
@@ -701,7 +710,7 @@ def test_the_hand_back_runs_when_the_world_fails_inside(tmp_path, monkeypatch):
     finally:
         plane.close()
     assert plane.do_set_modes(mc.MODE_LOITER) and plane.mode == mc.MODE_LOITER
-    assert world.hand_back == {"sent": 1, "result": "LOITER"}
+    assert world.hand_back == {"sent": 1, "result": "LOITER", "came_back": False}
 
 
 def test_a_bridge_gone_silent_ends_the_run_and_hands_back(tmp_path):
@@ -837,6 +846,7 @@ def test_a_closed_autopilot_link_ends_the_run_cleanly(tmp_path):
     done = events[-1]
     assert done["event"] == "done" and done["failed"]
     assert done["end_reason"] == "autopilot lost: the autopilot closed the TCP connection"
+    assert done["run_failed"] == done["end_reason"]
     assert done["hand_back"] == {"sent": 0, "result": "link lost"}
     assert "Traceback" not in err and "EOF on TCP socket" not in err
     assert done["torch_imported"] is False
@@ -872,12 +882,13 @@ def test_the_world_stops_when_the_bridge_dies(tmp_path):
     finally:
         _killpg(cli)
         plane.close()
-    assert killed is not None and cli.returncode == 0, err
+    assert killed is not None and cli.returncode == 1, err  # the run itself failed
     summary = json.loads(out)
     assert summary["end_reason"] == "the bridge exited (code -9) mid-run", summary["end_reason"]
+    assert summary["run_failed"] == summary["end_reason"] and "the run failed: the bridge exited" in err
     loiter = [t for t, *_ in plane.do_set_modes(mc.MODE_LOITER)]
     assert loiter and loiter[0] - killed < 3.0 and plane.mode == mc.MODE_LOITER
-    assert summary["external"]["hand_back"] == {"sent": 1, "result": "LOITER"}
+    assert summary["external"]["hand_back"] == {"sent": 1, "result": "LOITER", "came_back": False}
 
 
 def test_a_reset_autopilot_link_ends_the_run_without_a_traceback(tmp_path):
@@ -890,3 +901,62 @@ def test_a_reset_autopilot_link_ends_the_run_without_a_traceback(tmp_path):
         plane.close()
     assert at and done["failed"] and done["autopilot_lost"] == "the TCP connection was reset", done["end_reason"]
     assert done["hand_back"] == {"sent": 0, "result": "link lost"} and events[-1]["event"] == "done"
+
+
+def test_a_collision_is_the_formations_failure_not_the_runs(tmp_path):
+    """A collision ends the run as failed (the formation failed) but is no run failure (exit 0): the
+    autopilot and the bridge did what was asked. The check that marks a run failure once ran after
+    the collision was set and took it for one."""
+    plane = FakePlane()
+    world, _ = _world(plane, tmp_path)
+    world.collision_range_m = 1e6  # every step "collides"
+    try:
+        done = world.run()
+    finally:
+        plane.close()
+    assert done["failed"] and done["end_reason"].startswith("collision") and done["run_failed"] is None
+    assert done["hand_back"]["result"] == "LOITER"
+
+
+def test_a_lost_stream_is_a_run_failure(tmp_path):
+    done, plane, at = _fly(tmp_path, lambda p: setattr(p, "send_gpi", False), 1.0)
+    assert at and done["run_failed"] == done["end_reason"] == "position stream lost (no GLOBAL_POSITION_INT for 2 s)"
+
+
+def test_a_frozen_autopilot_fails_the_run_and_is_handed_back_when_it_comes_back(tmp_path):
+    """SIGSTOP mid-run: the attitude stream is lost (the run failed) and the hand-back waits for the
+    autopilot; when it resumes it first reads the LOITER sent meanwhile (as a stopped process finds
+    its socket's backlog) and is not left in GUIDED with nothing commanding it."""
+    plane = FakePlane()
+    resumed = []
+
+    def freeze(p):
+        p.frozen = True
+        timer = threading.Timer(4.0, lambda: (resumed.append(time.monotonic()), setattr(p, "frozen", False)))
+        timer.daemon = True
+        timer.start()
+
+    at = _after(plane, freeze, 0.6)
+    world, _ = _world(plane, tmp_path, duration_s=20.0)
+    try:
+        done = world.run()
+    finally:
+        plane.close()
+    assert at and resumed and done["run_failed"] == done["end_reason"] == "attitude stream lost (no ATTITUDE for 2 s)"
+    assert plane.mode == mc.MODE_LOITER and done["hand_back"]["came_back"] and done["hand_back"]["result"] == "LOITER"
+
+
+def test_sim_exits_1_when_the_run_failed_and_0_when_the_formation_did(monkeypatch, capsys):
+    """``sim --follower-endpoint``: a run failure (autopilot lost or frozen, the start, the bridge) is
+    exit 1, with a line that says so; a collision or a lost leader is exit 0 (a flight that ran)."""
+    from formation_bridge.commands import cli
+    from formation_bridge.sim import external_world
+
+    base = {"end_reason": None, "run_failed": None, "run_dir": "runs/x", "policy": "baseline", "scenarios": [],
+            "external": {}}
+    for case, code in (({"end_reason": "autopilot lost: the TCP connection was reset",
+                         "run_failed": "autopilot lost: the TCP connection was reset"}, 1),
+                       ({"end_reason": "collision (r = 2.0 m)"}, 0), ({}, 0)):
+        monkeypatch.setattr(external_world, "run_external_sim", lambda *a, _c=case, **k: {**base, **_c})
+        monkeypatch.setattr(external_world, "format_external_summary", lambda s: f"ended: {s['end_reason']}")
+        assert cli.main(["sim", "--follower-endpoint", "tcp:127.0.0.1:5760", "--no-plots"]) == code, case

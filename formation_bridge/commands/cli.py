@@ -226,7 +226,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         sys.stderr.write(format_external_summary(summary) + "\n")
         if args.json:
             _emit_json(summary)
-        return 0
+        return 1 if summary.get("run_failed") else 0  # the autopilot, its streams, the start or the bridge lost
 
     summary = run_sim(args.scenario, args.policy, args.duration, args.seed, args.realtime, args.out,
                       plots=not args.no_plots, signing_key=args.signing_key, law_gains=args.law_gains,

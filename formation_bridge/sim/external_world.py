@@ -34,13 +34,15 @@ drawn as ``eval`` draws it with the same seed, then the leader put where that ge
 in a local NED frame whose origin is under that fix at home altitude).
 
 End: ``--duration``; the follower leaving GUIDED (a pilot or a failsafe); a collision or a lost
-leader (range, as ``sim``); the autopilot silent (heartbeats) or its link closed; its position or
-attitude stream stale for ``stream_lost_s`` (after ``stale_s`` already no sensor sample and the
-streams asked for again); the bridge silent for ``bridge_silent_s`` (the parent also stops the
-world when the bridge process exits); a stop signal. Hand-back (:meth:`ExternalWorld._hand_back`,
+leader (range, as ``sim``: the formation's failure); a stop signal. The run itself fails
+(``run_failed``; ``sim`` exits 1) on: the autopilot silent (heartbeats) or its link closed; its
+attitude or position stream stale for ``stream_lost_s`` (after ``stale_s`` already no sensor sample
+and the streams asked for again); a failed start; the bridge silent for ``bridge_silent_s`` (the
+parent also stops the world when the bridge process exits). Hand-back (:meth:`ExternalWorld._hand_back`,
 also after an exception): LOITER, only if the world itself put the aircraft into GUIDED and the
-last heartbeat still shows GUIDED, DO_SET_MODE at most once a second; otherwise nothing is sent
-(a pilot's RTL stays RTL), and nothing over a lost link.
+last heartbeat still shows GUIDED, DO_SET_MODE at most once a second; an autopilot gone silent
+(frozen) is waited for up to ``frozen_wait_s`` and handed back when it comes back; otherwise nothing
+is sent (a pilot's RTL stays RTL), and nothing over a lost link.
 
 Clock: realtime only -- the external autopilot runs on its own. Scenario time counts wall
 seconds from the GUIDED heartbeat's arrival; LANDING_TARGET ``time_usec`` is stamped on the
@@ -363,6 +365,9 @@ class ExternalConfig:
     """The whole start (takeoff included) must be done within this."""
     bridge_timeout_s: float = 30.0
     heartbeat_lost_s: float = 5.0
+    heartbeat_silent_s: float = 1.5
+    """The autopilot counts as silent (its main loop stopped: frozen) once its last heartbeat (ArduPilot: 1 Hz)
+    is older than this: at the end, the hand-back then waits up to ``frozen_wait_s`` for it."""
     fix_timeout_s: float = 15.0
     """No GLOBAL_POSITION_INT this long after the first heartbeat: the start fails (stream refused, no GPS?)."""
     stale_s: float = 0.5
@@ -452,6 +457,9 @@ class ExternalWorld:
         self.run_failed = ""
         """Why the run itself failed (the autopilot, its link or its telemetry lost; the start; the bridge):
         exit 1. Empty for a flight that ran (a collision or a lost leader is the formation's failure)."""
+        self.autopilot_silent = False
+        """The run ended on the autopilot's heartbeat or ATTITUDE going silent (frozen, say): the hand-back
+        waits up to ``frozen_wait_s`` for it to come back (:meth:`_hand_back`)."""
         self.end_reason = ""
         self._truth_file = None
         self._truth = None
@@ -884,17 +892,24 @@ class ExternalWorld:
                 self._request_streams()
             if self.stop_signal and not self.end_reason:
                 self.end_reason = f"stopped by {signal.Signals(self.stop_signal).name}"
+            # the run itself failed (exit 1): the autopilot, its streams or the bridge lost; a collision or
+            # a lost leader (set by _step) is the formation's failure, not the run's
+            fault = ""
             if self.last_heartbeat_wall is not None and now - self.last_heartbeat_wall > cfg.heartbeat_lost_s:
-                self.failed, self.end_reason = True, f"external autopilot silent for {cfg.heartbeat_lost_s:g} s"
-            elif fix_age > cfg.stream_lost_s:
-                self.failed, self.end_reason = True, (f"position stream lost (no GLOBAL_POSITION_INT for "
-                                                      f"{cfg.stream_lost_s:g} s)")
+                fault = f"external autopilot silent for {cfg.heartbeat_lost_s:g} s"
             elif att_age > cfg.stream_lost_s:
-                self.failed, self.end_reason = True, f"attitude stream lost (no ATTITUDE for {cfg.stream_lost_s:g} s)"
+                fault = f"attitude stream lost (no ATTITUDE for {cfg.stream_lost_s:g} s)"
+            elif fix_age > cfg.stream_lost_s:
+                fault = f"position stream lost (no GLOBAL_POSITION_INT for {cfg.stream_lost_s:g} s)"
             elif now - self.last_bridge_wall > cfg.bridge_silent_s and not self.end_reason:
-                self.failed, self.end_reason = True, f"the bridge went silent for {cfg.bridge_silent_s:g} s"
-            if self.failed and not self.run_failed:  # (each of the above: the run itself failed)
-                self.run_failed = self.end_reason
+                fault = f"the bridge went silent for {cfg.bridge_silent_s:g} s"
+            if fault:
+                self.failed, self.end_reason = True, fault
+                self.run_failed = self.run_failed or fault
+                # its main loop stopped (frozen) or its heartbeat or attitude was cut: the hand-back waits for it
+                self.autopilot_silent = not fault.startswith(("position", "the bridge"))
+                if self.last_heartbeat_wall is not None and now - self.last_heartbeat_wall > cfg.heartbeat_silent_s:
+                    self.autopilot_silent = True  # (all of its streams stop together: the first one seen is any)
             elif self.mode != mc.MODE_GUIDED and not self.end_reason:
                 self.end_reason = f"the external follower left GUIDED (mode {self.modes_seen[-1]})"
             if k >= self.n_steps or self.failed or self.end_reason or self.leader.ended:
@@ -961,15 +976,18 @@ class ExternalWorld:
             return
         sent, next_send = 0, -math.inf
         start = time.monotonic()
-        silent = self.last_heartbeat_wall is None or start - self.last_heartbeat_wall > cfg.stream_lost_s
+        silent = (self.autopilot_silent or self.last_heartbeat_wall is None
+                  or start - self.last_heartbeat_wall > cfg.heartbeat_silent_s)
         heard_before = self.last_heartbeat_wall
         until = start + (cfg.frozen_wait_s if silent else cfg.hand_back_s)
         came_back = False
         """A silent autopilot's heartbeats came back during the wait."""
         try:
-            while self.mode == mc.MODE_GUIDED and (now := time.monotonic()) < until:
+            while (now := time.monotonic()) < until:
                 if silent and self.last_heartbeat_wall != heard_before:  # back: the hand-back's own time from now
                     silent, came_back, until, next_send = False, True, now + cfg.hand_back_s, -math.inf
+                if self.mode != mc.MODE_GUIDED:  # (a frozen autopilot may come back in the mode sent meanwhile)
+                    break
                 if now >= next_send:
                     next_send = now + 1.0
                     self._send_ext(mc.do_set_mode(self.target_sysid, cfg.end_mode))
@@ -1177,7 +1195,8 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
         bridge_out = bridge.stdout.read().strip().splitlines()
         bridge_json = run_dir / "bridge.json"
         if bridge_exit is not None:  # what ended the run, whatever the world said
-            done = {**done, "failed": True, "end_reason": f"the bridge exited (code {bridge_exit}) mid-run"}
+            why = f"the bridge exited (code {bridge_exit}) mid-run"
+            done = {**done, "failed": True, "end_reason": why, "run_failed": why}
         try:
             bridge_summary = json.loads(bridge_out[-1]) if bridge_out else None
         except json.JSONDecodeError:
@@ -1201,6 +1220,7 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
     summary["clock"] = "realtime"
     summary["law_gains"] = setup.law_gains
     summary["follower_endpoint"] = follower_endpoint
+    summary["run_failed"] = done.get("run_failed")  # the autopilot, its streams, the start or the bridge: exit 1
     summary["external"] = {k: done.get(k) for k in ("target_sysid", "leader_sysid", "modes", "start", "router",
                                                     "follower_start", "hand_back", "autopilot_lost",
                                                     "torch_imported")}
@@ -1234,6 +1254,8 @@ def format_external_summary(summary: dict) -> str:
     if summary.get("end_reason"):
         lines.append(f"ended early: {summary['end_reason']}")
     lines.append(f"run directory: {summary['run_dir']}")
+    if summary.get("run_failed"):
+        lines.append(f"the run failed: {summary['run_failed']} (exit 1)")
     return "\n".join(lines)
 
 
