@@ -580,3 +580,26 @@ def test_a_stopped_heartbeat_stream_is_asked_for_again():
     assert len(t_asked) == 3 and all(m.param2 == 0.0 for m in t_asked)
     out = run(core, 140, 170)  # heartbeats again: no more requests
     assert not [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == 511 and int(m.param1) == 0]
+
+
+def test_the_tecs_height_for_speed_is_added_through_a_low_pass():
+    """The altitude demand raised by TECS's height-for-speed trade (V_dem^2 - V^2) / 2g follows the
+    trade's steady value, not each tick's airspeed: added raw, an airspeed swinging +-1 m/s at 3 s
+    (SITL's plane in the turn of circle_paper) swung the demand +-2.6 m and kept a limit cycle going."""
+    from formation_bridge.companion.autopilot_limits import flight_limits, tecs_height_for_speed_m
+
+    core = make_core()
+    core.limits = flight_limits(ENV, {"TECS_SPDWEIGHT": 1.0})
+    core.sent_airspeed = 28.0
+    out, raw = [], []
+    for k in range(600):  # 30 s at 20 Hz
+        core.t_s = 0.05 * k
+        v = 25.3 + math.sin(2 * math.pi * core.t_s / 3.0)
+        out.append(core._tecs_height_m(28.0, v))
+        raw.append(tecs_height_for_speed_m(1.0, 28.0, v))
+    tail, raw_tail = np.array(out[300:]), np.array(raw[300:])
+    assert np.ptp(raw_tail) > 4.5 and np.ptp(tail) < 0.6  # the 3 s swing attenuated ~x10
+    assert np.mean(tail) == pytest.approx(np.mean(raw_tail), abs=0.5)
+    assert out[0] == pytest.approx(raw[0])  # the first tick of a spell of commanding starts at the trade
+    core.t_s += 5.0  # a pause in commanding: starts again from the trade
+    assert core._tecs_height_m(28.0, 27.0) == pytest.approx(tecs_height_for_speed_m(1.0, 28.0, 27.0))

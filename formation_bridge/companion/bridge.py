@@ -271,6 +271,9 @@ class BridgeConfig:
     for the ones not answered. No command goes out before."""
     tecs_height_max_m: float = 10.0
     """Bound on the altitude demand added for TECS's height-for-speed trade (:meth:`BridgeCore._decide`)."""
+    tecs_height_tau_s: float = 10.0
+    """Time constant (autopilot time) of the low-pass through which that trade is added
+    (:meth:`BridgeCore._tecs_height_m`): twice TECS's default ``TECS_TIME_CONST``."""
     rate_warning_fraction: float = 0.95
     """An achieved control rate below this fraction of ``control_hz`` is a warning."""
 
@@ -371,6 +374,8 @@ class BridgeCore:
         self._rate_span_s = 0.0
         self._rate_intervals = 0
         self._last_setpoint_s: float | None = None
+        self._tecs_height: tuple[float, float] | None = None
+        """(autopilot time, m): the low-passed height-for-speed trade of the last tick that added it."""
         self._without_clock = 0
         """Autopilot messages since the last ATTITUDE that moved the clock (:meth:`_watch_clock`)."""
         self._heartbeat_asked_s: float | None = None
@@ -866,12 +871,23 @@ class BridgeCore:
         """The height ArduPlane's TECS trades for a speed not yet reached (below its height demand
         while slower than the speed demand, above while faster:
         :func:`~formation_bridge.companion.autopilot_limits.tecs_height_for_speed_m`), added to the altitude
-        demand so the height holds; bounded by ``tecs_height_max_m``. The speed demand is the one the
-        autopilot holds (the last sent), else this tick's."""
+        demand so the height holds; bounded by ``tecs_height_max_m`` and low-passed with
+        ``tecs_height_tau_s``. The speed demand is the one the autopilot holds (the last sent), else
+        this tick's."""
         demand = self.sent_airspeed if self.sent_airspeed is not None else airspeed_cmd_mps
         h = tecs_height_for_speed_m(self.limits.tecs_speed_weight.value, demand, airspeed_mps)
         bound = self.cfg.tecs_height_max_m
-        return min(max(h, -bound), bound)
+        h = min(max(h, -bound), bound)
+        # Through a low-pass (tecs_height_tau_s): the trade is TECS's steady one, and the instantaneous
+        # value swings 2.6 m per m/s of airspeed (V / g). Added raw, against SITL's plane it drove a
+        # 3 s limit cycle (climb rate +-5 m/s, the altitude demand +-5 m, throttle 3-100 %).
+        t, last = self.t_s, self._tecs_height
+        if last is None or not 0.0 <= t - last[0] <= 1.0:  # the first tick of a spell of commanding
+            self._tecs_height = (t, h)
+        else:
+            a = 1.0 - math.exp(-(t - last[0]) / self.cfg.tecs_height_tau_s)
+            self._tecs_height = (t, last[1] + a * (h - last[1]))
+        return self._tecs_height[1]
 
     def _guarded(self, r_m: float) -> Controller:
         """The controller for this tick: the policy, or the guidance law inside the separation guard."""
