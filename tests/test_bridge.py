@@ -603,3 +603,47 @@ def test_the_tecs_height_for_speed_is_added_through_a_low_pass():
     assert out[0] == pytest.approx(raw[0])  # the first tick of a spell of commanding starts at the trade
     core.t_s += 5.0  # a pause in commanding: starts again from the trade
     assert core._tecs_height_m(28.0, 27.0) == pytest.approx(tecs_height_for_speed_m(1.0, 28.0, 27.0))
+
+
+def _turning(core, k0, k1, bank_deg, rate_fraction, v=25.7):
+    """Steps of a steady turn at ``bank_deg`` whose yaw rate is ``rate_fraction`` of the coordinated
+    turn's (g tan(bank) / V): the own ATTITUDE carries the bank and the body rates of that yaw rate."""
+    phi = math.radians(bank_deg)
+    psi_dot = rate_fraction * 9.80665 * math.tan(phi) / v
+    out = []
+    for k in range(k0, k1):
+        t = 0.05 * k
+        out += core.on_message(LEADER, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 2, 1))
+        out += core.on_message(LEADER, wire(mc.attitude(t, 0.0, 0.0, 0.0), 2, 1))
+        out += core.on_message(SENSOR, wire(mc.landing_target_body_frd(t, 30.0, math.radians(45.0), 0.0), 1, 100))
+        if k % 20 == 0:
+            out += core.on_message(AUTOPILOT, wire(mc.heartbeat_autopilot(mc.MODE_GUIDED, True), 1, 1))
+        out += core.on_message(AUTOPILOT, wire(mc.vfr_hud(v, v, 0.0, 0.5, 300.0, 0.0), 1, 1))
+        out += core.on_message(AUTOPILOT, wire(mc.attitude(t, phi, 0.0, psi_dot * t, 0.0, psi_dot * math.sin(phi),
+                                                           psi_dot * math.cos(phi)), 1, 1))
+    return [m for _, m in out]
+
+
+@pytest.mark.parametrize("fraction, expected", [(0.72, 0.72), (1.0, 1.0), (0.95, 1.0)])
+def test_the_roll_sent_makes_the_turn_rate_the_controller_meant(fraction, expected, monkeypatch):
+    """An airframe that turns at 0.72 of a coordinated turn's rate for its bank (ArduPlane SITL's
+    plane: 23.6 deg of bank for the leader's 16.4 deg circle) gets its roll scaled so that the turn
+    rate is the controller's, tan(sent) = tan(roll) / 0.72; one within the dead-band (0.95) or
+    coordinated keeps the controller's roll exactly."""
+    core, plain = make_core(), make_core()
+    monkeypatch.setattr(plain, "_learn_turn_gain", lambda att: None)  # the same controller, never scaled
+    out = _turning(core, 0, 1200, 23.6, fraction)  # 60 s: three time constants of the estimate
+    ref = _turning(plain, 0, 1200, 23.6, fraction)
+    assert core.turn_gain == pytest.approx(expected, abs=0.01)
+    assert core.summary()["turn_gain_estimate"] == pytest.approx(fraction, abs=0.01)
+    rolls = [mc.decode_set_attitude_target(m).roll_rad for m in out if m.get_type() == "SET_ATTITUDE_TARGET"]
+    rolls_ref = [mc.decode_set_attitude_target(m).roll_rad for m in ref if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert len(rolls) == len(rolls_ref) > 1000
+    if expected == 1.0:
+        assert rolls == rolls_ref
+    else:  # (the ticks since the gain is flown whose scaled roll is inside the 45 deg limit)
+        pairs = [(a, b) for a, b in zip(rolls[-400:], rolls_ref[-400:], strict=True)
+                 if math.radians(2) < abs(b) and abs(math.atan(math.tan(b) / core.turn_gain)) < math.radians(44)]
+        assert len(pairs) > 10
+        assert all(math.tan(a) == pytest.approx(math.tan(b) / core.turn_gain, rel=1e-4) for a, b in pairs)
+    assert any("turn gain" in e for _, e in core.events) == (expected != 1.0)

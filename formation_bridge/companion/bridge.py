@@ -58,6 +58,7 @@ import numpy as np
 
 from formation_bridge.companion import codec as mc
 from formation_bridge.companion.autopilot_limits import (
+    GRAVITY_MPS2,
     LIMIT_PARAMS,
     OPTIONAL_LIMITS,
     REQUESTED_PARAMS,
@@ -85,6 +86,16 @@ WATCHED_STREAMS = (mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD)
 MAX_LEADER_AIRSPEED_ERROR_MPS = 30.0
 """A leader's broadcast airspeed error beyond this (m/s) is not used: no airframe of this size
 has such a range, so it is a corrupt field or a wrong unit."""
+TURN_GAIN_TAU_S = 20.0
+"""Time constant (autopilot time) of the turn-gain estimate (:meth:`BridgeCore._learn_turn_gain`)."""
+TURN_GAIN_MIN_ROLL_RAD = math.radians(8.0)
+"""Turns shallower than this teach the turn gain nothing (the coordinated rate is near zero)."""
+TURN_GAIN_MAX_ROLL_RATE_RAD_S = math.radians(3.0)
+"""Only steady bank: while rolling, the yaw rate lags the roll and would bias the gain low."""
+TURN_GAIN_RANGE = (0.5, 1.25)
+TURN_GAIN_DEADBAND = 0.1
+"""The gain is flown once it is this far from 1 (and until it is back within half of it): an
+airframe that turns coordinated (our FC's JSBSim aircraft) keeps exactly the controller's roll."""
 CLOCK_SILENCE_MESSAGES = 40
 """Autopilot messages in a row with no ATTITUDE moving the clock after which the core asks for its
 streams and the HEARTBEAT again (:meth:`BridgeCore._watch_clock`). At the rates the bridge asks for,
@@ -374,6 +385,13 @@ class BridgeCore:
         self._rate_span_s = 0.0
         self._rate_intervals = 0
         self._last_setpoint_s: float | None = None
+        self.turn_gain = 1.0
+        """Turn rate flown per turn rate of a coordinated turn at the same bank (:meth:`_learn_turn_gain`):
+        the roll sent is ``atan(tan(roll) / turn_gain)``."""
+        self._turn_fit = [0.0, 0.0, 0.0]
+        """Low-passed sign(roll) x yaw rate, sign(roll) x g tan(roll) / V, and the weight of the data in them."""
+        self._turn_t: float | None = None
+        self.stats["turn_gain_samples"] = 0
         self._tecs_height: tuple[float, float] | None = None
         """(autopilot time, m): the low-passed height-for-speed trade of the last tick that added it."""
         self._without_clock = 0
@@ -652,6 +670,7 @@ class BridgeCore:
         if "airspeed" in self.own:
             self.estimator.on_vfr_hud(att.t_s, self.own["airspeed"], self.own["climb"])
         self._use_held()
+        self._learn_turn_gain(att)
         out = self._watch_heartbeat()
         if self.t_s + 1e-9 < self.next_tick_s:
             return out
@@ -660,6 +679,46 @@ class BridgeCore:
         if self.cfg.until_s is not None and self.t_s >= self.cfg.until_s - 1e-9:
             self.done = True
         return out
+
+    def _learn_turn_gain(self, att) -> None:
+        """The controllers' roll is a coordinated turn's bank: turn rate g tan(roll) / V. An airframe
+        that skids or slips turns at another rate for that bank: ArduPlane SITL's ``plane`` holds a
+        200 m circle at 25.7 m/s with 23.6 deg of bank (coordinated: 16.4 deg), 0.72 of the rate, and
+        a law that counts on 1 needs a standing position error to ask for the difference. The gain is
+        the ratio of the yaw rate (Euler rate from ATTITUDE's body rates) to the coordinated rate,
+        both low-passed over the steady turns (``TURN_GAIN_TAU_S``; bank above 8 deg, roll rate below
+        3 deg/s, pitch within 20 deg), flown once it is clear of 1 by ``TURN_GAIN_DEADBAND``."""
+        t, last = att.t_s, self._turn_t
+        self._turn_t = t
+        v = self.own.get("airspeed")
+        phi, theta = att.roll_rad, att.pitch_rad
+        values = (phi, theta, att.p_rad_s, att.q_rad_s, att.r_rad_s)
+        if last is None or not 0.0 < t - last <= 1.0 or v is None or not math.isfinite(v) or v < MIN_AIRSPEED_MPS \
+                or not all(math.isfinite(x) for x in values):
+            return
+        if abs(phi) < TURN_GAIN_MIN_ROLL_RAD or abs(att.p_rad_s) > TURN_GAIN_MAX_ROLL_RATE_RAD_S or \
+                abs(theta) > math.radians(20.0):
+            return
+        sign = 1.0 if phi > 0 else -1.0
+        yaw_rate = (att.q_rad_s * math.sin(phi) + att.r_rad_s * math.cos(phi)) / math.cos(theta)
+        coordinated = GRAVITY_MPS2 * math.tan(phi) / v
+        a = 1.0 - math.exp(-(t - last) / TURN_GAIN_TAU_S)
+        fit = self._turn_fit
+        for i, x in enumerate((sign * yaw_rate, sign * coordinated, 1.0)):
+            fit[i] += a * (x - fit[i])
+        self.stats["turn_gain_samples"] += 1
+        if fit[2] < 0.6 or fit[1] <= 0.0:  # (less than ~one time constant of turning so far)
+            return
+        k = min(max(fit[0] / fit[1], TURN_GAIN_RANGE[0]), TURN_GAIN_RANGE[1])
+        flying = self.turn_gain != 1.0
+        if abs(k - 1.0) > TURN_GAIN_DEADBAND or (flying and abs(k - 1.0) > TURN_GAIN_DEADBAND / 2):
+            if not flying:
+                self._event(f"turn gain {k:.2f}: the airframe turns at {k:.2f} of a coordinated turn's rate "
+                            "for its bank; the roll sent is scaled to it")
+            self.turn_gain = k
+        elif flying:
+            self._event(f"turn gain back to 1 (estimate {k:.2f})")
+            self.turn_gain = 1.0
 
     def _next_tick(self, t_s: float) -> float:
         """The next tick's time on the grid of ``period_s``: one slot on from the slot this tick served,
@@ -849,7 +908,10 @@ class BridgeCore:
                                 else np.zeros_like(self.prev_action))
         lim = self.limits  # the autopilot's and the airframe's (autopilot_limits)
         airspeed = min(max(cmd.airspeed_mps, lim.airspeed_min_mps.value), lim.airspeed_max_mps.value)
-        roll = min(max(cmd.roll_rad, -lim.roll_limit_rad), lim.roll_limit_rad)
+        roll = cmd.roll_rad
+        if self.turn_gain != 1.0 and abs(roll) < math.pi / 2:  # the turn rate the controller meant (_learn_turn_gain)
+            roll = math.atan(math.tan(roll) / self.turn_gain)
+        roll = min(max(roll, -lim.roll_limit_rad), lim.roll_limit_rad)
         altitude = None
         if "altitude" in o:
             if cmd.altitude_offset_m is not None:
@@ -960,7 +1022,8 @@ class BridgeCore:
         steps = step_stats(self.step_us) or {"median": None, "p90": None}
         return {**self.stats, "estimator": est._asdict(), "control_rate_hz": self.control_rate_hz(),
                 "control_rate_warning": self.control_rate_warning(), "limits": self.limits.as_record(),
-                "limits_settled": self.limits_settled,
+                "limits_settled": self.limits_settled, "turn_gain": self.turn_gain,
+                "turn_gain_estimate": self._turn_fit[0] / self._turn_fit[1] if self._turn_fit[1] > 0 else None,
                 "step_us_median": steps["median"], "step_us_p90": steps["p90"],
                 "events": [{"t_s": t, "event": e} for t, e in self.events], "t_s": self.t_s,
                 "config": self.config_record()}
