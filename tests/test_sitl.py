@@ -1,0 +1,100 @@
+"""A short flight against a real ArduPlane: the SITL binary, through ``sim --follower-endpoint``.
+
+Runs when an ArduPlane SITL binary is found: ``$FORMATION_BRIDGE_ARDUPLANE``, else
+``../shared/sitl/arduplane`` beside the repository (with ``plane.parm``, ArduPilot's
+``Tools/autotest/models/plane.parm``, next to it); skipped otherwise, so a user without SITL still
+passes. Marker ``sitl`` (``-m "not sitl"`` leaves it out). About two minutes of wall time: SITL
+boots and takes off (about a minute from its first connection), then 50 s of ``circle_paper`` in
+GUIDED and the hand-back to LOITER.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from formation_bridge.commands.simulate import read_truth, truth_window
+
+ROOT = Path(__file__).resolve().parents[1]
+ARDUPLANE = Path(os.environ.get("FORMATION_BRIDGE_ARDUPLANE") or ROOT.parent / "shared" / "sitl" / "arduplane")
+PLANE_PARM = ARDUPLANE.parent / "plane.parm"
+FLIGHT_S = 50.0
+
+pytestmark = [
+    pytest.mark.sitl,
+    pytest.mark.skipif(not (ARDUPLANE.is_file() and os.access(ARDUPLANE, os.X_OK) and PLANE_PARM.is_file()),
+                       reason=f"no ArduPlane SITL binary at {ARDUPLANE} (set FORMATION_BRIDGE_ARDUPLANE)"),
+]
+
+
+def _free_instance() -> int:
+    """A SITL instance number (``-I N``: TCP 5760 + 10 N) whose three ports are free."""
+    for n in range(20, 60):
+        socks = []
+        try:
+            for port in (5760 + 10 * n, 5762 + 10 * n, 5763 + 10 * n):
+                s = socket.socket()
+                socks.append(s)
+                s.bind(("127.0.0.1", port))
+            return n
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free SITL instance between -I 20 and -I 59")
+
+
+def test_a_short_flight_against_arduplane_sitl(tmp_path):
+    """Takeoff, GUIDED, 50 s of formation, hand-back: no speed change refused (AIRSPEED_MIN/MAX read
+    and flown inside), the bridge at its 20 Hz whatever the phase of SITL's 40/60 ms ATTITUDE, the
+    plane left in LOITER, exit 0; the elevation held against TECS (its height-for-speed trade)."""
+    n = _free_instance()
+    sitl_dir = tmp_path / "sitl"
+    sitl_dir.mkdir()
+    sitl = subprocess.Popen([str(ARDUPLANE), "--model", "plane", "--speedup", "1", "-w", "-I", str(n),
+                             "--defaults", str(PLANE_PARM)], cwd=sitl_dir, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--scenario", "circle_paper",
+                               "--follower-endpoint", f"tcp:127.0.0.1:{5760 + 10 * n}", "--duration",
+                               repr(FLIGHT_S), "--seed", "0", "--json", "--no-plots", "--out", str(tmp_path / "runs")],
+                              cwd=ROOT, capture_output=True, text=True, timeout=600,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
+    finally:
+        os.killpg(sitl.pid, signal.SIGTERM)
+        try:
+            sitl.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(sitl.pid, signal.SIGKILL)
+            sitl.wait(10)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout)
+    ext = summary["external"]
+    assert ext["start"]["took_off"] and ext["modes"][-2:] == ["GUIDED", "LOITER"], ext
+    assert ext["hand_back"]["result"] == "LOITER" and summary["run_failed"] is None
+    bridge = summary["bridge"]
+    assert bridge["denied"] == 0 and bridge["failed_holds"] == 0, bridge["events"]
+    assert bridge["limits"]["airspeed_max_mps"]["source"] == "AIRSPEED_MAX"
+    assert summary["control_rate_hz"] == pytest.approx(20.0, rel=0.02)
+    assert bridge["control_rate_warning"] is None
+    entry = summary["scenarios"][0]
+    assert entry["failures"] == 0 and entry["closest_approach_m"] > 10.0
+    truth = read_truth(Path(summary["run_dir"]) / "truth.csv")
+    tail = truth_window(truth, truth["t_s"][-1] - TAIL_S)
+    assert tail["e_xi_deg_rms"] < ELEVATION_RMS_MAX_DEG and tail["forced_share"] > 0.95, tail
+
+
+TAIL_S = 20.0
+ELEVATION_RMS_MAX_DEG = 5.0
+"""Elevation error RMS over the flight's last ``TAIL_S``: held, not settled. The formation does not
+settle against SITL's plane yet (docs/arduplane.md, "Formation flights against SITL": an airspeed
+limit cycle of ~2.9 s through TECS, +-1 m of height, 2.5-3 deg RMS of elevation); before the bridge
+read the autopilot's limits the follower held ~5.7 m below its target, ~10 deg."""
