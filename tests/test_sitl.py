@@ -3,8 +3,8 @@
 Runs when an ArduPlane SITL binary is found: ``$FORMATION_BRIDGE_ARDUPLANE``, else
 ``../shared/sitl/arduplane`` beside the repository (with ``plane.parm``, ArduPilot's
 ``Tools/autotest/models/plane.parm``, next to it); skipped otherwise, so a user without SITL still
-passes. Marker ``sitl`` (``-m "not sitl"`` leaves it out). About two minutes of wall time: SITL
-boots and takes off (about a minute from its first connection), then 50 s of ``circle_paper`` in
+passes. Marker ``sitl`` (``-m "not sitl"`` leaves it out). About 2 min 20 s of wall time: SITL
+boots and takes off (about a minute from its first connection), then 70 s of ``circle_paper`` in
 GUIDED and the hand-back to LOITER.
 """
 
@@ -25,7 +25,7 @@ from formation_bridge.commands.simulate import read_truth, truth_window
 ROOT = Path(__file__).resolve().parents[1]
 ARDUPLANE = Path(os.environ.get("FORMATION_BRIDGE_ARDUPLANE") or ROOT.parent / "shared" / "sitl" / "arduplane")
 PLANE_PARM = ARDUPLANE.parent / "plane.parm"
-FLIGHT_S = 50.0
+FLIGHT_S = 70.0
 
 pytestmark = [
     pytest.mark.sitl,
@@ -53,15 +53,15 @@ def _free_instance() -> int:
 
 
 def test_a_short_flight_against_arduplane_sitl(tmp_path):
-    """Takeoff, GUIDED, 50 s of formation, hand-back: no speed change refused (AIRSPEED_MIN/MAX read
-    and flown inside), the bridge at its 20 Hz whatever the phase of SITL's 40/60 ms ATTITUDE, the
+    """Takeoff, GUIDED, 70 s of formation, hand-back: no speed change refused in GUIDED (AIRSPEED_MIN/MAX
+    read and flown inside), the bridge at its 20 Hz whatever the phase of SITL's 40/60 ms ATTITUDE, the
     plane left in LOITER, exit 0; the elevation held against TECS (its height-for-speed trade)."""
     n = _free_instance()
     sitl_dir = tmp_path / "sitl"
     sitl_dir.mkdir()
     sitl = subprocess.Popen([str(ARDUPLANE), "--model", "plane", "--speedup", "1", "-w", "-I", str(n),
                              "--defaults", str(PLANE_PARM)], cwd=sitl_dir, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+                            stderr=subprocess.DEVNULL, preexec_fn=os.setsid)  # its own process group
     try:
         proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--scenario", "circle_paper",
                                "--follower-endpoint", f"tcp:127.0.0.1:{5760 + 10 * n}", "--duration",
@@ -81,7 +81,12 @@ def test_a_short_flight_against_arduplane_sitl(tmp_path):
     assert ext["start"]["took_off"] and ext["modes"][-2:] == ["GUIDED", "LOITER"], ext
     assert ext["hand_back"]["result"] == "LOITER" and summary["run_failed"] is None
     bridge = summary["bridge"]
-    assert bridge["denied"] == 0 and bridge["failed_holds"] == 0, bridge["events"]
+    events = bridge["events"]
+    end = next(e["t_s"] for e in events if e["event"] == "mode LOITER")  # the world's hand-back
+    refused = [e for e in events if " FAILED" in e["event"] or " DENIED" in e["event"]]
+    # none in GUIDED, none about the value: a change on its way when the hand-back took is refused as
+    # out of GUIDED, up to a heartbeat (1 s) before the heartbeat that shows LOITER
+    assert not [e for e in refused if e["t_s"] < end - 1.0 or "outside" in e["event"]], events
     assert bridge["limits"]["airspeed_max_mps"]["source"] == "AIRSPEED_MAX"
     assert summary["control_rate_hz"] == pytest.approx(20.0, rel=0.02)
     assert bridge["control_rate_warning"] is None
