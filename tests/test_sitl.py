@@ -100,6 +100,6 @@ def test_a_short_flight_against_arduplane_sitl(tmp_path):
 TAIL_S = 20.0
 ELEVATION_RMS_MAX_DEG = 5.0
 """Elevation error RMS over the flight's last ``TAIL_S``: held, not settled. The formation does not
-settle against SITL's plane yet (docs/arduplane.md, "Formation flights against SITL": an airspeed
-limit cycle of ~2.9 s through TECS, +-1 m of height, 2.5-3 deg RMS of elevation); before the bridge
-read the autopilot's limits the follower held ~5.7 m below its target, ~10 deg."""
+settle against SITL's plane (docs/arduplane.md, "The formation against SITL": an airspeed limit
+cycle of ~2.9 s through TECS, +-1 m of height, 2.5-3 deg RMS of elevation); a speed demand the
+plane cannot reach at its altitude target leaves it metres below, ~10 deg at this range."""
