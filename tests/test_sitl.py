@@ -53,9 +53,10 @@ def _free_instance() -> int:
 
 
 def test_a_short_flight_against_arduplane_sitl(tmp_path):
-    """Takeoff, GUIDED, 70 s of formation, hand-back: no speed change refused in GUIDED (AIRSPEED_MIN/MAX
-    read and flown inside), the bridge at its 20 Hz whatever the phase of SITL's 40/60 ms ATTITUDE, the
-    plane left in LOITER, exit 0; the elevation held against TECS (its height-for-speed trade)."""
+    """Takeoff, GUIDED, 70 s of formation, hand-back: no speed change refused (AIRSPEED_MIN/MAX read
+    and flown inside, the bridge stopped before the hand-back), the bridge at its 20 Hz whatever the
+    phase of SITL's 40/60 ms ATTITUDE, the plane left in LOITER, exit 0; the elevation held against
+    TECS (its height-for-speed trade)."""
     n = _free_instance()
     sitl_dir = tmp_path / "sitl"
     sitl_dir.mkdir()
@@ -81,12 +82,8 @@ def test_a_short_flight_against_arduplane_sitl(tmp_path):
     assert ext["start"]["took_off"] and ext["modes"][-2:] == ["GUIDED", "LOITER"], ext
     assert ext["hand_back"]["result"] == "LOITER" and summary["run_failed"] is None
     bridge = summary["bridge"]
-    events = bridge["events"]
-    end = next(e["t_s"] for e in events if e["event"] == "mode LOITER")  # the world's hand-back
-    refused = [e for e in events if " FAILED" in e["event"] or " DENIED" in e["event"]]
-    # none in GUIDED, none about the value: a change on its way when the hand-back took is refused as
-    # out of GUIDED, up to a heartbeat (1 s) before the heartbeat that shows LOITER
-    assert not [e for e in refused if e["t_s"] < end - 1.0 or "outside" in e["event"]], events
+    # none refused: inside the limits, and the bridge stopped before the world's LOITER took
+    assert bridge["denied"] == 0 and bridge["failed_holds"] == 0, bridge["events"]
     assert bridge["limits"]["airspeed_max_mps"]["source"] == "AIRSPEED_MAX"
     assert summary["control_rate_hz"] == pytest.approx(20.0, rel=0.02)
     assert bridge["control_rate_warning"] is None

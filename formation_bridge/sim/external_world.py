@@ -40,7 +40,8 @@ attitude or position stream stale for ``stream_lost_s`` (after ``stale_s`` alrea
 and the streams asked for again); a failed start; the bridge silent for ``bridge_silent_s`` (the
 parent also stops the world when the bridge process exits). Hand-back (:meth:`ExternalWorld._hand_back`,
 also after an exception): LOITER, only if the world itself put the aircraft into GUIDED and the
-last heartbeat still shows GUIDED, DO_SET_MODE at most once a second; an autopilot gone silent
+last heartbeat still shows GUIDED, once the bridge's commands have stopped (the event "ending": the
+parent stops the bridge), DO_SET_MODE at most once a second; an autopilot gone silent
 (frozen) is waited for up to ``frozen_wait_s`` and handed back when it comes back; otherwise nothing
 is sent (a pilot's RTL stays RTL), and nothing over a lost link.
 
@@ -365,6 +366,11 @@ class ExternalConfig:
     """The whole start (takeoff included) must be done within this."""
     bridge_timeout_s: float = 30.0
     heartbeat_lost_s: float = 5.0
+    bridge_quiet_s: float = 0.3
+    bridge_quiet_max_s: float = 2.0
+    """At the end, the hand-back waits until no roll setpoint came from the bridge for ``bridge_quiet_s``
+    (the parent stops the bridge on the "ending" event), at most ``bridge_quiet_max_s``: a speed change
+    still on its way when LOITER takes would be answered FAILED, out of GUIDED."""
     heartbeat_silent_s: float = 1.5
     """The autopilot counts as silent (its main loop stopped: frozen) once its last heartbeat (ArduPilot: 1 Hz)
     is older than this: at the end, the hand-back then waits up to ``frozen_wait_s`` for it."""
@@ -968,6 +974,7 @@ class ExternalWorld:
         when its heartbeats come back, still in GUIDED with nothing commanding it, it gets the hand-back
         then (``hand_back_s`` from its first heartbeat back)."""
         cfg = self.cfg
+        self._say("ending", reason=self.end_reason)  # the parent stops the bridge: its commands end first
         if self.lost or self.target_sysid is None or cfg.end_mode is None:
             self.hand_back = {"sent": 0, "result": "link lost" if self.lost else "not needed"}
             return
@@ -983,6 +990,10 @@ class ExternalWorld:
         came_back = False
         """A silent autopilot's heartbeats came back during the wait."""
         try:
+            quiet_by = start + cfg.bridge_quiet_max_s
+            while (now := time.monotonic()) < quiet_by and now - self.bridge_cmds["roll_wall"] < cfg.bridge_quiet_s:
+                self._pump(min(quiet_by, now + 0.05), stop_early=False)
+            until += time.monotonic() - start
             while (now := time.monotonic()) < until:
                 if silent and self.last_heartbeat_wall != heard_before:  # back: the hand-back's own time from now
                     silent, came_back, until, next_send = False, True, now + cfg.hand_back_s, -math.inf
@@ -1163,8 +1174,9 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
                                str(ready["leader_sysid"]), "--idle-timeout", "30"])
         done = None
         bridge_exit = None
+        ending = False
         while done is None:
-            if bridge_exit is None and bridge.poll() is not None:  # the bridge died: the world must not fly on
+            if bridge_exit is None and not ending and bridge.poll() is not None:  # died: the world must not fly on
                 bridge_exit = bridge.returncode
                 world.send_signal(signal.SIGTERM)  # it ends the run and hands back (ExternalWorld._hand_back)
             try:
@@ -1177,7 +1189,10 @@ def run_external_sim(follower_endpoint: str, scenario: str = "circle_paper", pol
             event = line.get("event")
             if event == "error":
                 raise RuntimeError(f"the world process failed: {line.get('message')} (see {run_dir}/world.log)")
-            if event == "start" and not quiet:
+            if event == "ending":  # the run is over: the bridge stops before the world hands back
+                ending = True
+                bridge.terminate()
+            elif event == "start" and not quiet:
                 sys.stderr.write(f"external follower: {line['phase']} (mode {', '.join(line['mode'])})\n")
             elif event == "status" and not quiet:
                 sys.stderr.write(status_text(line, duration))
