@@ -30,6 +30,10 @@ def wire(msg, sysid, compid):
 
 
 def make_core(gains=None, **overrides):
+    """A core flying the law; ``params_timeout_s`` 0 unless given: these synthetic autopilots answer no
+    PARAM_REQUEST_READ, so the airframe's limits stand from the first tick (tests/test_limits.py has the
+    autopilot that answers)."""
+    overrides.setdefault("params_timeout_s", 0.0)
     cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), **overrides)
     return BridgeCore(cfg, BaselineController(ENV, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad, gains=gains))
 
@@ -186,7 +190,7 @@ def _fly_range_profile(core, ranges_m):
 def test_separation_guard_hands_a_learned_controller_over_to_the_law_near_the_leader(guard):
     """Range 30 m -> 12 m -> 16 m -> 25 m (the law's keep-out radius is 10 m: the guard engages
     below 15 m, releases above 17.5 m). Inside it the law flies, not the constant full-right roll."""
-    cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), separation_guard=guard)
+    cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), separation_guard=guard, params_timeout_s=0.0)
     core = BridgeCore(cfg, _Constant())
     profile = np.concatenate([np.full(60, 30.0), np.linspace(30, 12, 100), np.full(60, 12.0),
                               np.linspace(12, 16, 20), np.full(60, 16.0), np.linspace(16, 25, 40), np.full(60, 25.0)])
@@ -282,7 +286,8 @@ def test_a_failed_change_holds_speed_and_altitude_until_the_heartbeat_reports_th
     assert len(_rolls(sent, 2.15, 3.0)) == 17 and _rolls(sent, 3.0, 4.0) == []
     assert not core.commanding and core.reason == "mode LOITER"
     assert core.stats["failed_holds"] == 1 and core.stats["denied"] == 1
-    assert any("43000 FAILED: held until the next autopilot heartbeat" in e for _, e in core.events)
+    assert any("43000 FAILED: out of GUIDED since the last heartbeat? (mode GUIDED): held until the next autopilot "
+               "heartbeat" in e for _, e in core.events)
 
 
 def test_without_the_hold_every_change_before_the_heartbeat_was_answered_failed(monkeypatch):
@@ -538,3 +543,107 @@ def test_the_leaders_broadcast_pitch_turns_its_turn_rate_about_its_velocity():
     _, inputs_level, roll_level = fly(0.0)
     assert inputs_level.turn_rate_l == pytest.approx(9.80665 * math.tan(on_wire.roll_rad) / 24.0, rel=1e-6)
     assert roll_level != roll
+
+
+def _interval_requests(msgs):
+    return [(int(m.param1), m.param2) for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 511]
+
+
+def test_a_stopped_attitude_stream_is_asked_for_again_with_the_heartbeat():
+    """A SET_MESSAGE_INTERVAL of someone else's (a spoof of the bridge's ids on an unsigned link) that
+    stops ATTITUDE and HEARTBEAT left the bridge without a clock and without the heartbeats its stream
+    check runs on: it never asked again. Counted in the autopilot's other messages, it does."""
+    core = make_core()
+    run(core, 0, 40)
+    out = []
+    for _ in range(39):  # VFR_HUD still flows, ATTITUDE and HEARTBEAT do not
+        out += [m for _, m in core.on_message(AUTOPILOT, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 1, 1))]
+    assert _interval_requests(out) == []
+    out = [m for _, m in core.on_message(AUTOPILOT, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 1, 1))]
+    asked = dict(_interval_requests(out))
+    assert asked[mc.MSG_ID_HEARTBEAT] == 0.0 and asked[mc.MSG_ID_ATTITUDE] == 50_000.0
+    assert set(asked) == {mc.MSG_ID_HEARTBEAT, *core.cfg.streams_s} and core.stats["streams_rerequested"] == 1
+    assert any("no ATTITUDE in 40" in e for _, e in core.events)
+    run(core, 40, 45)  # the clock moves again: the count starts over
+    assert core._without_clock < 10
+
+
+def test_a_stopped_heartbeat_stream_is_asked_for_again():
+    """ATTITUDE flows, the heartbeat stopped: commanding stops, and HEARTBEAT is asked for at its
+    default rate (interval 0) once the timeout passed, again every command_retry_s."""
+    core = make_core()
+    run(core, 0, 40)
+    out = run(core, 40, 140, heartbeat=False)
+    t_asked = [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == 511 and int(m.param1) == 0]
+    assert core.reason == "no autopilot heartbeat"
+    # the last heartbeat at t = 0.95 s, the timeout 3 s: asked at 4, 5 and 6 s (the run ends at 6.95 s)
+    assert len(t_asked) == 3 and all(m.param2 == 0.0 for m in t_asked)
+    out = run(core, 140, 170)  # heartbeats again: no more requests
+    assert not [m for m in out if m.get_type() == "COMMAND_LONG" and m.command == 511 and int(m.param1) == 0]
+
+
+def test_the_tecs_height_for_speed_is_added_through_a_low_pass():
+    """The altitude demand raised by TECS's height-for-speed trade (V_dem^2 - V^2) / 2g follows the
+    trade's steady value, not each tick's airspeed: added raw, an airspeed swinging +-1 m/s at 3 s
+    (SITL's plane in the turn of circle_paper) swung the demand +-2.6 m and kept a limit cycle going."""
+    from formation_bridge.companion.autopilot_limits import flight_limits, tecs_height_for_speed_m
+
+    core = make_core()
+    core.limits = flight_limits(ENV, {"TECS_SPDWEIGHT": 1.0})
+    core.sent_airspeed = 28.0
+    out, raw = [], []
+    for k in range(600):  # 30 s at 20 Hz
+        core.t_s = 0.05 * k
+        v = 25.3 + math.sin(2 * math.pi * core.t_s / 3.0)
+        out.append(core._tecs_height_m(28.0, v))
+        raw.append(tecs_height_for_speed_m(1.0, 28.0, v))
+    tail, raw_tail = np.array(out[300:]), np.array(raw[300:])
+    assert np.ptp(raw_tail) > 4.5 and np.ptp(tail) < 0.6  # the 3 s swing attenuated ~x10
+    assert np.mean(tail) == pytest.approx(np.mean(raw_tail), abs=0.5)
+    assert out[0] == pytest.approx(raw[0])  # the first tick of a spell of commanding starts at the trade
+    core.t_s += 5.0  # a pause in commanding: starts again from the trade
+    assert core._tecs_height_m(28.0, 27.0) == pytest.approx(tecs_height_for_speed_m(1.0, 28.0, 27.0))
+
+
+def _turning(core, k0, k1, bank_deg, rate_fraction, v=25.7):
+    """Steps of a steady turn at ``bank_deg`` whose yaw rate is ``rate_fraction`` of the coordinated
+    turn's (g tan(bank) / V): the own ATTITUDE carries the bank and the body rates of that yaw rate."""
+    phi = math.radians(bank_deg)
+    psi_dot = rate_fraction * 9.80665 * math.tan(phi) / v
+    out = []
+    for k in range(k0, k1):
+        t = 0.05 * k
+        out += core.on_message(LEADER, wire(mc.vfr_hud(24.0, 24.0, 0.0, 0.5, 300.0, 0.0), 2, 1))
+        out += core.on_message(LEADER, wire(mc.attitude(t, 0.0, 0.0, 0.0), 2, 1))
+        out += core.on_message(SENSOR, wire(mc.landing_target_body_frd(t, 30.0, math.radians(45.0), 0.0), 1, 100))
+        if k % 20 == 0:
+            out += core.on_message(AUTOPILOT, wire(mc.heartbeat_autopilot(mc.MODE_GUIDED, True), 1, 1))
+        out += core.on_message(AUTOPILOT, wire(mc.vfr_hud(v, v, 0.0, 0.5, 300.0, 0.0), 1, 1))
+        out += core.on_message(AUTOPILOT, wire(mc.attitude(t, phi, 0.0, psi_dot * t, 0.0, psi_dot * math.sin(phi),
+                                                           psi_dot * math.cos(phi)), 1, 1))
+    return [m for _, m in out]
+
+
+@pytest.mark.parametrize("fraction, expected", [(0.72, 0.72), (1.0, 1.0), (0.95, 1.0)])
+def test_the_roll_sent_makes_the_turn_rate_the_controller_meant(fraction, expected, monkeypatch):
+    """An airframe that turns at 0.72 of a coordinated turn's rate for its bank (ArduPlane SITL's
+    plane: 23.6 deg of bank for the leader's 16.4 deg circle) gets its roll scaled so that the turn
+    rate is the controller's, tan(sent) = tan(roll) / 0.72; one within the dead-band (0.95) or
+    coordinated keeps the controller's roll exactly."""
+    core, plain = make_core(), make_core()
+    monkeypatch.setattr(plain, "_learn_turn_gain", lambda att: None)  # the same controller, never scaled
+    out = _turning(core, 0, 1200, 23.6, fraction)  # 60 s: three time constants of the estimate
+    ref = _turning(plain, 0, 1200, 23.6, fraction)
+    assert core.turn_gain == pytest.approx(expected, abs=0.01)
+    assert core.summary()["turn_gain_estimate"] == pytest.approx(fraction, abs=0.01)
+    rolls = [mc.decode_set_attitude_target(m).roll_rad for m in out if m.get_type() == "SET_ATTITUDE_TARGET"]
+    rolls_ref = [mc.decode_set_attitude_target(m).roll_rad for m in ref if m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert len(rolls) == len(rolls_ref) > 1000
+    if expected == 1.0:
+        assert rolls == rolls_ref
+    else:  # (the ticks since the gain is flown whose scaled roll is inside the 45 deg limit)
+        pairs = [(a, b) for a, b in zip(rolls[-400:], rolls_ref[-400:], strict=True)
+                 if math.radians(2) < abs(b) and abs(math.atan(math.tan(b) / core.turn_gain)) < math.radians(44)]
+        assert len(pairs) > 10
+        assert all(math.tan(a) == pytest.approx(math.tan(b) / core.turn_gain, rel=1e-4) for a, b in pairs)
+    assert any("turn gain" in e for _, e in core.events) == (expected != 1.0)

@@ -70,6 +70,7 @@ from formation_bridge.control.observations import (
 from formation_bridge.control.observations import observation_size as _observation_size
 from formation_bridge.learning.rewards import PAPER_REWARD, RewardConfig, RewardInputs, reward
 from formation_bridge.physics.airframe import Airframe, load_airframe
+from formation_bridge.physics.autopilot_profile import AutopilotProfile, load_profile
 from formation_bridge.physics.relative import (
     course_offset,
     formation_offset_ned,
@@ -149,6 +150,11 @@ class EnvConfig:
     (training curricula; evaluation keeps the scenarios')."""
     random_duration_s: float = 120.0
     """Length of the programme of a "random" scenario (it repeats after)."""
+    autopilot_profile: str | None = None
+    """The follower autopilot's measured response (a profile name in ``configs/autopilots`` or a
+    YAML file, :mod:`formation_bridge.physics.autopilot_profile`): the kinematic world's follower flies its
+    lags, rate limits and climb/sink limits; the JSBSim twin's follower setpoints are shaped to it.
+    None: the airframe's ``response`` (our own flight controller)."""
     sim: Literal["kinematic", "jsbsim"] = "kinematic"
     """World backend: the batched kinematic lag model, or JSBSim 6-DOF twins (evaluation)."""
     estimator: Literal["none", "ekf"] = "none"
@@ -192,13 +198,15 @@ class EnvConfig:
                 raise FieldError("estimator_tuning", str(err)) from None
 
 
-def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float) -> Any:
-    """The world backend: a :class:`KinematicWorld`, or a JSBSim world (imported only here)."""
+def make_world(sim: str, airframe: Airframe, n_worlds: int, dt_s: float,
+               follower_profile: AutopilotProfile | None = None) -> Any:
+    """The world backend: a :class:`KinematicWorld`, or a JSBSim world (imported only here);
+    ``follower_profile``: the follower's autopilot response (None: the airframe's)."""
     if sim == "jsbsim":
         from formation_bridge.sim.jsbsim_world import JSBSimWorld  # imports jsbsim: only on demand
 
-        return JSBSimWorld(airframe, n_worlds, dt_s)
-    return KinematicWorld(airframe, n_worlds, dt_s)
+        return JSBSimWorld(airframe, n_worlds, dt_s, follower_profile=follower_profile)
+    return KinematicWorld(airframe, n_worlds, dt_s, follower_profile)
 
 
 class FormationVecEnv:
@@ -231,7 +239,8 @@ class FormationVecEnv:
         self.action_size = config.action.size
         self.observation_size = _observation_size(config.observation, self.action_size)
 
-        self.world = make_world(config.sim, self.airframe, n_worlds, self.dt_s)
+        self.autopilot_profile = None if config.autopilot_profile is None else load_profile(config.autopilot_profile)
+        self.world = make_world(config.sim, self.airframe, n_worlds, self.dt_s, self.autopilot_profile)
         self._jsbsim = config.sim == "jsbsim"
         self._no_failure = np.zeros(n_worlds, dtype=bool)
         self._read_world()

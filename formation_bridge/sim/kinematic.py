@@ -6,15 +6,18 @@ first-order lags with rate limits (:class:`~formation_bridge.physics.airframe.Re
 the airframe's envelope (:class:`~formation_bridge.physics.airframe.Envelope`):
 
 - roll:       phi' = clip((phi_c - phi) / tau_phi, +-p_max), |phi| <= bank_limit(V)
-- airspeed:   V'   = clip((V_c - V) / tau_V, +-a_max),        V in [V_min, V_max]
+- airspeed:   V'   = clip((V_c - V) / tau_V, -a_down, +a_up), V in [V_min, V_max]
 - climb rate: h''  = (h'_c - h') / tau_climb,                 h'_c in [-sink_max, climb_max]
 - altitude hold (follower): h'_c = k_h (h_c - h)
 - kinematics: chi' = g tan(phi) / V; gamma = asin(h' / V);
               p'   = V (cos gamma cos chi, cos gamma sin chi, -sin gamma) + wind.
 
-Lags use their exact discretisation (1 - exp(-dt/tau)); the position update integrates the
-arc exactly for the step's mean airspeed, bank and climb (a sinc chord), so a steady turn is
-a circle of radius V^2 / (g tan phi) to rounding error. Attitude for the sensor model:
+The follower's roll delay, lags and climb/sink limits may come from a measured autopilot response profile
+(:mod:`formation_bridge.physics.autopilot_profile`, ``EnvConfig.autopilot_profile``) instead of the
+airframe's ``response``; the leader keeps the airframe's. Lags use their exact discretisation
+(1 - exp(-dt/tau)); the position update integrates the arc exactly for the step's mean
+airspeed, bank and climb (a sinc chord), so a steady turn is a circle of radius
+V^2 / (g tan phi) to rounding error. Attitude for the sensor model:
 theta = gamma (angle of attack neglected), psi = chi (no sideslip).
 
 State layout: ``x`` has shape (7, 2, N): rows :data:`STATE_ROWS`, column 0 the leader and 1
@@ -27,7 +30,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from formation_bridge.physics.airframe import G_MPS2, Airframe
+from formation_bridge.physics.airframe import G_MPS2, Airframe, Response
+from formation_bridge.physics.autopilot_profile import AutopilotProfile
 from formation_bridge.physics.relative import velocity_ned
 
 STATE_ROWS = ("north_m", "east_m", "down_m", "airspeed_mps", "chi_rad", "climb_mps", "phi_rad")
@@ -44,7 +48,9 @@ class Params(NamedTuple):
     """Largest roll change per step, rad."""
     airspeed_alpha: np.ndarray
     airspeed_step_max: np.ndarray
-    """Largest airspeed change per step, m/s."""
+    """Largest airspeed increase per step, m/s."""
+    airspeed_step_down_max: np.ndarray
+    """Largest airspeed decrease per step, m/s (positive)."""
     climb_alpha: np.ndarray
     airspeed_min: np.ndarray
     airspeed_max: np.ndarray
@@ -60,28 +66,59 @@ class Params(NamedTuple):
     """Altitude hold gain, 1/s."""
 
 
-def params_for(airframe: Airframe, dt_s: float, shape: tuple[int, ...] = (1, 1)) -> Params:
-    """Constants of one airframe (the same for leader and follower), broadcast to ``shape``."""
-    r, e = airframe.response, airframe.envelope
+def params_for(airframe: Airframe, dt_s: float, shape: tuple[int, ...] = (1, 1),
+               follower_profile: AutopilotProfile | None = None) -> Params:
+    """Constants of one airframe, broadcast to ``shape`` ((2, N) or broadcastable to it).
+
+    With ``follower_profile`` the follower's column (row 1 of the leading axis) takes that
+    autopilot's measured lags, rate limits and climb/sink limits; the leader keeps the airframe's.
+    """
+    e = airframe.envelope
+    leader = _channel_values(airframe.response, e.climb_rate_max_mps, e.sink_rate_max_mps, dt_s)
+    follower = leader
+    if follower_profile is not None:
+        alt = follower_profile.altitude
+        follower = _channel_values(follower_profile.response(airframe.response), alt.climb_rate_max_mps,
+                                   alt.sink_rate_max_mps, dt_s)
+
+    def per_aircraft(name: str) -> np.ndarray:
+        if follower is leader:
+            return np.full(shape, leader[name])
+        return np.broadcast_to(np.array([[leader[name]], [follower[name]]]), shape).copy()
 
     def full(value: float) -> np.ndarray:
         return np.full(shape, float(value))
 
     return Params(
-        roll_alpha=full(-np.expm1(-dt_s / r.roll_tau_s)),
-        roll_step_max=full(np.radians(r.roll_rate_max_deg_s) * dt_s),
-        airspeed_alpha=full(-np.expm1(-dt_s / r.airspeed_tau_s)),
-        airspeed_step_max=full(r.accel_max_mps2 * dt_s),
-        climb_alpha=full(-np.expm1(-dt_s / r.climb_tau_s)),
+        **{name: per_aircraft(name) for name in leader},
         airspeed_min=full(e.airspeed_min_mps),
         airspeed_max=full(e.airspeed_max_mps),
-        climb_max=full(e.climb_rate_max_mps),
-        sink_max=full(e.sink_rate_max_mps),
         roll_limit=full(e.roll_limit_rad),
         cos_bank_min=full(1.0 / e.load_factor_max),
         stall_sq=full((e.stall_margin * e.stall_mps) ** 2),
-        altitude_gain=full(r.altitude_gain_per_s),
     )
+
+
+def _channel_values(r: Response, climb_max_mps: float, sink_max_mps: float, dt_s: float) -> dict[str, float]:
+    """The per-aircraft :class:`Params` fields of one autopilot response, for steps of ``dt_s``."""
+    return {
+        "roll_alpha": float(-np.expm1(-dt_s / r.roll_tau_s)),
+        "roll_step_max": float(np.radians(r.roll_rate_max_deg_s) * dt_s),
+        "airspeed_alpha": float(-np.expm1(-dt_s / r.airspeed_tau_s)),
+        "airspeed_step_max": r.accel_max_mps2 * dt_s,
+        "airspeed_step_down_max": r.decel_mps2 * dt_s,
+        "climb_alpha": float(-np.expm1(-dt_s / r.climb_tau_s)),
+        "climb_max": float(climb_max_mps),
+        "sink_max": float(sink_max_mps),
+        "altitude_gain": r.altitude_gain_per_s,
+    }
+
+
+def lag_step(x: np.ndarray, target: np.ndarray, alpha: np.ndarray | float, step_down_max: np.ndarray | float,
+             step_up_max: np.ndarray | float) -> np.ndarray:
+    """The change over one step of a first-order lag with a rate limit: (target - x) * alpha
+    (alpha = 1 - exp(-dt / tau), the exact discretisation) clipped to [-step_down_max, step_up_max]."""
+    return np.minimum(np.maximum((target - x) * alpha, -step_down_max), step_up_max)
 
 
 def _clip(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -117,8 +154,8 @@ def transition(x: np.ndarray, cmd: np.ndarray, params: Params, wind_ned: np.ndar
     airspeed_cmd = _clip(cmd[1], params.airspeed_min, params.airspeed_max)
     climb_cmd = _clip(cmd[2], -params.sink_max, params.climb_max)
 
-    d_phi = _clip((roll_cmd - phi) * params.roll_alpha, -params.roll_step_max, params.roll_step_max)
-    d_v = _clip((airspeed_cmd - V) * params.airspeed_alpha, -params.airspeed_step_max, params.airspeed_step_max)
+    d_phi = lag_step(phi, roll_cmd, params.roll_alpha, params.roll_step_max, params.roll_step_max)
+    d_v = lag_step(V, airspeed_cmd, params.airspeed_alpha, params.airspeed_step_down_max, params.airspeed_step_max)
     d_climb = (climb_cmd - climb) * params.climb_alpha
 
     # Mean values over the step drive the exact-arc position update: over a step of constant
@@ -138,6 +175,30 @@ def transition(x: np.ndarray, cmd: np.ndarray, params: Params, wind_ned: np.ndar
     out[CLIMB_] = climb + d_climb
     out[PHI_] = phi + d_phi
     return out
+
+
+class CommandDelay:
+    """A fixed dead time of whole control steps on one command of N worlds (the follower's roll
+    under a measured autopilot: ``AutopilotProfile.roll.delay_s``): :meth:`push` returns the
+    command given ``steps`` steps before (0 steps: the command itself)."""
+
+    def __init__(self, delay_s: float, dt_s: float, n_worlds: int) -> None:
+        self.steps = int(round(delay_s / dt_s))
+        self._ring = np.zeros((self.steps, n_worlds))
+        self._k = 0
+
+    def fill(self, mask: np.ndarray, value: np.ndarray) -> None:
+        """The worlds in ``mask`` start as if ``value`` (M,) had been commanded all along."""
+        self._ring[:, mask] = value
+
+    def push(self, cmd: np.ndarray) -> np.ndarray:
+        if self.steps == 0:
+            return cmd
+        k = self._k % self.steps
+        out = self._ring[k].copy()
+        self._ring[k] = cmd
+        self._k += 1
+        return out
 
 
 class AircraftView(NamedTuple):
@@ -178,11 +239,14 @@ class KinematicWorld:
     airspeed and altitude setpoints (altitude hold through the climb-rate loop).
     """
 
-    def __init__(self, airframe: Airframe, n_worlds: int, dt_s: float) -> None:
+    def __init__(self, airframe: Airframe, n_worlds: int, dt_s: float,
+                 follower_profile: AutopilotProfile | None = None) -> None:
         self.airframe = airframe
         self.n = n_worlds
         self.dt_s = dt_s
-        self.params = params_for(airframe, dt_s, (2, n_worlds))
+        self.params = params_for(airframe, dt_s, (2, n_worlds), follower_profile)
+        self.follower_roll_delay = CommandDelay(0.0 if follower_profile is None else follower_profile.roll.delay_s,
+                                                dt_s, n_worlds)
         self.x = np.zeros((7, 2, n_worlds))
         self.x[V_] = airframe.envelope.airspeed_min_mps  # placeholder until reset
         self.t_s = np.zeros(n_worlds)
@@ -197,6 +261,7 @@ class KinematicWorld:
         self.wind_ned[:, mask] = wind_ned
         self.t_s[mask] = 0.0
         self.altitude_cmd_m[mask] = -x_new[D_, FOLLOWER]
+        self.follower_roll_delay.fill(mask, x_new[PHI_, FOLLOWER])
 
     def step(self, roll_cmd_rad: np.ndarray, airspeed_cmd_mps: np.ndarray,
              altitude_cmd_m: np.ndarray | None = None) -> None:
@@ -206,7 +271,7 @@ class KinematicWorld:
         leader = self.program.commands(self.t_s)
         cmd = self._cmd
         cmd[0, LEADER], cmd[1, LEADER], cmd[2, LEADER] = leader.roll_rad, leader.airspeed_mps, leader.climb_mps
-        cmd[0, FOLLOWER] = roll_cmd_rad
+        cmd[0, FOLLOWER] = self.follower_roll_delay.push(np.asarray(roll_cmd_rad, dtype=float))
         cmd[1, FOLLOWER] = airspeed_cmd_mps
         cmd[2, FOLLOWER] = self.params.altitude_gain[FOLLOWER] * (self.altitude_cmd_m + self.x[D_, FOLLOWER])
         self.x = transition(self.x, cmd, self.params, self.wind_ned, self.dt_s)
