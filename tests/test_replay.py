@@ -68,6 +68,9 @@ def test_replay_of_a_sim_log_is_exact(run_dir, capsys):
     assert rep["exact"] is True and rep["first_difference"] is None
     assert rep["policy"] == rep["logged_policy"] == summary["policy"] and rep["same_controller"]
     assert rep["config_from"] == "bridge.json"
+    # the rate replay reports is the one the flight achieved (setpoints per autopilot second)
+    assert rep["control_rate_hz"] == pytest.approx(summary["control_rate_hz"]) == pytest.approx(20.0, rel=0.01)
+    assert rep["control_rate_warning"] is None and "20.00 Hz achieved" in err
     assert (rep["packets"], rep["bad_packets"], rep["skipped_bytes"]) == (bridge["tlog_packets"], 0, 0)
     assert rep["duration_s"] == pytest.approx(DURATION_S, abs=0.06)
     # every setpoint the bridge sent, recomputed with identical payload bytes

@@ -568,6 +568,8 @@ def replay(log: str | Path, policy: str | None = None, plots: str | Path | None 
         "systems": {f"{s}/{c}": n for (s, c), n in sorted(reader.systems.items())},
         "config_from": setup.config_from,
         "control_hz": cfg.control_hz,
+        "control_rate_hz": core.control_rate_hz(),
+        "control_rate_warning": core.control_rate_warning(),
         "ticks": core.stats["ticks"],
         "estimated": estimated_metrics(rows, cfg),
         "replay_wall_s": wall_s,
@@ -718,7 +720,9 @@ def format_report(rep: dict[str, Any]) -> str:
              f"(autopilot time; the log spans {rep['log_wall_s']:.1f} s of wall time)",
              "  systems (sysid/compid: packets): " + ", ".join(f"{k}: {v}" for k, v in rep["systems"].items()),
              f"  controller: {rep['policy']} (flew: {rep['logged_policy'] or 'unknown'}); configuration from "
-             f"{rep['config_from']}; {rep['ticks']} ticks at {rep['control_hz']:g} Hz",
+             f"{rep['config_from']}; {rep['ticks']} ticks at {rep['control_hz']:g} Hz configured, "
+             + (f"{rep['control_rate_hz']:.2f} Hz achieved" if rep.get("control_rate_hz") else "no setpoints sent"),
+             *([f"  {rep['control_rate_warning']}"] if rep.get("control_rate_warning") else []),
              "",
              f"  {'setpoint':10s} {'logged':>7s} {'recomputed':>10s} {'matched':>8s} {'identical':>9s}",
              "  " + "-" * 48]
