@@ -41,6 +41,7 @@ from formation_bridge.evaluate import evaluate_controller
 from formation_bridge.files import write_directory_atomically
 from formation_bridge.observations import FEATURES
 from formation_bridge.policy import Policy, mlp_manifest_layers, save_policy
+from formation_bridge.ppo import PPOConfig
 
 
 @dataclass(frozen=True)
@@ -123,8 +124,14 @@ class TrainConfig:
 class Preset:
     name: str
     env: EnvConfig
-    train: TrainConfig
+    train: TrainConfig | None = None
+    """An off-policy run (DDPG/TD3, this module)."""
+    ppo: PPOConfig | None = None
+    """An on-policy run (PPO, :mod:`formation_bridge.ppo`); exactly one of ``train`` and ``ppo``."""
     description: str = ""
+
+    def __post_init__(self) -> None:
+        require((self.train is None) != (self.ppo is None), "train", "a preset has exactly one of train: and ppo:")
 
 
 # -- presets -----------------------------------------------------------------------------------
@@ -154,7 +161,7 @@ def load_preset(name_or_file: str | Path, config_file: str | Path | None = None,
     if overrides:
         data = merge_dicts(data or {}, overrides)
     preset = from_dict(Preset, data, source=source)
-    if preset.train.actor_anchor and not anchor_indices(preset.env.observation, 1):
+    if preset.train is not None and preset.train.actor_anchor and not anchor_indices(preset.env.observation, 1):
         raise InputError("the observation has no set-point error feature (e_*) to anchor the actor at", source=source,
                          key="train.actor_anchor")
     # the env's scenarios must be loadable and flyable: fail here, before training starts
@@ -380,6 +387,18 @@ def policy_manifest(preset: Preset, env: FormationVecEnv, seed: int, step: int,
                     metrics: dict[str, Any] | None) -> dict[str, Any]:
     cfg = preset.train
     obs_size, act_size = env.observation_size, env.action_size
+    if cfg is None:  # PPO: the Gaussian policy's mean, tanh(MLP)
+        layers = mlp_manifest_layers("actor", [obs_size, *preset.ppo.actor_hidden, act_size], preset.ppo.activation)
+        architecture: dict[str, Any] = {"layers": layers, "output": "tanh"}
+    else:
+        architecture = {"layers": mlp_manifest_layers("actor", [obs_size, *cfg.actor_hidden, act_size]),
+                        "output": cfg.actor_output,
+                        **({"anchor_zero": anchor_indices(preset.env.observation, act_size)} if cfg.actor_anchor
+                           else {})}
+    env_dict = to_dict(preset.env)
+    if preset.env.action.base == "none":  # no base law: the manifest carries none of its fields
+        for key in ("residual_scale", "base_gains"):
+            env_dict["action"].pop(key)
     features = list(preset.env.observation)
     units = []
     for name in features:
@@ -394,15 +413,13 @@ def policy_manifest(preset: Preset, env: FormationVecEnv, seed: int, step: int,
     return {
         "preset": preset.name,
         "description": preset.description,
-        "architecture": {"layers": mlp_manifest_layers("actor", [obs_size, *cfg.actor_hidden, act_size]),
-                         "output": cfg.actor_output,
-                         **({"anchor_zero": anchor_indices(features, act_size)} if cfg.actor_anchor else {})},
+        "architecture": architecture,
         "observation": {"features": features, "units": units, "offset": [0.0] * obs_size,
                         "scale": [1.0] * obs_size},
         "action": {"names": names, "low": low, "high": high},
         "control_hz": env.control_hz,
-        "env": to_dict(preset.env),
-        "train": to_dict(cfg),
+        "env": env_dict,
+        **({"train": to_dict(cfg)} if cfg is not None else {"algorithm": "ppo", "ppo": to_dict(preset.ppo)}),
         "seed": seed,
         "global_step": step,
         "git_commit": _git_commit(),
@@ -442,6 +459,10 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
     run is not bit-identical to an uninterrupted one; an uninterrupted run is bit-identical
     to another with the same seed (on CPU, same torch_threads).
     """
+    if preset.ppo is not None:
+        from formation_bridge.ppo import train_ppo
+
+        return train_ppo(preset, out_dir, seed, resume=resume, progress=progress, log=log)
     cfg = preset.train
     out_dir = Path(out_dir)
     rec_dir = out_dir / "train"

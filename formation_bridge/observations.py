@@ -61,6 +61,8 @@ AIRSPEED_CENTRE_MPS = 22.0
 AIRSPEED_SCALE_MPS = 6.0
 ROLL_SCALE_RAD = np.pi / 4
 CLIMB_SCALE_MPS = 4.0
+RATE_SCALE_MPS = 5.0
+G_MPS2 = 9.80665
 
 def _clip4(x):
     """``np.clip(x, -4, 4)``; on a float (one world, the bridge's tick) in plain Python, ~20x faster
@@ -109,6 +111,10 @@ FEATURES: dict[str, Feature] = {
                         lambda o: _clip4(_setpoint_in_follower_axes(o)[0] / RANGE_SCALE_M)),
     "sp_right_m": Feature(f"{RANGE_SCALE_M} m", "set-point right (+) or left of the follower's track, /50 m, clipped",
                           lambda o: _clip4(_setpoint_in_follower_axes(o)[1] / RANGE_SCALE_M)),
+    "e_along_rate": Feature(f"{RATE_SCALE_MPS} m/s", "rate of the set-point error along the leader's course, in its "
+                            "turning frame, /5 m/s, clipped to +-4", lambda o: _clip4(_offset_rate(o)[0] / RATE_SCALE_MPS)),
+    "e_cross_rate": Feature(f"{RATE_SCALE_MPS} m/s", "rate of the set-point error across the leader's course (+ right), "
+                            "/5 m/s, clipped to +-4", lambda o: _clip4(_offset_rate(o)[1] / RATE_SCALE_MPS)),
     "dV": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_l - V_f) / 6 m/s",
                   lambda o: (o.airspeed_l - o.airspeed_f) / AIRSPEED_SCALE_MPS),
     "V_f_n": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "(V_f - 22) / 6 m/s",
@@ -135,6 +141,34 @@ def _offset(o: ObsInputs) -> tuple[np.ndarray, np.ndarray]:
     h = o.r * cos(o.xi_f)
     h_d = o.r_d * cos(o.xi_f_d)
     return h * cos(o.eta_l) - h_d * cos(o.eta_l_d), h * sin(o.eta_l) - h_d * sin(o.eta_l_d)
+
+
+def _offset_rate(o: ObsInputs) -> tuple[np.ndarray, np.ndarray]:
+    """Rate of :func:`_offset` in the leader's course frame, which turns with the leader: (along, across), m/s.
+
+    The set-point is fixed in that frame, so the error's rate is the follower's position rate
+    there: ``dp/dt = dv - omega x p`` with ``dv`` the horizontal air-relative velocity difference
+    (uniform wind cancels), ``p = (h cos eta_l, h sin eta_l)`` and ``omega`` the leader's course
+    rate about Down (``turn_rate_l``; ``g tan(phi_l) / V_l`` where unknown):
+    ``(dv_along + omega p_cross, dv_cross - omega p_along)``.
+    """
+    one = isinstance(o.r, float)  # one world (the bridge's tick): plain floats
+    cos, sin, sqrt, tan = (math.cos, math.sin, math.sqrt, math.tan) if one else (np.cos, np.sin, np.sqrt, np.tan)
+    omega = o.turn_rate_l
+    if one:
+        omega = omega if math.isfinite(omega) else G_MPS2 * tan(o.phi_l) / max(o.airspeed_l, 1.0)
+    else:
+        fallback = G_MPS2 * tan(o.phi_l) / np.maximum(o.airspeed_l, 1.0)
+        omega = np.where(np.isfinite(omega), omega, fallback)
+
+    def horizontal(v, climb):
+        return sqrt(max(v * v - climb * climb, 0.0)) if one else sqrt(np.maximum(v * v - climb * climb, 0.0))
+
+    dchi = o.eta_l - o.eta_f + math.pi
+    v_f, v_l = horizontal(o.airspeed_f, o.climb_f), horizontal(o.airspeed_l, o.climb_l)
+    h = o.r * cos(o.xi_f)
+    p_along, p_cross = h * cos(o.eta_l), h * sin(o.eta_l)
+    return v_f * cos(dchi) - v_l + omega * p_cross, v_f * sin(dchi) - omega * p_along
 
 
 def _setpoint_in_follower_axes(o: ObsInputs) -> tuple[np.ndarray, np.ndarray]:

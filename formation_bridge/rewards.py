@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from formation_bridge.config import require
+from formation_bridge.metrics import in_band
 from formation_bridge.relative import wrap_pi
 
 
@@ -100,6 +101,13 @@ def term_xi_sq(x: RewardInputs) -> np.ndarray:
     return (x.xi_f - x.xi_f_d) ** 2
 
 
+def term_out_of_band(x: RewardInputs) -> np.ndarray:
+    """1 outside the settle band (|e_r| <= 2 m, |e_eta| <= 3 deg, |e_xi| <= 3 deg; SPEC metrics), 0 inside:
+    a bonus for holding the band, written as a cost."""
+    e_eta = wrap_pi(x.eta_l - x.eta_l_d)
+    return 1.0 - in_band(x.r - x.r_d, e_eta, x.xi_f - x.xi_f_d).astype(float)
+
+
 def term_action_rate_sq(x: RewardInputs) -> np.ndarray:
     """Sum over action dimensions of the squared per-step change (normalised units)."""
     return np.sum(x.action_change**2, axis=-1)
@@ -125,6 +133,7 @@ TERMS = {
     "eta_fine": term_eta_fine,
     "xi_fine": term_xi_fine,
     "xi_sq": term_xi_sq,
+    "out_of_band": term_out_of_band,
     "action_rate_sq": term_action_rate_sq,
     "residual_sq": term_residual_sq,
 }
@@ -145,6 +154,7 @@ class RewardConfig:
     eta_fine: float = 0.0
     xi_fine: float = 0.0
     xi_sq: float = 0.0
+    out_of_band: float = 0.0
     action_rate_sq: float = 0.0
     residual_sq: float = 0.0
     terminal_penalty: float = 0.0

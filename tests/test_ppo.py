@@ -1,0 +1,157 @@
+"""PPO from scratch: the preset trains, runs are bit-reproducible, numpy flies what torch learned, no law."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from formation_bridge import guidance
+from formation_bridge.env import EnvConfig, FormationVecEnv
+from formation_bridge.learn import load_preset, train
+from formation_bridge.observations import FEATURES, ObsInputs
+from formation_bridge.policy import load_policy
+from formation_bridge.ppo import PPOConfig, curriculum_stage, make_agent
+from formation_bridge.rewards import RewardConfig, RewardInputs, reward
+
+TINY = {"ppo": {"total_steps": 16 * 8 * 3, "n_envs": 16, "num_steps": 8, "num_minibatches": 2, "update_epochs": 2,
+                "actor_hidden": [16, 16], "critic_hidden": [16, 16], "eval_every_iterations": 2,
+                "eval_scenarios": ["circle_paper"], "eval_episodes": 2, "eval_episode_steps": 40},
+        "env": {"episode_steps": 20}}
+
+
+def _tiny_run(tmp_path, name, seed):
+    return train(load_preset("scratch", overrides=TINY), tmp_path / name, seed=seed, progress=False)
+
+
+def _weights(directory):
+    return [(w, b) for w, b, _ in load_policy(directory)._params]
+
+
+def test_the_scratch_preset_trains_and_is_bit_reproducible_from_its_seed(tmp_path):
+    a, b, c = _tiny_run(tmp_path, "a", 5), _tiny_run(tmp_path, "b", 5), _tiny_run(tmp_path, "c", 6)
+    assert a.global_step == 16 * 8 * 3 and not a.interrupted
+    for (wa, ba), (wb, bb) in zip(_weights(a.policy_dir), _weights(b.policy_dir), strict=True):
+        np.testing.assert_array_equal(wa, wb)
+        np.testing.assert_array_equal(ba, bb)
+    assert any(not np.array_equal(wa, wc) for (wa, _), (wc, _) in zip(_weights(a.policy_dir), _weights(c.policy_dir),
+                                                                          strict=True))
+    rec = tmp_path / "a" / "train"
+    assert (rec / "returns.png").stat().st_size > 1000
+    assert (rec / "metrics.csv").read_text().count("\n") == 4  # header + one row per iteration
+    assert (rec / "eval.csv").read_text().count("\n") == 3  # header + evaluations at iterations 2 and 3
+
+
+def test_exported_policy_acts_in_numpy_as_the_torch_mean_does(tmp_path):
+    preset = load_preset("scratch", overrides=TINY)
+    env = FormationVecEnv(preset.env, 1, seed=0)
+    torch.manual_seed(0)
+    agent = make_agent(env.observation_size, env.action_size, preset.ppo)
+    with torch.no_grad():  # weights large enough that the output is not near-linear
+        for p in agent.actor_mean.parameters():
+            p.mul_(30.0)
+    from formation_bridge.learn import policy_manifest
+    from formation_bridge.policy import save_policy
+
+    save_policy(tmp_path / "p", policy_manifest(preset, env, 0, 0, None), agent.numpy_weights())
+    policy = load_policy(tmp_path / "p")
+    obs = np.random.default_rng(1).normal(size=(500, env.observation_size)).astype(np.float32)
+    with torch.no_grad():
+        expected = agent.mean(torch.from_numpy(obs)).numpy()
+    assert np.abs(expected).max() > 0.9
+    np.testing.assert_allclose(policy.act(obs), expected, atol=1e-5)
+    np.testing.assert_allclose(policy.act_one(obs[0]), expected[0], atol=1e-5)
+
+
+def test_no_guidance_law_in_the_scratch_action_path(tmp_path, monkeypatch):
+    run = _tiny_run(tmp_path, "a", 0)
+    policy = load_policy(run.policy_dir)
+    action = policy.manifest["env"]["action"]
+    assert action["base"] == "none" and "base_gains" not in action and "residual_scale" not in action
+    assert policy.base == "none" and policy.base_gains is None
+    assert "anchor_zero" not in policy.manifest["architecture"]
+    obs = np.random.default_rng(0).normal(size=(64, policy.observation_size))
+    before = policy.act(obs)
+
+    def no_law(*args, **kwargs):
+        raise AssertionError("the guidance law was called")
+
+    for name in ("guidance_action", "guidance_action_scalar", "compose_residual"):
+        monkeypatch.setattr(f"formation_bridge.policy.{name}", no_law)
+        monkeypatch.setattr(guidance, name, no_law)
+    monkeypatch.setattr("formation_bridge.env.guidance_action", no_law)
+    np.testing.assert_array_equal(policy.applied_action(obs, None), before)
+    # other gains for the law change nothing: the same episodes, the same actions
+    config = policy.env_config()
+    other = dataclasses.replace(config, action=dataclasses.replace(
+        config.action, base_gains=guidance.GuidanceGains(k_position_per_s=1.0, k_course_per_s=3.0)))
+    flown = []
+    for cfg in (config, other):
+        env = FormationVecEnv(cfg, 4, seed=0)
+        o, _ = env.reset()
+        actions = []
+        for _ in range(20):
+            actions.append(policy.applied_action(o, env._last_inputs))
+            o, *_ = env.step(actions[-1])
+        flown.append(np.array(actions))
+    np.testing.assert_array_equal(flown[0], flown[1])
+
+
+def test_curriculum_stages_follow_the_fraction_of_training():
+    cfg = load_preset("scratch").ppo
+    first, last = cfg.curriculum[0], cfg.curriculum[-1]
+    assert curriculum_stage(cfg, 0.0) is first
+    assert curriculum_stage(cfg, first.until_fraction) is cfg.curriculum[1]
+    assert curriculum_stage(cfg, 0.999) is last
+    assert curriculum_stage(PPOConfig(), 0.5) is None
+
+
+def test_a_preset_names_exactly_one_algorithm():
+    from formation_bridge.errors import InputError
+
+    with pytest.raises(InputError, match="exactly one of train: and ppo:"):
+        load_preset("scratch", overrides={"train": {"total_steps": 10}})
+
+
+def test_error_rate_features_are_the_time_derivative_of_the_set_point_error():
+    """e_along_rate / e_cross_rate against finite differences of e_along_m / e_cross_m on truth."""
+    features = ("e_along_m", "e_cross_m", "e_along_rate", "e_cross_rate")
+    env = FormationVecEnv(EnvConfig(scenarios=("figure8",), obs_source="truth", observation=features), 64, seed=2)
+    obs, _ = env.reset()
+    dt, rng, checked = env.dt_s, np.random.default_rng(0), 0
+    action = rng.uniform(-0.3, 0.3, (64, 2))
+    for _ in range(200):
+        nxt, _, term, trunc, _ = env.step(action)
+        inside = (np.abs(obs[:, :2]).max(axis=1) < 3.9) & (np.abs(nxt[:, :2]).max(axis=1) < 3.9) & ~(term | trunc)
+        fd = (nxt[inside, :2] - obs[inside, :2]).astype(float) * 50.0 / dt  # m/s
+        mid = 0.5 * (nxt[inside, 2:] + obs[inside, 2:]).astype(float) * 5.0
+        assert np.all(np.abs(fd - mid) <= 0.05 + 0.02 * np.abs(mid))
+        checked += int(inside.sum())
+        obs = nxt
+    assert checked > 1000
+
+
+def test_error_rate_features_on_one_world_match_the_batch():
+    rng = np.random.default_rng(3)
+    n = 20
+    arrays = ObsInputs(r=rng.uniform(10, 100, n), eta_l=rng.uniform(0, 6.28, n), eta_f=rng.uniform(0, 6.28, n),
+                       xi_f=rng.uniform(-0.2, 0.2, n), airspeed_l=rng.uniform(18, 30, n),
+                       airspeed_f=rng.uniform(18, 30, n), phi_l=rng.uniform(-0.6, 0.6, n),
+                       phi_f=rng.uniform(-0.6, 0.6, n), climb_l=rng.uniform(-2, 2, n), climb_f=rng.uniform(-2, 2, n),
+                       r_d=np.full(n, 30.0), eta_l_d=np.full(n, 3.9), xi_f_d=np.zeros(n), prev_action=np.zeros((n, 2)),
+                       turn_rate_l=np.where(np.arange(n) % 2 == 0, rng.uniform(-0.2, 0.2, n), np.nan))
+    for name in ("e_along_rate", "e_cross_rate"):
+        batch = FEATURES[name].fn(arrays)
+        for i in range(n):
+            one = ObsInputs(*(float(v[i]) if v.ndim == 1 else v[i] for v in arrays[:14]),
+                            turn_rate_l=float(arrays.turn_rate_l[i]))
+            assert FEATURES[name].fn(one) == pytest.approx(batch[i], abs=1e-12)
+
+
+def test_out_of_band_is_the_settle_band():
+    n = 4
+    x = RewardInputs(r=np.array([31.9, 32.1, 30.0, 30.0]), eta_l=np.radians([225, 225, 228.5, 227.0]),
+                     xi_f=np.radians([0, 0, 0, 3.5]), r_d=np.full(n, 30.0), eta_l_d=np.full(n, np.radians(225)),
+                     xi_f_d=np.zeros(n), action_change=np.zeros((n, 2)))
+    np.testing.assert_array_equal(reward(RewardConfig(out_of_band=1.0), x), [0.0, -1.0, -1.0, -1.0])
+    assert dataclasses.fields(RewardConfig)  # the term is a named weight like every other
