@@ -122,7 +122,8 @@ def test_error_rate_features_are_the_time_derivative_of_the_set_point_error():
     action = rng.uniform(-0.3, 0.3, (64, 2))
     for _ in range(200):
         nxt, _, term, trunc, _ = env.step(action)
-        inside = (np.abs(obs[:, :2]).max(axis=1) < 3.9) & (np.abs(nxt[:, :2]).max(axis=1) < 3.9) & ~(term | trunc)
+        # every feature off its +-4 clip at both ends of the step
+        inside = (np.abs(obs).max(axis=1) < 3.9) & (np.abs(nxt).max(axis=1) < 3.9) & ~(term | trunc)
         fd = (nxt[inside, :2] - obs[inside, :2]).astype(float) * 50.0 / dt  # m/s
         mid = 0.5 * (nxt[inside, 2:] + obs[inside, 2:]).astype(float) * 5.0
         assert np.all(np.abs(fd - mid) <= 0.05 + 0.02 * np.abs(mid))
