@@ -328,3 +328,32 @@ def test_one_final_evaluation_each_shown_with_an_eta(tmp_path, monkeypatch, tota
     assert load_policy(result.policy_dir).manifest["metrics"]["eval"]["mean_return"] is not None
     text = log.getvalue()
     assert text.count("evaluating 0%, eta ") == len(evaluated_at), text
+
+
+@pytest.mark.parametrize("layout", ["checkout", "worktree", "packed"])
+def test_git_commit_of_a_checkout_a_linked_worktree_and_packed_refs(tmp_path, monkeypatch, layout):
+    from formation_bridge import paths
+    from formation_bridge.learning import trainer
+
+    sha = "0123456789abcdef0123456789abcdef01234567"
+    common = tmp_path / "main" / ".git"
+    (common / "refs" / "heads").mkdir(parents=True)
+    if layout == "packed":
+        (common / "packed-refs").write_text(f"# pack-refs with: peeled\n{sha} refs/heads/ppo\n")
+    else:
+        (common / "refs" / "heads" / "ppo").write_text(sha + "\n")
+    if layout == "worktree":
+        gitdir = common / "worktrees" / "wt"
+        gitdir.mkdir(parents=True)
+        (gitdir / "HEAD").write_text("ref: refs/heads/ppo\n")
+        (gitdir / "commondir").write_text("../..\n")
+        root = tmp_path / "wt"
+        root.mkdir()
+        (root / ".git").write_text(f"gitdir: {gitdir}\n")
+    else:
+        (common / "HEAD").write_text("ref: refs/heads/ppo\n")
+        root = tmp_path / "main"
+    monkeypatch.setattr(paths, "project_root", lambda: root)
+    assert trainer._git_commit() == sha
+    monkeypatch.setattr(paths, "project_root", lambda: tmp_path / "nowhere")
+    assert trainer._git_commit() == "unknown"

@@ -373,14 +373,29 @@ class TrainResult(NamedTuple):
 
 
 def _git_commit() -> str:
-    head = paths.project_root() / ".git" / "HEAD"
+    """The checkout's HEAD commit, read from the files (no git process); "unknown" outside a checkout.
+
+    A linked worktree's ``.git`` is a file naming its git directory; a branch ref not in that
+    directory or the common one as a loose file is looked up in ``packed-refs``."""
+    git = paths.project_root() / ".git"
     try:
-        ref = head.read_text().strip()
-        if ref.startswith("ref: "):
-            return (paths.project_root() / ".git" / ref[5:]).read_text().strip()
-        return ref
-    except OSError:
-        return "unknown"
+        if git.is_file():  # a linked worktree: "gitdir: <dir>"
+            git = Path(git.read_text().split(":", 1)[1].strip())
+        common = git / "commondir"
+        common_dir = (git / common.read_text().strip()).resolve() if common.is_file() else git
+        ref = (git / "HEAD").read_text().strip()
+        if not ref.startswith("ref: "):
+            return ref
+        name = ref[5:]
+        for d in (git, common_dir):
+            if (d / name).is_file():
+                return (d / name).read_text().strip()
+        for line in (common_dir / "packed-refs").read_text().splitlines():
+            if line.endswith(" " + name):
+                return line.split(" ", 1)[0]
+    except (OSError, IndexError):
+        pass
+    return "unknown"
 
 
 def policy_manifest(preset: Preset, env: FormationVecEnv, seed: int, step: int,
