@@ -1,4 +1,4 @@
-# A policy learned from scratch: PPO (formation_bridge/ppo.py) over 1,024 batched kinematic worlds.
+# A policy learned from scratch: PPO (formation_bridge/learning/ppo.py) over 512 batched kinematic worlds.
 # The actor maps the observation to the airspeed and roll setpoints; no guidance law in the
 # action path, the loss or the data (the law appears only in comparisons: docs/learning.md).
 name: scratch

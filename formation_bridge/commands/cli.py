@@ -314,7 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_sim)
 
     p = sub.add_parser("train", help="train a policy", description="Train a policy; writes a policy directory.")
-    p.add_argument("--preset", default="default", metavar="default|paper|FILE")
+    p.add_argument("--preset", default="default", metavar="default|paper|scratch|FILE")
     p.add_argument("--config", metavar="FILE", help="YAML overriding the preset")
     p.add_argument("--out", metavar="DIR")
     p.add_argument("--seed", type=_seed, default=0)
