@@ -156,3 +156,11 @@ def test_out_of_band_is_the_settle_band():
                      xi_f_d=np.zeros(n), action_change=np.zeros((n, 2)))
     np.testing.assert_array_equal(reward(RewardConfig(out_of_band=1.0), x), [0.0, -1.0, -1.0, -1.0])
     assert dataclasses.fields(RewardConfig)  # the term is a named weight like every other
+
+
+def test_proximity_costs_only_inside_15_m_and_is_1_at_contact():
+    r = np.array([0.0, 7.5, 15.0, 30.0])
+    n = len(r)
+    x = RewardInputs(r=r, eta_l=np.zeros(n), xi_f=np.zeros(n), r_d=np.full(n, 30.0), eta_l_d=np.zeros(n),
+                     xi_f_d=np.zeros(n), action_change=np.zeros((n, 2)))
+    np.testing.assert_allclose(reward(RewardConfig(proximity=2.0), x), [-2.0, -1.0, 0.0, 0.0])

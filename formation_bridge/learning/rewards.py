@@ -108,6 +108,15 @@ def term_out_of_band(x: RewardInputs) -> np.ndarray:
     return 1.0 - in_band(x.r - x.r_d, e_eta, x.xi_f - x.xi_f_d).astype(float)
 
 
+PROXIMITY_RANGE_M = 15.0
+
+
+def term_proximity(x: RewardInputs) -> np.ndarray:
+    """max(0, 1 - r / 15 m): 0 beyond half the nearest shipped set-point range (30 m), 1 at contact;
+    a dense cost of closing on the leader, where the collision penalty is one sparse event."""
+    return np.maximum(0.0, 1.0 - x.r / PROXIMITY_RANGE_M)
+
+
 def term_action_rate_sq(x: RewardInputs) -> np.ndarray:
     """Sum over action dimensions of the squared per-step change (normalised units)."""
     return np.sum(x.action_change**2, axis=-1)
@@ -134,6 +143,7 @@ TERMS = {
     "xi_fine": term_xi_fine,
     "xi_sq": term_xi_sq,
     "out_of_band": term_out_of_band,
+    "proximity": term_proximity,
     "action_rate_sq": term_action_rate_sq,
     "residual_sq": term_residual_sq,
 }
@@ -155,6 +165,7 @@ class RewardConfig:
     xi_fine: float = 0.0
     xi_sq: float = 0.0
     out_of_band: float = 0.0
+    proximity: float = 0.0
     action_rate_sq: float = 0.0
     residual_sq: float = 0.0
     terminal_penalty: float = 0.0
