@@ -16,9 +16,10 @@ env:
   action: {roll_deg: 45.0}               # airspeed command range = the envelope's [min, max]
   # bounded costs in metres and degrees: a log pull that never vanishes out to the lost range, a fine
   # position term (5 m), fine azimuth and elevation terms (2.9 deg), the settle band as a bonus, command
-  # smoothness; ending an episode early (-1000 > 2.9 / (1 - gamma)) never pays
+  # smoothness; ending an episode early (1000 > 7.9 / (1 - gamma), proximity at contact included) never pays; a dense cost inside
+  # 15 m of the leader (proximity): without it one circle_paper start in 20 ends in a collision
   reward: {position_log: 1.0, position_fine: 1.0, eta_fine: 0.3, xi_fine: 0.1, out_of_band: 0.5,
-           action_rate_sq: 0.1, terminal_penalty: 1000.0}
+           proximity: 5.0, action_rate_sq: 0.1, terminal_penalty: 1000.0}
   altitude_mode: formation               # the vertical offset through the FC's altitude channel
   episode_steps: 600                     # 60 s (truncation bootstraps, so holding is learned past it)
   control_hz: 10                         # the bridge runs a policy at its control_hz; at 20 Hz one action moved the return too little to learn from
@@ -42,7 +43,7 @@ ppo:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-  reward_scale: 0.02                     # returns O(1): -2.9 per step at worst / (1 - gamma) * 0.02 = -12
+  reward_scale: 0.02                     # returns O(1): -2.9 per step at worst beyond 15 m / (1 - gamma) * 0.02 = -5.8
   curriculum:
     - {until_fraction: 0.25, scenarios: [circle_paper, circle_stacked], start_range_m: [20, 60]}
     - {until_fraction: 1.0, scenarios: [circle_paper, circle_stacked, figure8, racetrack, speed_steps, spiral,

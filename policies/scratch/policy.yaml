@@ -164,6 +164,7 @@ env:
     xi_fine: 0.1
     xi_sq: 0.0
     out_of_band: 0.5
+    proximity: 5.0
     action_rate_sq: 0.1
     residual_sq: 0.0
     terminal_penalty: 1000.0
@@ -243,80 +244,80 @@ ppo:
   torch_threads: 1
 seed: 0
 global_step: 7995392
-git_commit: cb7540e96fa6477c8f2337c0eaf0f5c5c7a6190a
+git_commit: b7de37b60655f2eb4fad4336b02b834672ec9ada
 metrics:
-  train_wall_s: 413.8
-  train_episodes: 13444
-  mean_return_last_iteration: -442.92240088917043
+  train_wall_s: 412.0
+  train_episodes: 13450
+  mean_return_last_iteration: -480.6680704484041
   eval:
     scenarios:
     - scenario: circle_paper
       episodes: 8
-      success_rate: 0.875
-      range_rms_m: 20.37174834707613
-      azimuth_rms_deg: 56.22132613941532
-      elevation_rms_deg: 1.1092800366353588
-      range_max_m: 100.03601538090021
-      azimuth_max_deg: 166.01858597973697
-      elevation_max_deg: 16.698256427326463
-      settling_time_s: 17.399999999999977
-      overshoot_pct: 0.6347348286386844
+      success_rate: 1.0
+      range_rms_m: 0.06146806987142859
+      azimuth_rms_deg: 0.09504870861497033
+      elevation_rms_deg: 0.024736560503618953
+      range_max_m: 0.209629921826469
+      azimuth_max_deg: 0.307073919457581
+      elevation_max_deg: 0.07850419080866416
+      settling_time_s: 17.199999999999974
+      overshoot_pct: 1.1042231252773793
       control_effort:
-        roll_deg: 3.2668129441693496
-        airspeed_mps: 1.1476830720148357
+        roll_deg: 3.4112396802437206
+        airspeed_mps: 1.2853433128480878
       policy_step_us: null
-      failures: 1
-      closest_approach_m: 1.416839216862055
+      failures: 0
+      closest_approach_m: 12.349996690089078
       post_settle:
-        range_rms_m: 0.09313427558118742
-        azimuth_rms_deg: 0.06747523897018767
-        elevation_rms_deg: 0.025245465145695364
-      mean_return: -468.32205458219335
+        range_rms_m: 0.06281520826718369
+        azimuth_rms_deg: 0.09080871895828892
+        elevation_rms_deg: 0.025349512471996998
+      mean_return: -388.3982325590678
       airspeed_clamp_fraction: 0.0
     - scenario: figure8
       episodes: 8
       success_rate: 0.0
-      range_rms_m: 2.5070160766625667
-      azimuth_rms_deg: 17.99744505129337
-      elevation_rms_deg: 0.023995251231805403
-      range_max_m: 9.733529732653373
-      azimuth_max_deg: 43.32188714724071
-      elevation_max_deg: 0.06426643569635936
+      range_rms_m: 3.460809253214697
+      azimuth_rms_deg: 12.74168846485029
+      elevation_rms_deg: 0.024005431304503094
+      range_max_m: 12.181207075211013
+      azimuth_max_deg: 33.59302571324236
+      elevation_max_deg: 0.06733133894378183
       settling_time_s: null
-      overshoot_pct: 14.93433887480249
+      overshoot_pct: 20.100407743510672
       control_effort:
-        roll_deg: 2.784501828195827
-        airspeed_mps: 0.9158859727065417
+        roll_deg: 3.1619962712240044
+        airspeed_mps: 0.9292099993483158
       policy_step_us: null
       failures: 0
-      closest_approach_m: 13.736754559235457
+      closest_approach_m: 6.074344222346301
       post_settle:
-        range_rms_m: 2.398524614609212
-        azimuth_rms_deg: 16.668171593271328
-        elevation_rms_deg: 0.02481988225620969
-      mean_return: -1982.0032211118346
+        range_rms_m: 3.2096596986320005
+        azimuth_rms_deg: 12.301337461218392
+        elevation_rms_deg: 0.024838449664342913
+      mean_return: -1757.156919004421
       airspeed_clamp_fraction: 0.0
     overall:
       episodes: 16
-      success_rate: 0.4375
-      range_rms_m: 14.513670457972438
-      azimuth_rms_deg: 41.741738950652426
-      elevation_rms_deg: 0.7845629266538856
-      range_max_m: 100.03601538090021
-      azimuth_max_deg: 166.01858597973697
-      elevation_max_deg: 16.698256427326463
-      settling_time_s: 17.399999999999977
-      overshoot_pct: 8.331985514064387
+      success_rate: 0.5
+      range_rms_m: 2.4475476512981507
+      azimuth_rms_deg: 9.009984994224693
+      elevation_rms_deg: 0.0243737374818104
+      range_max_m: 12.181207075211013
+      azimuth_max_deg: 33.59302571324236
+      elevation_max_deg: 0.07850419080866416
+      settling_time_s: 17.199999999999974
+      overshoot_pct: 10.58175449482999
       control_effort:
-        roll_deg: 3.0352526454496602
-        airspeed_mps: 1.038273458388978
+        roll_deg: 3.2889798247559825
+        airspeed_mps: 1.1215031553170491
       policy_step_us: null
-      failures: 1
-      closest_approach_m: 1.416839216862055
+      failures: 0
+      closest_approach_m: 6.074344222346301
       post_settle:
-        range_rms_m: 1.752789787131862
-        azimuth_rms_deg: 12.172798704370923
-        elevation_rms_deg: 0.025019388501259763
-      mean_return: -1225.1626378470141
-    mean_return: -1225.1626378470141
-weights_sha256: 74357bb8610e023881adc2d97b7e5bdff700711550dcd57c3498b41b7637818e
+        range_rms_m: 2.27000673252439
+        azimuth_rms_deg: 8.69859613840687
+        elevation_rms_deg: 0.0250952820695049
+      mean_return: -1072.7775757817444
+    mean_return: -1072.7775757817444
+weights_sha256: cedb4cf3ebf15ae7400b25b2ff267fb10db1943f8ad073b07daabd3da06a5e3c

@@ -68,6 +68,7 @@ env:
     xi_fine: 0.1
     xi_sq: 0.0
     out_of_band: 0.5
+    proximity: 5.0
     action_rate_sq: 0.1
     residual_sq: 0.0
     terminal_penalty: 1000.0
