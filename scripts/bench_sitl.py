@@ -2,7 +2,8 @@
 """The formation against a real ArduPlane: SITL's ``plane`` through ``sim --follower-endpoint``.
 
     python scripts/bench_sitl.py [--arduplane PATH] [--scenario circle_paper ...] [--seeds 10]
-                                 [--controller policy baseline] [--duration 240] [--json FILE]
+                                 [--controller policy baseline] [--policy DIR] [--duration 240]
+                                 [--json FILE]
 
 For every scenario, controller and seed it starts a fresh SITL (``--model plane --speedup 1 -w``
 with the ``plane.parm`` beside the binary, its own ``-I`` instance and scratch directory), flies
@@ -53,7 +54,8 @@ def free_instance() -> int:
     raise RuntimeError("no free SITL instance between -I 60 and -I 99")
 
 
-def fly(binary: Path, scenario: str, controller: str, seed: int, duration_s: float, out: Path) -> dict:
+def fly(binary: Path, scenario: str, controller: str, seed: int, duration_s: float, out: Path,
+        policy: Path | None = None) -> dict:
     """One flight against a fresh SITL; the ``sim --json`` object plus the exit code."""
     n = free_instance()
     with tempfile.TemporaryDirectory(prefix="sitl-") as scratch:
@@ -66,6 +68,8 @@ def fly(binary: Path, scenario: str, controller: str, seed: int, duration_s: flo
                    "--no-plots", "--out", str(out)]
             if controller == "baseline":
                 cmd += ["--controller", "baseline"]
+            elif policy is not None:
+                cmd += ["--policy", str(policy)]
             proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=duration_s + 600,
                                   env={**os.environ, "PYTHONPATH": str(ROOT)})
         finally:
@@ -130,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--arduplane", type=Path, default=default_binary(), help="the SITL binary (plane.parm beside it)")
     p.add_argument("--scenario", nargs="+", default=["circle_paper"])
     p.add_argument("--controller", nargs="+", choices=["policy", "baseline"], default=["policy", "baseline"],
-                   help="policy: policies/default; baseline: the law")
+                   help="policy: --policy (default policies/default); baseline: the law")
+    p.add_argument("--policy", type=Path, help="the policy directory the 'policy' controller flies")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default: 10)")
     p.add_argument("--duration", type=float, default=240.0, help="simulated seconds of formation (default: 240)")
     p.add_argument("--json", type=Path, help="write every flight's JSON and the table's rows here")
@@ -148,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
                 for controller in args.controller:
                     done = []
                     for seed in range(args.seeds):
-                        r = fly(args.arduplane, scenario, controller, seed, args.duration, Path(out))
+                        r = fly(args.arduplane, scenario, controller, seed, args.duration, Path(out), args.policy)
                         e = (r.get("scenarios") or [{}])[0]
                         sys.stderr.write(f"{scenario} {controller} seed {seed}: exit {r['exit_code']}, success "
                                          f"{e.get('success_rate')}, range rms {e.get('range_rms_m')}\n")
