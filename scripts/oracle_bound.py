@@ -45,8 +45,12 @@ from its two halves.
 (b) **Causal bound**: at every tick the leader is predicted from its broadcast state alone
     (its current bank, airspeed and climb held: a constant turn), the plan is re-optimised
     over ``--causal-horizon-s`` (warm-started from the last plan, shifted) and its first
-    command flown. This is receding-horizon control with the follower's exact model; a
-    longer horizon or a terminal cost could do a little better, so it estimates, not proves,
+    command flown. A solve stops after ``--receding-max-iter`` IPOPT iterations and its plan
+    is flown as left: after a leader's reversal the follower is metres off the predicted slot
+    and the solves converge slowly (as the full preview's last iterations do); a cap of 300
+    costs about 1-2 s per tick there, 60 about 0.2 s (and on figure8 the follower is back on
+    the slot about 10 s after each reversal). This is receding-horizon control with the
+    follower's exact model; a longer horizon or a terminal cost could do a little better, so it estimates, not proves,
     what a controller without the leader's intent can reach.
 
 Every figure is scored on a replay: the plan's commands are flown by the project's numpy
@@ -464,7 +468,8 @@ def preview_full(pr: Profile, world: FollowerWorld, ep: Episode, rate_weight: fl
 
 
 def receding(pr: Profile, world: FollowerWorld, ep: Episode, rate_weight: float, horizon_s: float,
-             replan_ticks: int, predict: str, leader_params, progress: bool = True) -> Flight:
+             replan_ticks: int, predict: str, leader_params, progress: bool = True,
+             max_iter: int = 60) -> Flight:
     """Re-plan every ``replan_ticks`` over ``horizon_s`` and fly the plan's first ticks in the true
     world; the leader over the horizon is its true future (``predict="preview"``) or a constant
     turn from its state now (``"causal"``). A failed solve's plan is flown as IPOPT left it."""
@@ -472,7 +477,7 @@ def receding(pr: Profile, world: FollowerWorld, ep: Episode, rate_weight: float,
     steps = ep.leader.shape[1] - 1
     h = max(replan_ticks, int(round(horizon_s / pr.dt_s)))
     slot = slot_state(ep.leader, ep)
-    solver = HorizonSolver(pr, ep.wind_ned, h, rate_weight)
+    solver = HorizonSolver(pr, ep.wind_ned, h, rate_weight, max_iter=max_iter)
     follower = np.empty((7, steps + 1))
     follower[:, 0] = slot[:, 0]
     commands = np.empty((3, steps))
@@ -573,9 +578,11 @@ def bound_scenario(name: str, args: argparse.Namespace, airframe: Airframe, law_
                 flight = preview_full(pr, world, ep, args.rate_weight, args.max_iter)
             elif kind == "preview":
                 flight = receding(pr, world, ep, args.rate_weight, args.preview_s,
-                                  max(1, int(round(args.replan_s / pr.dt_s))), "preview", leader_params)
+                                  max(1, int(round(args.replan_s / pr.dt_s))), "preview", leader_params,
+                                  max_iter=args.receding_max_iter)
             else:
-                flight = receding(pr, world, ep, args.rate_weight, args.causal_horizon_s, 1, "causal", leader_params)
+                flight = receding(pr, world, ep, args.rate_weight, args.causal_horizon_s, 1, "causal", leader_params,
+                                  max_iter=args.receding_max_iter)
             metrics.append(score(scn, ep, flight))
             solves, failed, wall = solves + flight.solves, failed + flight.failed_solves, wall + flight.wall_s
             for s, c in flight.statuses.items():
@@ -640,6 +647,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-law", action="store_true")
     p.add_argument("--max-iter", type=int, default=1000,
                    help="IPOPT iterations of the full preview's one solve (its plan is flown as IPOPT leaves it)")
+    p.add_argument("--receding-max-iter", type=int, default=60,
+                   help="IPOPT iterations per receding solve (causal, receding preview); a plan is flown as left")
     p.add_argument("--rate-weight", type=float, default=1e-3, help="m^2 per tick at full roll rate / slew")
     p.add_argument("--json", action="store_true", help="JSON on stdout instead of the table")
     args = p.parse_args(argv)
