@@ -2,7 +2,7 @@
 
 One :class:`JSBSimAircraft` is one aircraft with lifecycle state (a JSBSim ``FGFDMExec``).
 Every :meth:`JSBSimAircraft.reset` builds a *fresh* instance, because JSBSim's own
-``reset_to_initial_conditions`` is not bitwise reproducible (docs: /work/shared/notes/jsbsim.md)
+``reset_to_initial_conditions`` is not bitwise reproducible (two resets of one instance differ)
 while fresh instances are, across instances and processes.
 
 Frames and units
