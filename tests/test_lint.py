@@ -21,7 +21,6 @@ MAX_COMPLEXITY = 15
 OVER_THE_LIMIT = {
     ("companion/bridge.py", "_decide"): 16,
     ("companion/bridge.py", "run_bridge"): 32,
-    ("companion/replay.py", "replay"): 18,
     ("control/policy.py", "_check_manifest"): 36,
     ("learning/ppo.py", "train_ppo"): 26,
     ("learning/trainer.py", "train"): 49,

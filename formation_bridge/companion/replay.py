@@ -462,6 +462,21 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+def _read_head(reader: TlogReader, messages, path: Path) -> list:
+    """The log's packets up to its first of a known type: a file without one is refused (one line,
+    exit 2) before anything is set up."""
+    head = []
+    for msg in messages:
+        head.append(msg)
+        if not msg.get_type().startswith("UNKNOWN"):
+            break
+    if reader.known_packets == 0:
+        reader.close()
+        raise InputError(f"no MAVLink packets in it ({reader.file_bytes} bytes, {reader.bad_packets} bad): "
+                         "not a tlog", source=str(path))
+    return head
+
+
 def replay(log: str | Path, policy: str | None = None, plots: str | Path | None = None) -> dict[str, Any]:
     """Re-run the bridge over ``log``; the ``replay --json`` object (SPEC) with more detail.
 
@@ -472,15 +487,7 @@ def replay(log: str | Path, policy: str | None = None, plots: str | Path | None 
     reader = TlogReader(path)
     t0 = time.perf_counter()
     messages = iter(reader)
-    head = []  # up to the first packet of a known type: a file without one is refused before any set-up
-    for msg in messages:
-        head.append(msg)
-        if not msg.get_type().startswith("UNKNOWN"):
-            break
-    if reader.known_packets == 0:
-        reader.close()
-        raise InputError(f"no MAVLink packets in it ({reader.file_bytes} bytes, {reader.bad_packets} bad): "
-                         "not a tlog", source=str(path))
+    head = _read_head(reader, messages, path)
     read_s = time.perf_counter() - t0
     setup = load_setup(path, policy)
     cfg = setup.cfg
