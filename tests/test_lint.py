@@ -19,7 +19,6 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 MAX_COMPLEXITY = 15
 OVER_THE_LIMIT = {
-    ("companion/bridge.py", "_decide"): 16,
     ("companion/bridge.py", "run_bridge"): 32,
     ("control/policy.py", "_check_manifest"): 36,
     ("learning/ppo.py", "train_ppo"): 26,

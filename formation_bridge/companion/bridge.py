@@ -864,15 +864,7 @@ class BridgeCore:
         if not (all(map(math.isfinite, values)) and all(map(math.isfinite, self.prev_action.tolist()))):
             self.stats["nonfinite_skipped"] += 1
             return None
-        # the leader's airspeed target against its latest airspeed, while fresh and flown (0: none, stale, a
-        # leader that does not send it)
-        e_v, age = 0.0, 0.0
-        if (t_fresh(self._leader_flies_target_s, self.t_s, c.heartbeat_timeout_s)
-                and t_fresh(ld.get("airspeed_target_s"), self.t_s, c.leader_timeout_s)):
-            e_v = ld["airspeed_target"] - ld["airspeed"]
-            age = self.t_s - ld["airspeed_target_since_s"]
-            if not abs(e_v) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
-                e_v = 0.0
+        e_v, age = self._leader_airspeed_error()
         self._airspeed_error_l = e_v
         # the leader's turn banked about its airspeed vector (roll, pitch, climb: values are finite here);
         # none below a flying airspeed: the law's own g tan(phi) / V then fails on it and the tick is skipped
@@ -928,6 +920,17 @@ class BridgeCore:
             self.stats["nonfinite_skipped"] += 1
             return None
         return Setpoint(airspeed, roll, altitude)
+
+    def _leader_airspeed_error(self) -> tuple[float, float]:
+        """(the leader's airspeed target minus its latest airspeed, the target's age) while the target
+        is fresh and flown; (0, 0) for none, a stale one, or a leader that does not send it."""
+        c, ld = self.cfg, self.leader
+        if not (t_fresh(self._leader_flies_target_s, self.t_s, c.heartbeat_timeout_s)
+                and t_fresh(ld.get("airspeed_target_s"), self.t_s, c.leader_timeout_s)):
+            return 0.0, 0.0
+        e_v = ld["airspeed_target"] - ld["airspeed"]
+        age = self.t_s - ld["airspeed_target_since_s"]
+        return (e_v if abs(e_v) <= MAX_LEADER_AIRSPEED_ERROR_MPS else 0.0), age
 
     def _tecs_height_m(self, airspeed_cmd_mps: float, airspeed_mps: float) -> float:
         """The height ArduPlane's TECS trades for a speed not yet reached (below its height demand
