@@ -22,63 +22,30 @@ import argparse
 import json
 import math
 import os
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
-
-def default_binary() -> Path:
-    return Path(os.environ.get("FORMATION_BRIDGE_ARDUPLANE") or ROOT.parent / "shared" / "sitl" / "arduplane")
-
-
-def free_instance() -> int:
-    """A SITL instance number (``-I N``: TCP 5760 + 10 N) whose three ports are free."""
-    for n in range(60, 100):
-        socks = []
-        try:
-            for port in (5760 + 10 * n, 5762 + 10 * n, 5763 + 10 * n):
-                s = socket.socket()
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return n
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free SITL instance between -I 60 and -I 99")
+from formation_bridge.testing import sitl  # noqa: E402
 
 
 def fly(binary: Path, scenario: str, controller: str, seed: int, duration_s: float, out: Path,
         policy: Path | None = None) -> dict:
     """One flight against a fresh SITL; the ``sim --json`` object plus the exit code."""
-    n = free_instance()
-    with tempfile.TemporaryDirectory(prefix="sitl-") as scratch:
-        sitl = subprocess.Popen([str(binary), "--model", "plane", "--speedup", "1", "-w", "-I", str(n),
-                                 "--defaults", str(binary.parent / "plane.parm")], cwd=scratch,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        try:
-            cmd = [sys.executable, "-m", "formation_bridge", "sim", "--scenario", scenario, "--follower-endpoint",
-                   f"tcp:127.0.0.1:{5760 + 10 * n}", "--duration", repr(duration_s), "--seed", str(seed), "--json",
-                   "--no-plots", "--out", str(out)]
-            if controller == "baseline":
-                cmd += ["--controller", "baseline"]
-            elif policy is not None:
-                cmd += ["--policy", str(policy)]
-            proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=duration_s + 600,
-                                  env={**os.environ, "PYTHONPATH": str(ROOT)})
-        finally:
-            os.killpg(sitl.pid, signal.SIGTERM)
-            try:
-                sitl.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(sitl.pid, signal.SIGKILL)
-                sitl.wait(10)
+    with tempfile.TemporaryDirectory(prefix="sitl-") as scratch, \
+            sitl.run_sitl(binary, sitl.free_instance(60, 100), Path(scratch)) as endpoint:
+        cmd = [sys.executable, "-m", "formation_bridge", "sim", "--scenario", scenario, "--follower-endpoint",
+               endpoint, "--duration", repr(duration_s), "--seed", str(seed), "--json", "--no-plots", "--out", str(out)]
+        if controller == "baseline":
+            cmd += ["--controller", "baseline"]
+        elif policy is not None:
+            cmd += ["--policy", str(policy)]
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=duration_s + 600,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)})
     try:
         summary = json.loads(proc.stdout)
     except json.JSONDecodeError:
@@ -131,7 +98,8 @@ def table(rows: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--arduplane", type=Path, default=default_binary(), help="the SITL binary (plane.parm beside it)")
+    p.add_argument("--arduplane", type=Path, default=sitl.arduplane_binary(),
+                   help="the SITL binary (plane.parm beside it)")
     p.add_argument("--scenario", nargs="+", default=["circle_paper"])
     p.add_argument("--controller", nargs="+", choices=["policy", "baseline"], default=["policy", "baseline"],
                    help="policy: --policy (default policies/default); baseline: the law")
@@ -140,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=240.0, help="simulated seconds of formation (default: 240)")
     p.add_argument("--json", type=Path, help="write every flight's JSON and the table's rows here")
     args = p.parse_args(argv)
-    if not (args.arduplane.is_file() and (args.arduplane.parent / "plane.parm").is_file()):
+    if not sitl.usable(args.arduplane):
         sys.stderr.write(f"bench_sitl: no ArduPlane SITL binary with plane.parm beside it at {args.arduplane}\n")
         return 2
     if args.seeds < 1 or not math.isfinite(args.duration) or args.duration <= 0:

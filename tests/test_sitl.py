@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -21,35 +19,17 @@ from pathlib import Path
 import pytest
 
 from formation_bridge.commands.simulate import read_truth, truth_window
+from formation_bridge.testing import sitl
 
 ROOT = Path(__file__).resolve().parents[1]
-ARDUPLANE = Path(os.environ.get("FORMATION_BRIDGE_ARDUPLANE") or ROOT.parent / "shared" / "sitl" / "arduplane")
-PLANE_PARM = ARDUPLANE.parent / "plane.parm"
+ARDUPLANE = sitl.arduplane_binary()
 FLIGHT_S = 70.0
 
 pytestmark = [
     pytest.mark.sitl,
-    pytest.mark.skipif(not (ARDUPLANE.is_file() and os.access(ARDUPLANE, os.X_OK) and PLANE_PARM.is_file()),
+    pytest.mark.skipif(not sitl.usable(ARDUPLANE),
                        reason=f"no ArduPlane SITL binary at {ARDUPLANE} (set FORMATION_BRIDGE_ARDUPLANE)"),
 ]
-
-
-def _free_instance() -> int:
-    """A SITL instance number (``-I N``: TCP 5760 + 10 N) whose three ports are free."""
-    for n in range(20, 60):
-        socks = []
-        try:
-            for port in (5760 + 10 * n, 5762 + 10 * n, 5763 + 10 * n):
-                s = socket.socket()
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return n
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free SITL instance between -I 20 and -I 59")
 
 
 def test_a_short_flight_against_arduplane_sitl(tmp_path):
@@ -57,25 +37,14 @@ def test_a_short_flight_against_arduplane_sitl(tmp_path):
     and flown inside, the bridge stopped before the hand-back), the bridge at its 20 Hz whatever the
     phase of SITL's 40/60 ms ATTITUDE, the plane left in LOITER, exit 0; the elevation held against
     TECS (its height-for-speed trade)."""
-    n = _free_instance()
     sitl_dir = tmp_path / "sitl"
     sitl_dir.mkdir()
-    sitl = subprocess.Popen([str(ARDUPLANE), "--model", "plane", "--speedup", "1", "-w", "-I", str(n),
-                             "--defaults", str(PLANE_PARM)], cwd=sitl_dir, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, preexec_fn=os.setsid)  # its own process group
-    try:
+    with sitl.run_sitl(ARDUPLANE, sitl.free_instance(20, 60), sitl_dir) as endpoint:
         proc = subprocess.run([sys.executable, "-m", "formation_bridge", "sim", "--scenario", "circle_paper",
-                               "--follower-endpoint", f"tcp:127.0.0.1:{5760 + 10 * n}", "--duration",
-                               repr(FLIGHT_S), "--seed", "0", "--json", "--no-plots", "--out", str(tmp_path / "runs")],
+                               "--follower-endpoint", endpoint, "--duration", repr(FLIGHT_S), "--seed", "0", "--json",
+                               "--no-plots", "--out", str(tmp_path / "runs")],
                               cwd=ROOT, capture_output=True, text=True, timeout=600,
                               env={**os.environ, "PYTHONPATH": str(ROOT)})
-    finally:
-        os.killpg(sitl.pid, signal.SIGTERM)
-        try:
-            sitl.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(sitl.pid, signal.SIGKILL)
-            sitl.wait(10)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout)
     ext = summary["external"]

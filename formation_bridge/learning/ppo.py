@@ -34,9 +34,7 @@ from __future__ import annotations
 
 import csv
 import math
-import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -45,6 +43,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from formation_bridge.config import Interval, require
+from formation_bridge.learning.interrupts import StopRequest
 
 
 @dataclass(frozen=True)
@@ -358,14 +357,7 @@ def train_ppo(preset: Any, out_dir: str | Path, seed: int = 0, *, resume: bool =
     iteration_rows: list[tuple] = []
     eval_rows: list[tuple] = []
 
-    stop = {"requested": False}
-    previous_handlers = {}
-    if threading.current_thread() is threading.main_thread():
-        def request_stop(signum, frame):
-            stop["requested"] = True
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous_handlers[sig] = signal.signal(sig, request_stop)
+    stop = StopRequest().install()  # Ctrl-C/SIGTERM: stop between two steps
 
     from tqdm import tqdm
 
@@ -393,7 +385,7 @@ def train_ppo(preset: Any, out_dir: str | Path, seed: int = 0, *, resume: bool =
     next_obs = torch.from_numpy(next_obs_np)
     try:
         for iteration in range(1, cfg.num_iterations + 1):
-            if stop["requested"]:
+            if stop.requested:
                 raise KeyboardInterrupt
             fraction = (iteration - 1) / cfg.num_iterations
             new_stage = curriculum_stage(cfg, fraction)
@@ -502,8 +494,7 @@ def train_ppo(preset: Any, out_dir: str | Path, seed: int = 0, *, resume: bool =
         interrupted = True
     finally:
         bar.close()
-        for sig, handler in previous_handlers.items():
-            signal.signal(sig, handler)
+        stop.restore()
         csv_file.close()
     wall = time.perf_counter() - t_start
     with open(rec_dir / "eval.csv", "w", newline="") as f:

@@ -20,9 +20,7 @@ import copy
 import csv
 import os
 import shutil
-import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +39,7 @@ from formation_bridge.errors import InputError
 from formation_bridge.files import write_directory_atomically
 from formation_bridge.learning.env import EnvConfig, FormationVecEnv
 from formation_bridge.learning.evaluate import evaluate_controller
+from formation_bridge.learning.interrupts import StopRequest
 from formation_bridge.learning.ppo import PPOConfig
 
 
@@ -603,7 +602,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
         shown = [t0 - refresh_s]  # the first call shows at once
 
         def show(fraction: float) -> None:
-            if stop["requested"]:  # Ctrl-C/SIGTERM also stops an evaluation
+            if stop.requested:  # Ctrl-C/SIGTERM also stops an evaluation
                 raise KeyboardInterrupt
             now = time.perf_counter()
             if now - shown[0] >= refresh_s:
@@ -637,16 +636,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
 
     from tqdm import tqdm
 
-    # Ctrl-C (SIGINT) and SIGTERM (batch schedulers) stop the run between two steps, so the
-    # checkpoint written on the way out never holds a half-applied update.
-    stop = {"requested": False}
-    previous_handlers = {}
-    if threading.current_thread() is threading.main_thread():
-        def request_stop(signum, frame):
-            stop["requested"] = True
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous_handlers[sig] = signal.signal(sig, request_stop)
+    stop = StopRequest().install()  # Ctrl-C/SIGTERM: stop between two steps
 
     interactive = hasattr(log, "isatty") and log.isatty()
     # On a terminal the bar redraws in place; in a log file it writes a line every 30 s.
@@ -666,7 +656,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
     last_eval_step = None
     try:
         while global_step < cfg.total_steps:
-            if stop["requested"]:
+            if stop.requested:
                 raise KeyboardInterrupt
             # act: the actor plus exploration noise (uniform random during the first random_steps)
             if global_step < cfg.random_steps:
@@ -768,8 +758,7 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
         interrupted = True
     finally:
         bar.close()
-        for sig, handler in previous_handlers.items():
-            signal.signal(sig, handler)
+        stop.restore()
     wall = wall_before + time.perf_counter() - t_start
     final_metrics = None if interrupted else last_eval
     save_checkpoint()
