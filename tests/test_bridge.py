@@ -31,8 +31,8 @@ def wire(msg, sysid, compid):
 
 def make_core(gains=None, **overrides):
     """A core flying the law; ``params_timeout_s`` 0 unless given: these synthetic autopilots answer no
-    PARAM_REQUEST_READ, so the airframe's limits stand from the first tick (tests/test_limits.py has the
-    autopilot that answers)."""
+    PARAM_REQUEST_READ, so the airframe's limits stand from the first tick
+    (tests/test_autopilot_limits.py has the autopilot that answers)."""
     overrides.setdefault("params_timeout_s", 0.0)
     cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), **overrides)
     return BridgeCore(cfg, BaselineController(ENV, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad, gains=gains))

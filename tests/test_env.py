@@ -1,5 +1,7 @@
 """FormationEnv: the Gymnasium contract, determinism, scaling, terminated vs truncated."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -71,7 +73,8 @@ def test_observations_do_not_alias_the_simulator():
 
 
 def test_no_observation_feature_is_constant():
-    env = FormationVecEnv(RICH, 64, seed=1)
+    # (through the EKF: the velocity bias features are its estimates, 0 without it)
+    env = FormationVecEnv(replace(RICH, estimator="ekf"), 64, seed=1)
     env.reset()
     rows = []
     rng = np.random.default_rng(0)

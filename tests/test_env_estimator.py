@@ -199,3 +199,26 @@ def test_the_env_takes_estimator_parameters_and_refuses_unknown_ones():
         EnvConfig(estimator="ekf", estimator_tuning={"sigma_bias0_mps": -1.0})
     with pytest.raises(FieldError, match="needs estimator: ekf"):
         EnvConfig(estimator_tuning={"q_bias_m2_s3": 1.0})
+
+
+def test_the_law_flies_out_an_airspeed_that_reads_low():
+    """An autopilot reporting 0.93 of its true airspeed (ArduPlane's equivalent airspeed at 760 m):
+    the EKF's velocity bias takes up the 7 % and the law leaves it out of its command. Without that
+    (the bias capped at ~0) the follower holds its slot metres ahead (SITL: +12 deg of azimuth)."""
+    from formation_bridge.control.guidance import GuidanceGains
+
+    def azimuth_rms(gains):
+        env = _env("paper", n=2, seed=5, steps=2400, airspeed_reads=0.933)
+        controller = Baseline.for_env(env, gains)
+        obs, _ = env.reset()
+        errs = []
+        for k in range(2400):
+            obs, _, term, _, info = env.step(controller(obs))
+            assert not term.any()
+            if k >= 1800:  # the last 30 s
+                errs.append(info["e_eta"])
+        return float(np.degrees(_rms(np.array(errs))))
+
+    with_bias = azimuth_rms(GuidanceGains())
+    without = azimuth_rms(GuidanceGains(velocity_bias_max_mps=1e-9))
+    assert with_bias < 3.0 and without > 2.0 * with_bias, (with_bias, without)

@@ -466,3 +466,45 @@ def test_the_leaders_measured_turn_rate_replaces_the_coordinated_one():
     coordinated = _commands(x, GuidanceGains())
     np.testing.assert_array_equal(np.array(measured)[:, ::7], np.array(coordinated)[:, ::7])
     assert (np.abs(np.array(measured) - np.array(coordinated))[1] > 1e-3).mean() > 0.5  # it does change the roll
+
+
+def test_the_velocity_bias_is_left_out_of_the_command():
+    """The follower moves by the EKF's bias whatever it is commanded: the biased command plus the
+    bias is the unbiased command (the course taken back from the roll), in both versions of the law."""
+    x = _random_relative(500, 7)
+    gains = GuidanceGains(separation_m=0.0, airspeed_lead=1.0, airspeed_lead_deadband_mps=0.0)
+    rng = np.random.default_rng(8)
+    b_a, b_c = rng.uniform(-2.0, 2.0, 500), rng.uniform(-2.0, 2.0, 500)
+
+    def velocity(airspeed_cmd, roll_cmd):
+        omega_l = 9.80665 * np.tan(x["phi_l"]) / x["airspeed_l"]
+        chi_f = x["eta_l"] - x["eta_f"] + np.pi
+        chi_c = chi_f + (9.80665 * np.tan(roll_cmd) / x["airspeed_f"] - omega_l) / gains.k_course_per_s
+        return airspeed_cmd * np.cos(chi_c), airspeed_cmd * np.sin(chi_c)
+
+    args = [x[k] for k in ("r", "eta_l", "eta_f", "xi_f", "airspeed_l", "airspeed_f", "phi_l", "r_d", "eta_l_d",
+                           "xi_f_d")]
+    plain = velocity(*guidance_commands(*args, gains))
+    biased = velocity(*guidance_commands(*args, gains, bias_along=b_a, bias_cross=b_c))
+    # (a course error past +-pi/2 wraps, and the roll's arctan then hides it: those are left out)
+    chi_err = np.abs(np.arctan2(plain[1], plain[0]) - (x["eta_l"] - x["eta_f"] + np.pi))
+    ok = np.cos(chi_err) > 0.2
+    assert ok.mean() > 0.3
+    np.testing.assert_allclose(biased[0][ok] + b_a[ok], plain[0][ok], atol=1e-6)
+    np.testing.assert_allclose(biased[1][ok] + b_c[ok], plain[1][ok], atol=1e-6)
+    # a bias beyond velocity_bias_max_mps counts only up to it
+    capped = guidance_commands(*args, gains, bias_along=10 * b_a, bias_cross=10 * b_c)
+    norm = np.hypot(10 * b_a, 10 * b_c)
+    scale = np.minimum(1.0, gains.velocity_bias_max_mps / norm)
+    at_cap = guidance_commands(*args, gains, bias_along=10 * b_a * scale, bias_cross=10 * b_c * scale)
+    np.testing.assert_allclose(capped[0], at_cap[0], rtol=1e-12)
+    # the scalar law agrees
+    lo, hi, roll_max = 17.5, 34.0, np.radians(45.0)
+    for i in range(20):
+        one = guidance_action_scalar(*(float(a[i]) for a in args[:7]), float(x["r_d"][i]), float(x["eta_l_d"][i]),
+                                     float(x["xi_f_d"][i]), gains, (lo, hi), roll_max,
+                                     bias_along=float(b_a[i]), bias_cross=float(b_c[i]))
+        v, phi = guidance_commands(*(a[i:i + 1] for a in args), gains, bias_along=b_a[i:i + 1],
+                                   bias_cross=b_c[i:i + 1])
+        a_v = float(np.clip(2.0 * (v[0] - lo) / (hi - lo) - 1.0, -1.0, 1.0))
+        assert one == pytest.approx((a_v, float(np.clip(phi[0] / roll_max, -1.0, 1.0))), abs=1e-12)

@@ -50,7 +50,7 @@ import signal
 import struct
 import time
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -86,12 +86,13 @@ WATCHED_STREAMS = (mc.MSG_ID_ATTITUDE, mc.MSG_ID_VFR_HUD)
 MAX_LEADER_AIRSPEED_ERROR_MPS = 30.0
 """A leader's broadcast airspeed error beyond this (m/s) is not used: no airframe of this size
 has such a range, so it is a corrupt field or a wrong unit."""
+TECS_AIRSPEED_LEAD = 1.0
+"""The law's airspeed lead against an autopilot with TECS (:meth:`BaselineController.fly_within`):
+against SITL's ``plane`` the default 3 kept command, airspeed and height swinging with a 2.8 s period."""
 TURN_GAIN_TAU_S = 20.0
 """Time constant (autopilot time) of the turn-gain estimate (:meth:`BridgeCore._learn_turn_gain`)."""
 TURN_GAIN_MIN_ROLL_RAD = math.radians(8.0)
 """Turns shallower than this teach the turn gain nothing (the coordinated rate is near zero)."""
-TURN_GAIN_MAX_ROLL_RATE_RAD_S = math.radians(3.0)
-"""Only steady bank: while rolling, the yaw rate lags the roll and would bias the gain low."""
 TURN_GAIN_RANGE = (0.5, 1.25)
 TURN_GAIN_DEADBAND = 0.1
 """The gain is flown once it is this far from 1 (and until it is back within half of it): an
@@ -206,13 +207,23 @@ class BaselineController(Controller):
         self.law = Baseline(self.airspeed_range, self.roll_max_rad, r_d, eta_l_d, xi_f_d, gains)
         self.name = "baseline"
 
-    def fly_within(self, limits: FlightLimits) -> None:
+    def fly_within(self, limits: FlightLimits, size_lead: bool = False) -> str | None:
         """Scale the law's airspeed command to the autopilot's and the airframe's common range (the
-        law then never asks for a speed outside it; its bank stays its own, inside the limit)."""
+        law then never asks for a speed outside it; its bank stays its own, inside the limit).
+
+        With ``size_lead``, an autopilot with TECS (it reports ``TECS_SPDWEIGHT``) gets the airspeed
+        lead :data:`TECS_AIRSPEED_LEAD`: TECS shapes its own speed demand (rate-limited, ~0.5-0.7
+        m/s^2 on SITL's ``plane``), so overdriving it only swings the command and the height; the
+        default lead is sized for a flight controller whose airspeed lags its command. Returns what
+        changed, for the event log (None: nothing)."""
         self.airspeed_range = (limits.airspeed_min_mps.value, limits.airspeed_max_mps.value)
         self.law.airspeed_range = self.airspeed_range
         self.roll_max_rad = min(self.roll_max_rad, limits.roll_limit_rad)
         self.law.roll_max_rad = self.roll_max_rad
+        if size_lead and limits.tecs_speed_weight is not None and self.law.gains.airspeed_lead != TECS_AIRSPEED_LEAD:
+            self.law.gains = replace(self.law.gains, airspeed_lead=TECS_AIRSPEED_LEAD)
+            return f"airspeed lead {TECS_AIRSPEED_LEAD:g} (TECS shapes its own speed demand)"
+        return None
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
         """The law in scalar math on the inputs of one world, as floats (obs is empty: features ==
@@ -220,7 +231,8 @@ class BaselineController(Controller):
         law = self.law
         return np.array(guidance_action_scalar(*inputs[:7], law.r_d, law.eta_l_d, law.xi_f_d, law.gains,
                                                self.airspeed_range, self.roll_max_rad, inputs.airspeed_error_l,
-                                               inputs.airspeed_target_age_l, inputs.turn_rate_l))
+                                               inputs.airspeed_target_age_l, inputs.turn_rate_l, inputs.bias_along,
+                                               inputs.bias_cross))
 
     def command(self, action: np.ndarray) -> Command:
         a_airspeed, a_roll = float(action[0]), float(action[1])
@@ -276,6 +288,10 @@ class BridgeConfig:
     law_gains: GuidanceGains = field(default_factory=GuidanceGains)
     """The guidance law's gains: the baseline controller's, and the separation guard's (recorded in
     bridge.json, so that ``replay`` rebuilds the law that flew)."""
+    law_gains_given: bool = False
+    """The user chose ``law_gains`` (``--law-gains``): the bridge flies them as given. Otherwise the
+    baseline's airspeed lead is sized for the autopilot once its parameters are read
+    (:meth:`BaselineController.fly_within`)."""
     params_timeout_s: float = 5.0
     """How long (autopilot time from the first request) the bridge waits for the PARAM_VALUEs of the
     autopilot's limits (:mod:`formation_bridge.companion.autopilot_limits`) before it flies on our airframe's
@@ -294,7 +310,8 @@ class BridgeConfig:
 
 TELEMETRY_COLUMNS = (
     "t_s", "mode", "armed", "commanding", "reason", "est_r_m", "est_eta_l_deg", "est_eta_f_deg", "est_xi_f_deg",
-    "sigma_r_m", "sigma_eta_l_deg", "fix_t_s", "fix_range_m", "fix_azimuth_deg", "fix_elevation_deg",
+    "sigma_r_m", "sigma_eta_l_deg", "est_bias_along_mps", "est_bias_cross_mps",
+    "fix_t_s", "fix_range_m", "fix_azimuth_deg", "fix_elevation_deg",
     "airspeed_f_mps", "airspeed_l_mps", "roll_f_deg", "roll_l_deg", "heading_l_deg", "airspeed_error_l_mps",
     "altitude_f_m",
     "cmd_roll_deg", "cmd_airspeed_mps", "cmd_altitude_m", "step_us")
@@ -568,10 +585,13 @@ class BridgeCore:
     def _settle_limits(self, why: str) -> None:
         self.limits = flight_limits(self.cfg.envelope, self.params)
         self.limits_settled = True
+        self._event(f"limits ({why}): {self.limits.describe()}")
         for law in (self.controller, self._guard):
             if isinstance(law, BaselineController):
-                law.fly_within(self.limits)
-        self._event(f"limits ({why}): {self.limits.describe()}")
+                # the guard flies a residual policy's base law: its gains stay those it was trained with
+                changed = law.fly_within(self.limits, size_lead=law is self.controller and not self.cfg.law_gains_given)
+                if changed:
+                    self._event(changed)
 
     def _check_streams(self) -> None:
         """Every few autopilot heartbeats (1 Hz, ArduPilot's fixed rate: the clock here, since a
@@ -686,8 +706,11 @@ class BridgeCore:
         200 m circle at 25.7 m/s with 23.6 deg of bank (coordinated: 16.4 deg), 0.72 of the rate, and
         a law that counts on 1 needs a standing position error to ask for the difference. The gain is
         the ratio of the yaw rate (Euler rate from ATTITUDE's body rates) to the coordinated rate,
-        both low-passed over the steady turns (``TURN_GAIN_TAU_S``; bank above 8 deg, roll rate below
-        3 deg/s, pitch within 20 deg), flown once it is clear of 1 by ``TURN_GAIN_DEADBAND``."""
+        both low-passed over the turns (``TURN_GAIN_TAU_S``; bank above 8 deg, pitch within 20 deg),
+        flown once it is clear of 1 by ``TURN_GAIN_DEADBAND``. Every sample of the turn counts: the
+        yaw rate lags the roll, and keeping only the instants of steady bank (the turning points of a
+        roll that moves) took the gain 9 % low against SITL (0.67 for the path's 0.74); over the
+        20 s the lag averages out."""
         t, last = att.t_s, self._turn_t
         self._turn_t = t
         v = self.own.get("airspeed")
@@ -696,8 +719,7 @@ class BridgeCore:
         if last is None or not 0.0 < t - last <= 1.0 or v is None or not math.isfinite(v) or v < MIN_AIRSPEED_MPS \
                 or not all(math.isfinite(x) for x in values):
             return
-        if abs(phi) < TURN_GAIN_MIN_ROLL_RAD or abs(att.p_rad_s) > TURN_GAIN_MAX_ROLL_RATE_RAD_S or \
-                abs(theta) > math.radians(20.0):
+        if abs(phi) < TURN_GAIN_MIN_ROLL_RAD or abs(theta) > math.radians(20.0):
             return
         sign = 1.0 if phi > 0 else -1.0
         yaw_rate = (att.q_rad_s * math.sin(phi) + att.r_rad_s * math.cos(phi)) / math.cos(theta)
@@ -872,7 +894,8 @@ class BridgeCore:
         turn_rate_l = (turn_rate_about_velocity(values[6], pitch_l, values[8], values[4])
                        if math.isfinite(pitch_l) and values[4] >= MIN_AIRSPEED_MPS else math.nan)
         inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v,
-                           airspeed_target_age_l=age, turn_rate_l=turn_rate_l)
+                           airspeed_target_age_l=age, turn_rate_l=turn_rate_l, bias_along=est.bias_along,
+                           bias_cross=est.bias_cross)
         controller = self._guarded(est.r)
         try:
             obs = _NO_OBSERVATION
@@ -1011,7 +1034,8 @@ class BridgeCore:
             f"{self.t_s:.3f}", mc.MODE_NAMES.get(self.mode, self.mode) if self.mode is not None else "",
             int(self.armed), int(self.commanding), self.reason,
             f(est and est.r), f(est and est.eta_l, deg), f(est and est.eta_f, deg), f(est and est.xi_f, deg),
-            f(est and est.sigma_r), f(est and est.sigma_eta_l, deg),
+            f(est and est.sigma_r), f(est and est.sigma_eta_l, deg), f(est and est.bias_along),
+            f(est and est.bias_cross),
             f(fix and fix.t_sample_s, fmt=".3f"), f(fix and fix.range_m), f(fix and fix.azimuth_rad, deg),
             f(fix and fix.elevation_rad, deg), f(o.get("airspeed")), f(ld.get("airspeed")), f(o.get("roll"), deg),
             f(ld.get("roll"), deg), f(ld.get("heading"), deg), f(self._airspeed_error_l),
@@ -1569,7 +1593,8 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     cfg = BridgeConfig(envelope=af.envelope, sensor=scn.sensor_profile, r_d_m=f.range_m, eta_l_d_rad=f.eta_l_rad,
                        xi_f_d_rad=f.xi_f_rad, target_sysid=target_sysid, leader_sysid=leader_sysid, sysid=sysid,
                        control_hz=rate, altitude_gain_per_s=af.response.altitude_gain_per_s, streams_s=streams,
-                       until_s=until_s, law_gains=law_gains_for(policy, gains))  # a residual's guard: its base law
+                       until_s=until_s, law_gains=law_gains_for(policy, gains),  # a residual's guard: its base law
+                       law_gains_given=gains is not None)
     return BridgeSetup(BridgeCore(cfg, controller), scn, rate, policy_hz)
 
 

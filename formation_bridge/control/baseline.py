@@ -19,7 +19,8 @@ from formation_bridge.control.observations import ROLL_SCALE_RAD
 if TYPE_CHECKING:  # (the companion computer flies the law without the training env)
     from formation_bridge.learning.env import EnvConfig, FormationVecEnv
 
-FEATURES = ("rho", "eta_l", "eta_f", "V_l", "V_f", "phi_l", "xi_f", "V_err_l", "V_target_age_l", "omega_l")
+FEATURES = ("rho", "eta_l", "eta_f", "V_l", "V_f", "phi_l", "xi_f", "V_err_l", "V_target_age_l", "omega_l",
+            "b_along", "b_cross")
 
 BaselineGains = GuidanceGains
 """The baseline's gains are the guidance law's (kept under this name for readers of this module)."""
@@ -31,7 +32,7 @@ def baseline_config(config: EnvConfig) -> EnvConfig:
 
 
 class Baseline:
-    """Callable controller: observations (N, 10) of :data:`FEATURES` -> actions in [-1, 1] (N, 2)."""
+    """Callable controller: observations (N, 12) of :data:`FEATURES` -> actions in [-1, 1] (N, 2)."""
 
     def __init__(self, airspeed_range: tuple[float, float], roll_max_rad: float, r_d: float, eta_l_d: float,
                  xi_f_d: float, gains: BaselineGains | None = None) -> None:
@@ -50,8 +51,8 @@ class Baseline:
         return cls(env.airspeed_range, env.roll_max_rad, f.range_m, f.eta_l_rad, f.xi_f_rad, gains)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        rho, eta_l, eta_f, v_l, v_f, phi_l_n, xi_f, v_err_l, age_l, omega_l = np.asarray(obs, dtype=float).T
+        rho, eta_l, eta_f, v_l, v_f, phi_l_n, xi_f, v_err_l, age_l, omega_l, b_a, b_c = np.asarray(obs, dtype=float).T
         airspeed_cmd, roll_cmd = guidance_commands(1.0 / rho, eta_l, eta_f, xi_f, v_l, v_f, phi_l_n * ROLL_SCALE_RAD,
                                                    self.r_d, self.eta_l_d, self.xi_f_d, self.gains, v_err_l, age_l,
-                                                   omega_l)
+                                                   omega_l, b_a, b_c)
         return normalise_action(airspeed_cmd, roll_cmd, self.airspeed_range, self.roll_max_rad)

@@ -287,6 +287,12 @@ class EstimatedRelative(NamedTuple):
     xi_f_dot: float
     chi_l: float
     """Estimated leader course, rad."""
+    bias_along: float = 0.0
+    """The relative velocity's bias ``b_a`` along the leader's track, m/s (0 without the bias states):
+    what the follower moves beyond its airspeed along its heading (an airspeed that reads low, as an
+    ArduPlane's equivalent airspeed does at altitude) -- the law flies it out (``guidance_commands``)."""
+    bias_cross: float = 0.0
+    """The bias ``b_c`` to the right of the leader's track, m/s (sideslip, a heading offset)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -691,6 +697,8 @@ def relative(state: EstimatorState, inputs: Inputs) -> EstimatedRelative:
         eta_f_dot=bearing_dot - inputs.turn_rate_f,
         xi_f_dot=-xi_l_dot,
         chi_l=chi,
+        bias_along=b_a,
+        bias_cross=b_c,
     )
 
 

@@ -145,6 +145,14 @@ class GuidanceGains:
     follower 4.4 deg off its azimuth for the whole descending orbit of the spiral (docs/guidance.md,
     "Fading the feed-forward")."""
 
+    velocity_bias_max_mps: float = 3.0
+    """The EKF's estimate of the follower's velocity beyond its airspeed along its heading (the
+    relative velocity's bias, ``EstimatedRelative.bias_along``/``bias_cross``) is taken out of the
+    commanded velocity, bounded to this magnitude (m/s). An ArduPlane reports equivalent airspeed,
+    which at altitude reads several per cent below the true airspeed; a law that took it as true
+    airspeed would hold its slot ``bias / k_position_per_s`` metres off (docs/guidance.md, "The
+    velocity bias")."""
+
     brake_mps2: float = 1.15
     """The closing speed on the leader is capped at what the airframe can shed before the keep-out
     circle: ``c`` with ``c brake_lag_s + c^2 / (2 brake) = dist - R_h`` -- its airspeed slews at
@@ -165,7 +173,7 @@ class GuidanceGains:
                 "leader_airspeed_feedforward_fade_s",
                 f"must be finite and > 0 (got {self.leader_airspeed_feedforward_fade_s})")
         for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s",
-                     "airspeed_lead"):
+                     "airspeed_lead", "velocity_bias_max_mps"):
             require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
         require(self.separation_m >= 0, "separation_m", f"must be >= 0 (got {self.separation_m})")
         require(0 < self.separation_fraction < 1, "separation_fraction",
@@ -395,12 +403,15 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
 
 
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
-                      gains: GuidanceGains, airspeed_error_l=0.0, airspeed_target_age_l=0.0, turn_rate_l=math.nan
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      gains: GuidanceGains, airspeed_error_l=0.0, airspeed_target_age_l=0.0, turn_rate_l=math.nan,
+                      bias_along=0.0, bias_cross=0.0) -> tuple[np.ndarray, np.ndarray]:
     """Airspeed (m/s) and roll (rad) commands, arrays broadcast to a common shape (N,);
     ``airspeed_error_l``: the leader's broadcast airspeed error (target - airspeed, m/s);
     ``airspeed_target_age_l``: the time since that target last changed (s; fades the feed-forward);
-    ``turn_rate_l``: the leader's turn rate about its velocity (rad/s; NaN where not known)."""
+    ``turn_rate_l``: the leader's turn rate about its velocity (rad/s; NaN where not known);
+    ``bias_along``, ``bias_cross``: the follower's velocity beyond its airspeed along its heading,
+    in the leader's axes (m/s; the EKF's bias estimate): the follower moves by it whatever it is
+    commanded, so the command leaves it out."""
     h = r * np.cos(xi_f)
     h_d = r_d * np.cos(xi_f_d)
     d_x, d_y = h * np.cos(eta_l), h * np.sin(eta_l)
@@ -411,15 +422,19 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
     norm = np.maximum(np.hypot(c_x, c_y), 1e-9)
     sat = np.minimum(1.0, gains.v_correction_max_mps / norm)
     v_x, v_y = v_x - sat * c_x, v_y - sat * c_y
+    b_norm = np.maximum(np.hypot(bias_along, bias_cross), 1e-9)
+    b_sat = np.minimum(1.0, gains.velocity_bias_max_mps / b_norm)
+    b_x, b_y = b_sat * bias_along, b_sat * bias_cross
     if gains.separation_m > 0:
         # the commanded velocity relative to the leader's rotating frame, kept out of the keep-out sphere
         f_x, f_y = airspeed_l - omega_l * d_y, omega_l * d_x
         goal = np.hypot(d_x - s_x, d_y - s_y)
-        chi_f = eta_l - eta_f + np.pi  # the follower's actual course in these axes (climb neglected)
+        chi_f = eta_l - eta_f + np.pi  # the follower's heading-derived course in these axes (climb neglected)
         u_x, u_y, conflict = avoid_leader(d_x, d_y, r * np.sin(xi_f), v_x - f_x, v_y - f_y,
-                                          airspeed_f * np.cos(chi_f) - f_x, airspeed_f * np.sin(chi_f) - f_y,
-                                          goal, r_d, gains, f_x, f_y)
+                                          airspeed_f * np.cos(chi_f) + b_x - f_x,
+                                          airspeed_f * np.sin(chi_f) + b_y - f_y, goal, r_d, gains, f_x, f_y)
         v_x, v_y = np.where(conflict, u_x + f_x, v_x), np.where(conflict, u_y + f_y, v_y)
+    v_x, v_y = v_x - b_x, v_y - b_y  # what the airspeed along the heading has to add to the bias
     airspeed_cmd = np.hypot(v_x, v_y)
     gap = airspeed_cmd - airspeed_f
     airspeed_cmd = airspeed_cmd + (gains.airspeed_lead - 1.0) * np.sign(gap) * np.maximum(
@@ -437,7 +452,8 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
                            phi_l: float, r_d: float, eta_l_d: float, xi_f_d: float, gains: GuidanceGains,
                            airspeed_range: tuple[float, float], roll_max_rad: float,
                            airspeed_error_l: float = 0.0, airspeed_target_age_l: float = 0.0,
-                           turn_rate_l: float = math.nan) -> tuple[float, float]:
+                           turn_rate_l: float = math.nan, bias_along: float = 0.0,
+                           bias_cross: float = 0.0) -> tuple[float, float]:
     """:func:`guidance_commands` + :func:`normalise_action` for one world, in ``math`` (no numpy).
 
     The companion computer's fast path (~10x faster than the array version on one world); equal
@@ -453,14 +469,17 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
     c_y = gains.k_position_per_s * (d_y - s_y)
     sat = min(1.0, gains.v_correction_max_mps / max(math.hypot(c_x, c_y), 1e-9))
     v_x, v_y = airspeed_l - omega_l * s_y - sat * c_x, omega_l * s_x - sat * c_y
+    b_sat = min(1.0, gains.velocity_bias_max_mps / max(math.hypot(bias_along, bias_cross), 1e-9))
+    b_x, b_y = b_sat * bias_along, b_sat * bias_cross
     if gains.separation_m > 0:
         f_x, f_y = airspeed_l - omega_l * d_y, omega_l * d_x
         chi_f = eta_l - eta_f + math.pi
         turned = _avoid_scalar(d_x, d_y, r * math.sin(xi_f), v_x - f_x, v_y - f_y,
-                               airspeed_f * math.cos(chi_f) - f_x, airspeed_f * math.sin(chi_f) - f_y,
+                               airspeed_f * math.cos(chi_f) + b_x - f_x, airspeed_f * math.sin(chi_f) + b_y - f_y,
                                math.hypot(d_x - s_x, d_y - s_y), r_d, gains, f_x, f_y)
         if turned is not None:
             v_x, v_y = turned[0] + f_x, turned[1] + f_y
+    v_x, v_y = v_x - b_x, v_y - b_y
     chi_err = math.atan2(v_y, v_x) - (eta_l - eta_f + math.pi)
     chi_err = math.pi - (math.pi - chi_err) % (2 * math.pi)  # wrap to (-pi, pi], as relative.wrap_pi
     roll_cmd = math.atan(airspeed_f * (omega_l + gains.k_course_per_s * chi_err) / G_MPS2)
@@ -489,7 +508,7 @@ def guidance_action(o, airspeed_range: tuple[float, float], roll_max_rad: float,
     """The law on :class:`~formation_bridge.control.observations.ObsInputs` -> actions in [-1, 1] (N, 2)."""
     airspeed_cmd, roll_cmd = guidance_commands(o.r, o.eta_l, o.eta_f, o.xi_f, o.airspeed_l, o.airspeed_f, o.phi_l,
                                                o.r_d, o.eta_l_d, o.xi_f_d, gains, o.airspeed_error_l,
-                                               o.airspeed_target_age_l, o.turn_rate_l)
+                                               o.airspeed_target_age_l, o.turn_rate_l, o.bias_along, o.bias_cross)
     return normalise_action(airspeed_cmd, roll_cmd, airspeed_range, roll_max_rad)
 
 

@@ -46,6 +46,11 @@ class ObsInputs(NamedTuple):
     """The leader's turn rate about its airspeed vector from its broadcast roll, pitch, climb and
     airspeed (:func:`~formation_bridge.physics.relative.turn_rate_about_velocity`), rad/s; NaN where unknown
     (the law then takes ``g tan(phi_l) / V_l``)."""
+    bias_along: np.ndarray | float = 0.0
+    """The follower's velocity beyond its airspeed along its heading, along the leader's track, m/s:
+    the EKF's bias estimate (``EstimatedRelative.bias_along``); 0 where nothing estimates it."""
+    bias_cross: np.ndarray | float = 0.0
+    """The same to the right of the leader's track, m/s."""
 
 
 class Feature(NamedTuple):
@@ -86,6 +91,10 @@ FEATURES: dict[str, Feature] = {
     "V_target_age_l": Feature("s", "time since the leader's airspeed target last changed (raw and unbounded: "
                               "what the law's feed-forward fades with, not a learning feature)",
                               lambda o: o.airspeed_target_age_l),
+    "b_along": Feature("m/s", "the EKF's velocity bias along the leader's track (raw, 0 without the EKF: a law "
+                       "input)", lambda o: o.bias_along),
+    "b_cross": Feature("m/s", "the EKF's velocity bias to the right of the leader's track (raw, 0 without the "
+                       "EKF: a law input)", lambda o: o.bias_cross),
     # Normalised features.
     "e_r": Feature(f"{RANGE_SCALE_M} m", "range error (r - r_d) / 50 m, clipped to +-4",
                    lambda o: _clip4((o.r - o.r_d) / RANGE_SCALE_M)),

@@ -190,7 +190,7 @@ class Policy:
             return a
         base = guidance_action_scalar(*inputs[:7], inputs.r_d, inputs.eta_l_d, inputs.xi_f_d, self.base_gains,
                                       *self._base_limits, inputs.airspeed_error_l, inputs.airspeed_target_age_l,
-                                      inputs.turn_rate_l)
+                                      inputs.turn_rate_l, inputs.bias_along, inputs.bias_cross)
         # compose_residual in floats: the same two roundings per entry as its numpy version
         return np.array([min(max(b + s * min(max(r, -1.0), 1.0), -1.0), 1.0)
                          for b, s, r in zip(base, self.residual_scale.tolist(), a.tolist(), strict=True)])

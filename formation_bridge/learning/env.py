@@ -155,6 +155,11 @@ class EnvConfig:
     YAML file, :mod:`formation_bridge.physics.autopilot_profile`): the kinematic world's follower flies its
     lags, rate limits and climb/sink limits; the JSBSim twin's follower setpoints are shaped to it.
     None: the airframe's ``response`` (our own flight controller)."""
+    airspeed_reads: float = 1.0
+    """The follower's airspeed as its autopilot reports and holds it, per true airspeed. An
+    ArduPlane's is equivalent airspeed: SITL's ``plane`` reports 0.933 of its true airspeed at
+    760 m above sea level (docs/arduplane.md). The EKF and the controller see the reported value,
+    and the follower flies the command as the reported one (true airspeed = command / reads)."""
     sim: Literal["kinematic", "jsbsim"] = "kinematic"
     """World backend: the batched kinematic lag model, or JSBSim 6-DOF twins (evaluation)."""
     estimator: Literal["none", "ekf"] = "none"
@@ -178,6 +183,8 @@ class EnvConfig:
             require(0 < self.control_hz <= 200, "control_hz", "must be in (0, 200]")
         require(0 < self.collision_range_m < self.lost_range_m, "collision_range_m",
                 "needs 0 < collision_range_m < lost_range_m")
+        require(0.5 <= self.airspeed_reads <= 1.5, "airspeed_reads",
+                f"must be in [0.5, 1.5] (got {self.airspeed_reads})")
         require(self.sim in ("kinematic", "jsbsim"), "sim", f"must be kinematic or jsbsim (got {self.sim!r})")
         require(self.estimator in ("none", "ekf"), "estimator", f"must be none or ekf (got {self.estimator!r})")
         require(self.estimator == "none" or self.obs_source == "sensor", "estimator",
@@ -259,6 +266,8 @@ class FormationVecEnv:
         self._held = np.zeros((4, n_worlds))
         self._rel = self._held
         """(4, N) r, eta_l, eta_f, xi_f of the latest observation (held raw, or the EKF's estimate)."""
+        self._bias = np.zeros((2, n_worlds))
+        """(2, N) the EKF's velocity bias along and across the leader's track (0 without it), m/s."""
         self._arrived = np.zeros(n_worlds, dtype=bool)
         self._source = np.full(n_worlds, -1, dtype=np.int64)
         self._last_inputs: ObsInputs | None = None
@@ -337,6 +346,7 @@ class FormationVecEnv:
             self._ring_body[:, :, mask] = self._body[None][:, :, mask]
             self._ring_t[:, mask] = 0.0
             self._last_fix_t[mask] = -np.inf
+            self._bias[:, mask] = 0.0
             for i in rows:
                 self.estimators[i] = self._new_estimator()
         # only the new episodes' sensors move on; the other worlds keep this step's deliveries
@@ -438,14 +448,16 @@ class FormationVecEnv:
             out = e.estimate(t_i)
             if out is not None and math.isfinite(out.r + out.eta_l + out.eta_f + out.xi_f):
                 rel[:, i] = (out.r, out.eta_l, out.eta_f, out.xi_f)
+                self._bias[:, i] = (out.bias_along, out.bias_cross)
             else:
                 rel[:, i] = self._held[:, i]
+                self._bias[:, i] = 0.0
         return rel
 
     def _observe(self, feed: np.ndarray | None = None) -> np.ndarray:
         """The observation of every world; ``feed`` (bool (N,), default all): whose filters take this step."""
         leader, follower = self._views
-        v_l, v_f = leader.airspeed_mps, follower.airspeed_mps
+        v_l, v_f = leader.airspeed_mps, follower.airspeed_mps * self.config.airspeed_reads
         if self.config.obs_source == "sensor" and self.sensor.sigma_v_mps > 0:
             noise = self.sensor.sigma_v_mps * self.rng.standard_normal((2, self.n))
             v_l, v_f = v_l + noise[0], v_f + noise[1]
@@ -470,6 +482,7 @@ class FormationVecEnv:
             # airspeed as observed), as the bridge computes it; the kinematic world: pitch = flight path
             turn_rate_l=turn_rates_about_velocity(leader.phi_rad, self.world.theta_rad[LEADER] if self._jsbsim
                                                   else leader.gamma_rad, leader.climb_mps, v_l),
+            bias_along=self._bias[0].copy(), bias_cross=self._bias[1].copy(),
         )
         return observe(self.config.observation, self._last_inputs)
 
@@ -518,7 +531,8 @@ class FormationVecEnv:
             "airspeed_clamped": (airspeed_cmd < env.airspeed_min_mps) | (airspeed_cmd > env.airspeed_max_mps),
             "roll_clamped": np.abs(roll_cmd) > env.bank_limit_rad(v_f),
         }
-        self.world.step(roll_cmd, airspeed_cmd, altitude_cmd)
+        # the autopilot holds its reported airspeed at the command
+        self.world.step(roll_cmd, airspeed_cmd / self.config.airspeed_reads, altitude_cmd)
         self._read_world()
         self.steps += 1
         action_change = action - self.prev_action
