@@ -3,7 +3,7 @@
 
     python scripts/bench_sitl.py [--arduplane PATH] [--scenario circle_paper ...] [--seeds 10]
                                  [--controller policy baseline] [--policy DIR] [--duration 240]
-                                 [--json FILE]
+                                 [--jobs 2] [--json FILE]
 
 For every scenario, controller and seed it starts a fresh SITL (``--model plane --speedup 1 -w``
 with the ``plane.parm`` beside the binary, its own ``-I`` instance and scratch directory), flies
@@ -25,6 +25,7 @@ import os
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,7 +38,8 @@ def fly(binary: Path, scenario: str, controller: str, seed: int, duration_s: flo
         policy: Path | None = None) -> dict:
     """One flight against a fresh SITL; the ``sim --json`` object plus the exit code."""
     with tempfile.TemporaryDirectory(prefix="sitl-") as scratch, \
-            sitl.run_sitl(binary, sitl.free_instance(60, 100), Path(scratch)) as endpoint:
+            sitl.run_sitl(binary, sitl.free_instance(60 + 8 * (seed % 5), 100), Path(scratch)) as endpoint:
+        # (flights started together look from different instances: a port is free until SITL binds it)
         cmd = [sys.executable, "-m", "formation_bridge", "sim", "--scenario", scenario, "--follower-endpoint",
                endpoint, "--duration", repr(duration_s), "--seed", str(seed), "--json", "--no-plots", "--out", str(out)]
         if controller == "baseline":
@@ -106,26 +108,31 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--policy", type=Path, help="the policy directory the 'policy' controller flies")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default: 10)")
     p.add_argument("--duration", type=float, default=240.0, help="simulated seconds of formation (default: 240)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="flights at once, each its own SITL (default 1; 2 on two cores keeps realtime)")
     p.add_argument("--json", type=Path, help="write every flight's JSON and the table's rows here")
     args = p.parse_args(argv)
     if not sitl.usable(args.arduplane):
         sys.stderr.write(f"bench_sitl: no ArduPlane SITL binary with plane.parm beside it at {args.arduplane}\n")
         return 2
-    if args.seeds < 1 or not math.isfinite(args.duration) or args.duration <= 0:
-        sys.stderr.write("bench_sitl: --seeds must be >= 1 and --duration > 0\n")
+    if args.seeds < 1 or args.jobs < 1 or not math.isfinite(args.duration) or args.duration <= 0:
+        sys.stderr.write("bench_sitl: --seeds and --jobs must be >= 1 and --duration > 0\n")
         return 2
     rows, flights = {}, {}
     with tempfile.TemporaryDirectory(prefix="bench-sitl-") as out:
         try:
             for scenario in args.scenario:
                 for controller in args.controller:
-                    done = []
-                    for seed in range(args.seeds):
-                        r = fly(args.arduplane, scenario, controller, seed, args.duration, Path(out), args.policy)
-                        e = (r.get("scenarios") or [{}])[0]
-                        sys.stderr.write(f"{scenario} {controller} seed {seed}: exit {r['exit_code']}, success "
-                                         f"{e.get('success_rate')}, range rms {e.get('range_rms_m')}\n")
-                        done.append(r)
+                    with ThreadPoolExecutor(args.jobs) as pool_:  # (each flight is its own processes)
+                        futures = [pool_.submit(fly, args.arduplane, scenario, controller, seed, args.duration,
+                                                Path(out), args.policy) for seed in range(args.seeds)]
+                        done = []
+                        for seed, future in enumerate(futures):
+                            r = future.result()
+                            e = (r.get("scenarios") or [{}])[0]
+                            sys.stderr.write(f"{scenario} {controller} seed {seed}: exit {r['exit_code']}, success "
+                                             f"{e.get('success_rate')}, range rms {e.get('range_rms_m')}\n")
+                            done.append(r)
                     flights[f"{scenario}/{controller}"] = done
                     rows[(scenario, controller)] = pool(done)
         except KeyboardInterrupt:

@@ -4,6 +4,8 @@ airspeed lead sized for an autopilot with TECS."""
 
 import math
 
+import numpy as np
+
 from formation_bridge.companion import codec as mc
 from formation_bridge.companion.autopilot_limits import AIRFRAME, REQUESTED_PARAMS, flight_limits, speed_refusal
 from formation_bridge.companion.bridge import (
@@ -90,3 +92,47 @@ def test_an_autopilot_with_tecs_gets_the_lead_sized_for_it():
     run(core, 0, 20)
     _answer(core, {k: v for k, v in SITL.items() if k != "TECS_SPDWEIGHT"})
     assert core.limits_settled and core.controller.law.gains.airspeed_lead == GuidanceGains().airspeed_lead
+
+
+def test_the_airspeed_command_to_tecs_goes_through_a_low_pass():
+    """A command dithering +-0.25 m/s every 0.3 s (the estimate's noise) reaches TECS as a few
+    changes, not one each time it crosses the dead-band; the guard's brake is not delayed; an
+    autopilot without TECS gets the command as it is."""
+    core = _core()
+    run(core, 0, 20)
+    _answer(core, SITL)
+    sent = []
+    for k in range(400):  # 20 s at 20 Hz
+        core.t_s = 0.05 * k
+        raw = 25.0 + (0.25 if (k // 6) % 2 else -0.25)
+        sent.append(core._tecs_airspeed_mps(raw, guarded=False))
+    tail = np.array(sent[100:])
+    assert np.ptp(tail) < 0.2  # under the 0.2 m/s dead-band: the speed demand is left alone
+    assert abs(tail.mean() - 25.0) < 0.05
+    assert core._tecs_airspeed_mps(20.0, guarded=True) == 20.0  # braking inside the guard: at once
+    # the low-pass is on the command path: a step reaches ~63 % after one time constant
+    core._tecs_airspeed = None
+    core.t_s = 100.0
+    core._tecs_airspeed_mps(24.0, guarded=False)
+    for k in range(1, 21):
+        core.t_s = 100.0 + 0.05 * k
+        v = core._tecs_airspeed_mps(26.0, guarded=False)
+    assert abs(v - (24.0 + 2.0 * (1 - math.exp(-1.0)))) < 1e-9
+
+
+def test_a_residual_policy_s_base_law_gets_the_tecs_lead_too():
+    """policies/default corrects the law: against TECS its base law (and the guard's, the same law)
+    flies the lead sized for TECS."""
+    from formation_bridge import paths
+    from formation_bridge.companion.bridge import PolicyController
+    from formation_bridge.control.policy import load_policy
+
+    policy = load_policy(paths.policies_dir() / "default")
+    assert policy.base != "none" and policy.base_gains.airspeed_lead != TECS_AIRSPEED_LEAD
+    cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), law_gains=policy.base_gains)
+    core = BridgeCore(cfg, PolicyController(policy))
+    run(core, 0, 20)
+    _answer(core, SITL)
+    assert policy.base_gains.airspeed_lead == TECS_AIRSPEED_LEAD
+    assert core._guard.law.gains.airspeed_lead == TECS_AIRSPEED_LEAD
+    assert any("base law's airspeed lead" in e for _, e in core.events)

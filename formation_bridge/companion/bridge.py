@@ -161,6 +161,20 @@ class Controller:
         """``command`` inverted: a physical command -> this controller's action in [-1, 1]."""
         raise NotImplementedError  # pragma: no cover - interface
 
+    def fly_within(self, limits: FlightLimits, size_lead: bool = False) -> str | None:
+        """Adapt to the autopilot's limits once they are read; what changed, for the event log."""
+        return None
+
+
+def tecs_lead(gains: GuidanceGains, limits: FlightLimits) -> GuidanceGains | None:
+    """The law's gains with the airspeed lead :data:`TECS_AIRSPEED_LEAD`, for an autopilot with TECS
+    (it reports ``TECS_SPDWEIGHT``): TECS shapes its own speed demand (rate-limited, ~0.5-0.7 m/s^2
+    on SITL's ``plane``), so overdriving it only swings the command and the height; the default
+    lead is sized for a flight controller whose airspeed lags its command. None: no change."""
+    if limits.tecs_speed_weight is None or gains.airspeed_lead == TECS_AIRSPEED_LEAD:
+        return None
+    return replace(gains, airspeed_lead=TECS_AIRSPEED_LEAD)
+
 
 class PolicyController(Controller):
     def __init__(self, policy) -> None:
@@ -178,6 +192,15 @@ class PolicyController(Controller):
         """The policy's applied action; ``inputs`` of one world as floats (the bridge's tick: the
         residual's base law in scalar math)."""
         return self.policy.applied_action_one(obs, inputs)
+
+    def fly_within(self, limits: FlightLimits, size_lead: bool = False) -> str | None:
+        """A residual policy's base law gets the lead sized for a TECS autopilot (:func:`tecs_lead`);
+        its network's correction stays as trained."""
+        gains = tecs_lead(self.policy.base_gains, limits) if size_lead and self.policy.base != "none" else None
+        if gains is None:
+            return None
+        self.policy.base_gains = gains
+        return f"base law's airspeed lead {TECS_AIRSPEED_LEAD:g} (TECS shapes its own speed demand)"
 
     def command(self, action: np.ndarray) -> Command:
         """:meth:`Policy.scale` of the action in floats (the same roundings), one value per command."""
@@ -209,21 +232,17 @@ class BaselineController(Controller):
 
     def fly_within(self, limits: FlightLimits, size_lead: bool = False) -> str | None:
         """Scale the law's airspeed command to the autopilot's and the airframe's common range (the
-        law then never asks for a speed outside it; its bank stays its own, inside the limit).
-
-        With ``size_lead``, an autopilot with TECS (it reports ``TECS_SPDWEIGHT``) gets the airspeed
-        lead :data:`TECS_AIRSPEED_LEAD`: TECS shapes its own speed demand (rate-limited, ~0.5-0.7
-        m/s^2 on SITL's ``plane``), so overdriving it only swings the command and the height; the
-        default lead is sized for a flight controller whose airspeed lags its command. Returns what
-        changed, for the event log (None: nothing)."""
+        law then never asks for a speed outside it; its bank stays its own, inside the limit); with
+        ``size_lead``, the lead sized for a TECS autopilot (:func:`tecs_lead`)."""
         self.airspeed_range = (limits.airspeed_min_mps.value, limits.airspeed_max_mps.value)
         self.law.airspeed_range = self.airspeed_range
         self.roll_max_rad = min(self.roll_max_rad, limits.roll_limit_rad)
         self.law.roll_max_rad = self.roll_max_rad
-        if size_lead and limits.tecs_speed_weight is not None and self.law.gains.airspeed_lead != TECS_AIRSPEED_LEAD:
-            self.law.gains = replace(self.law.gains, airspeed_lead=TECS_AIRSPEED_LEAD)
-            return f"airspeed lead {TECS_AIRSPEED_LEAD:g} (TECS shapes its own speed demand)"
-        return None
+        gains = tecs_lead(self.law.gains, limits) if size_lead else None
+        if gains is None:
+            return None
+        self.law.gains = gains
+        return f"airspeed lead {TECS_AIRSPEED_LEAD:g} (TECS shapes its own speed demand)"
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
         """The law in scalar math on the inputs of one world, as floats (obs is empty: features ==
@@ -298,6 +317,9 @@ class BridgeConfig:
     for the ones not answered. No command goes out before."""
     tecs_height_max_m: float = 10.0
     """Bound on the altitude demand added for TECS's height-for-speed trade (:meth:`BridgeCore._decide`)."""
+    tecs_airspeed_tau_s: float = 1.0
+    """Time constant (autopilot time) of the low-pass on the airspeed command to an autopilot with
+    TECS (:meth:`BridgeCore._tecs_airspeed_mps`); 0: none."""
     tecs_height_tau_s: float = 10.0
     """Time constant (autopilot time) of the low-pass through which that trade is added
     (:meth:`BridgeCore._tecs_height_m`): twice TECS's default ``TECS_TIME_CONST``."""
@@ -411,6 +433,8 @@ class BridgeCore:
         self.stats["turn_gain_samples"] = 0
         self._tecs_height: tuple[float, float] | None = None
         """(autopilot time, m): the low-passed height-for-speed trade of the last tick that added it."""
+        self._tecs_airspeed: tuple[float, float] | None = None
+        """(autopilot time, value) of the low-passed airspeed command to a TECS autopilot."""
         self._without_clock = 0
         """Autopilot messages since the last ATTITUDE that moved the clock (:meth:`_watch_clock`)."""
         self._heartbeat_asked_s: float | None = None
@@ -586,12 +610,10 @@ class BridgeCore:
         self.limits = flight_limits(self.cfg.envelope, self.params)
         self.limits_settled = True
         self._event(f"limits ({why}): {self.limits.describe()}")
-        for law in (self.controller, self._guard):
-            if isinstance(law, BaselineController):
-                # the guard flies a residual policy's base law: its gains stay those it was trained with
-                changed = law.fly_within(self.limits, size_lead=law is self.controller and not self.cfg.law_gains_given)
-                if changed:
-                    self._event(changed)
+        for law in (self.controller, self._guard):  # (the guard's law: a residual's base law, as the policy's)
+            changed = law.fly_within(self.limits, size_lead=not self.cfg.law_gains_given) if law is not None else None
+            if changed:
+                self._event(changed)
 
     def _check_streams(self) -> None:
         """Every few autopilot heartbeats (1 Hz, ArduPilot's fixed rate: the clock here, since a
@@ -923,6 +945,8 @@ class BridgeCore:
                                 else np.zeros_like(self.prev_action))
         lim = self.limits  # the autopilot's and the airframe's (autopilot_limits)
         airspeed = min(max(cmd.airspeed_mps, lim.airspeed_min_mps.value), lim.airspeed_max_mps.value)
+        if lim.tecs_speed_weight is not None:
+            airspeed = self._tecs_airspeed_mps(airspeed, guarded=controller is not self.controller)
         roll = cmd.roll_rad
         if self.turn_gain != 1.0 and abs(roll) < math.pi / 2:  # the turn rate the controller meant (_learn_turn_gain)
             roll = math.atan(math.tan(roll) / self.turn_gain)
@@ -976,6 +1000,21 @@ class BridgeCore:
             a = 1.0 - math.exp(-(t - last[0]) / self.cfg.tecs_height_tau_s)
             self._tecs_height = (t, last[1] + a * (h - last[1]))
         return self._tecs_height[1]
+
+    def _tecs_airspeed_mps(self, airspeed_mps: float, guarded: bool) -> float:
+        """The airspeed command to an autopilot with TECS, through a low-pass (``tecs_airspeed_tau_s``;
+        not while the separation guard flies: its brake goes out at once). The controllers' command
+        carries the estimate's noise (0.2 m/s RMS in a steady orbit under the paper sensor); sent
+        raw it crossed the speed dead-band every 0.2-0.4 s, and each change stepped TECS's speed
+        demand at the fastest rate, which SITL's plane answered with pitch and throttle transients
+        of up to 4 m/s of climb (its elevation's 1-3 deg spikes)."""
+        t, last = self.t_s, self._tecs_airspeed
+        if guarded or last is None or not 0.0 <= t - last[0] <= 1.0 or self.cfg.tecs_airspeed_tau_s <= 0.0:
+            self._tecs_airspeed = (t, airspeed_mps)
+        else:
+            a = 1.0 - math.exp(-(t - last[0]) / self.cfg.tecs_airspeed_tau_s)
+            self._tecs_airspeed = (t, last[1] + a * (airspeed_mps - last[1]))
+        return self._tecs_airspeed[1]
 
     def _guarded(self, r_m: float) -> Controller:
         """The controller for this tick: the policy, or the guidance law inside the separation guard."""
