@@ -117,7 +117,7 @@ def test_the_airspeed_command_to_tecs_goes_through_a_low_pass():
     for k in range(1, 21):
         core.t_s = 100.0 + 0.05 * k
         v = core._tecs_airspeed_mps(26.0, guarded=False)
-    assert abs(v - (24.0 + 2.0 * (1 - math.exp(-1.0)))) < 1e-9
+    assert abs(v - (24.0 + 2.0 * (1 - math.exp(-1.0 / core.cfg.tecs_airspeed_tau_s)))) < 1e-9
 
 
 def test_a_residual_policy_s_base_law_gets_the_tecs_lead_too():

@@ -317,7 +317,7 @@ class BridgeConfig:
     for the ones not answered. No command goes out before."""
     tecs_height_max_m: float = 10.0
     """Bound on the altitude demand added for TECS's height-for-speed trade (:meth:`BridgeCore._decide`)."""
-    tecs_airspeed_tau_s: float = 1.0
+    tecs_airspeed_tau_s: float = 0.5
     """Time constant (autopilot time) of the low-pass on the airspeed command to an autopilot with
     TECS (:meth:`BridgeCore._tecs_airspeed_mps`); 0: none."""
     tecs_height_tau_s: float = 10.0
