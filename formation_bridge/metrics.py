@@ -18,7 +18,11 @@ All functions are pure. Inputs are one episode's arrays sampled every control st
   of |e_r(0)| (0 if it never crosses).
 - ``control_effort``: RMS of the per-step change of each command (roll in deg, airspeed m/s).
 - ``closest_approach_m``: the smallest range to the leader over the whole episode (given the
-  range series; a safety figure: the env ends an episode as a collision below 3 m).
+  range series; a safety figure: the env ends an episode as a collision below 3 m). In a
+  formation, each follower's is to the nearest other aircraft.
+
+A formation (several followers) is scored per follower (:func:`aggregate` of its episodes) and
+as a whole by :func:`formation_aggregate`: each top-level figure is the worst follower's.
 """
 
 from __future__ import annotations
@@ -192,3 +196,41 @@ def _weighted_mean(pairs: list[tuple[float, int]]) -> float | None:
     """Mean of the finite values weighted by their counts: ``in_band_pct`` pooled over time."""
     kept = [(v, n) for v, n in pairs if math.isfinite(v) and n > 0]
     return float(sum(v * n for v, n in kept) / sum(n for _, n in kept)) if kept else None
+
+
+_BEST_IS_HIGH = ("success_rate", "in_band_pct")
+"""Figures where the worst follower has the least (every other figure: the most)."""
+
+
+def _worst(values: list[Any], high_is_good: bool) -> Any:
+    if values and all(isinstance(v, dict) for v in values):
+        return {k: _worst([v[k] for v in values], high_is_good) for k in values[0]}
+    finite = [v for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
+    if not finite:
+        return None
+    return min(finite) if high_is_good else max(finite)
+
+
+def formation_aggregate(scenario: str, followers: dict[str, list[EpisodeMetrics]], policy_step_us: float | None,
+                        collision_range_m: float) -> dict[str, Any]:
+    """One SPEC ``scenarios[]`` entry of a formation: ``followers`` (each follower's :func:`aggregate`,
+    with its ``name``); the top-level figures the worst follower's, figure by figure (the least
+    success rate and time in band, the largest errors, settling times, overshoots, efforts and
+    failures); ``closest_approach_m`` the least separation between any two aircraft; ``collisions``
+    the episodes in which any two came within ``collision_range_m``."""
+    entries = [{"name": name, **aggregate(scenario, ms, policy_step_us)} for name, ms in followers.items()]
+    for e in entries:
+        e.pop("scenario")
+    top: dict[str, Any] = {"scenario": scenario}
+    for key in entries[0]:
+        if key == "name":
+            continue
+        top[key] = _worst([e[key] for e in entries], key in _BEST_IS_HIGH)
+    top["episodes"] = entries[0]["episodes"]
+    top["policy_step_us"] = policy_step_us
+    top["closest_approach_m"] = _least([e["closest_approach_m"] for e in entries
+                                        if e["closest_approach_m"] is not None])
+    per_episode = zip(*followers.values(), strict=True)
+    top["collisions"] = int(sum(min(m.closest_approach_m for m in ms) < collision_range_m for ms in per_episode))
+    top["followers"] = entries
+    return top

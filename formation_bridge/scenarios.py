@@ -123,6 +123,87 @@ class FollowerStart:
         require(-90 < self.xi_f_deg.lo and self.xi_f_deg.hi < 90, "xi_f_deg", "must be within (-90, 90)")
 
 
+LEADER_NAME = "leader"
+"""What a follower's ``follows`` names to follow the leader."""
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    """One follower of a formation: whom it follows, its slot relative to that aircraft, its start."""
+
+    name: str
+    follows: str
+    """``leader`` or another follower's name: the aircraft its sensor tracks and its slot is relative to."""
+    formation: Formation
+    """The slot: range, eta_l and xi_f of this follower seen from the aircraft it follows."""
+    start: FollowerStart | None = None
+    """Its start relative to the aircraft it follows; None: the scenario's ``follower_start``."""
+
+    def __post_init__(self) -> None:
+        require(self.name != LEADER_NAME and self.name.isidentifier(), "name",
+                f"must be an identifier other than {LEADER_NAME!r} (got {self.name!r})")
+
+
+SLOT_SEPARATION_MIN_M = 20.0
+"""Least distance between any two nominal slots (and the leader): twice the guidance law's
+keep-out radius (``GuidanceGains.separation_m`` = 10 m), so no two keep-out spheres overlap when
+every aircraft holds its slot."""
+
+
+def slot_offset_ned(f: Formation) -> np.ndarray:
+    """A slot's offset from the aircraft followed in that aircraft's course frame (x along its
+    course, y right, z down), m: straight and level, where every course is the same."""
+    h = f.range_m * math.cos(f.xi_f_rad)
+    return np.array([h * math.cos(f.eta_l_rad), h * math.sin(f.eta_l_rad), f.range_m * math.sin(f.xi_f_rad)])
+
+
+def _formation_order(followers: tuple[FollowerSpec, ...]) -> tuple[int, ...]:
+    """Indices of ``followers`` with every follower after the one it follows; FieldError naming
+    the key of a duplicate name, an unknown reference or a cycle."""
+    index: dict[str, int] = {}
+    for i, f in enumerate(followers):
+        require(f.name not in index, f"followers[{i}].name", f"duplicate follower name {f.name!r}")
+        index[f.name] = i
+    for i, f in enumerate(followers):
+        require(f.follows == LEADER_NAME or f.follows in index, f"followers[{i}].follows",
+                f"unknown aircraft {f.follows!r} (known: {', '.join([LEADER_NAME, *index])})")
+    order: list[int] = []
+    placed: set[str] = {LEADER_NAME}
+    for i, f in enumerate(followers):
+        chain, name = [], f.name
+        while name not in placed:  # walk up to a placed aircraft, then place the chain top-down
+            if name in chain:
+                cycle = " -> ".join([*chain[chain.index(name):], name])
+                raise FieldError(f"followers[{i}].follows", f"a cycle: {cycle}")
+            chain.append(name)
+            name = followers[index[name]].follows
+        for name in reversed(chain):
+            order.append(index[name])
+            placed.add(name)
+    return tuple(order)
+
+
+def nominal_slots_ned(followers: tuple[FollowerSpec, ...]) -> dict[str, np.ndarray]:
+    """Every aircraft's nominal position in the leader's frame (x along its course, y right, z
+    down, m), composing the slots along the tree; the leader at the origin."""
+    positions = {LEADER_NAME: np.zeros(3)}
+    for i in _formation_order(followers):
+        f = followers[i]
+        positions[f.name] = positions[f.follows] + slot_offset_ned(f.formation)
+    return positions
+
+
+def _check_slot_separation(followers: tuple[FollowerSpec, ...]) -> None:
+    positions = nominal_slots_ned(followers)
+    names = list(positions)
+    for j, name in enumerate(names[1:], start=1):
+        for other in names[:j]:
+            gap = float(np.linalg.norm(positions[name] - positions[other]))
+            key = f"followers[{[f.name for f in followers].index(name)}].formation"
+            require(gap >= SLOT_SEPARATION_MIN_M, key, f"the slot of {name} is {gap:.1f} m from "
+                    f"{other}'s; slots must be at least {SLOT_SEPARATION_MIN_M:g} m apart")
+
+
 @dataclass(frozen=True)
 class Wind:
     north_mps: float = 0.0
@@ -139,8 +220,12 @@ class Scenario:
     name: str
     duration_s: float
     leader: LeaderSpec
-    formation: Formation
-    follower_start: FollowerStart
+    formation: Formation | None = None
+    """A pair's set-point (the follower's slot relative to the leader); with ``followers``, absent."""
+    follower_start: FollowerStart | None = None
+    """A pair's follower start; with ``followers``, the start of those that give none."""
+    followers: tuple[FollowerSpec, ...] = ()
+    """A formation of several followers, instead of ``formation`` (docs/formations.md)."""
     control_hz: float = 20.0
     sensor: str | SensorProfile = "paper"
     wind: Wind = field(default_factory=Wind)
@@ -154,15 +239,50 @@ class Scenario:
                 f"must be in (0, duration_s={self.duration_s}] (got {self.steady_window_s})")
         require(0 < self.settle_by_s <= self.duration_s, "settle_by_s",
                 f"must be in (0, duration_s={self.duration_s}] (got {self.settle_by_s})")
+        self._check_followers()
         if isinstance(self.sensor, str):
             try:
                 sensor_profile(self.sensor)
             except InputError as err:
                 raise FieldError("sensor", err.message) from None
 
+    def _check_followers(self) -> None:
+        """A pair (``formation`` + ``follower_start``) or a formation (``followers``): its
+        references, cycles and slot separation."""
+        if not self.followers:
+            require(self.formation is not None, "formation", "missing (or give followers)")
+            require(self.follower_start is not None, "follower_start", "missing")
+            return
+        require(self.formation is None, "formation", "give formation (a pair) or followers, not both")
+        for i, f in enumerate(self.followers):
+            require(f.start is not None or self.follower_start is not None, f"followers[{i}].start",
+                    "missing (and no follower_start to default to)")
+        _formation_order(self.followers)
+        _check_slot_separation(self.followers)
+
     @property
     def sensor_profile(self) -> SensorProfile:
         return sensor_profile(self.sensor)
+
+    @property
+    def is_formation(self) -> bool:
+        """Several followers (a ``followers:`` list), not a pair."""
+        return bool(self.followers)
+
+    def slots(self) -> tuple[FollowerSpec, ...]:
+        """The followers in flying order (each after the one it follows), every start filled in;
+        a pair is one follower named ``follower``."""
+        if not self.followers:
+            return (FollowerSpec("follower", LEADER_NAME, self.formation, self.follower_start),)
+        return tuple(replace(self.followers[i], start=self.followers[i].start or self.follower_start)
+                     for i in _formation_order(self.followers))
+
+
+def require_pair(scenario: Scenario, what: str, source: str = "") -> None:
+    """InputError unless ``scenario`` is a pair: ``what`` (a command) flies one follower."""
+    if scenario.is_formation:
+        raise InputError(f"a formation of {len(scenario.followers)} followers; {what} flies a leader and one "
+                         "follower (formations: eval --sim kinematic)", source=source or scenario.name, key="followers")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -217,7 +337,11 @@ def validate(scenario: Scenario, airframe: Airframe, source: str = "") -> None:
 
     check_airspeed("leader.start.airspeed_mps", Interval(scenario.leader.start.airspeed_mps,
                                                          scenario.leader.start.airspeed_mps))
-    check_airspeed("follower_start.airspeed_mps", scenario.follower_start.airspeed_mps)
+    if scenario.follower_start is not None:
+        check_airspeed("follower_start.airspeed_mps", scenario.follower_start.airspeed_mps)
+    for i, f in enumerate(scenario.followers):
+        if f.start is not None:
+            check_airspeed(f"followers[{i}].start.airspeed_mps", f.start.airspeed_mps)
     for i, seg in enumerate(scenario.leader.program):
         key = f"leader.program[{i}]"
         check_airspeed(f"{key}.airspeed_mps", seg.airspeed_mps)

@@ -45,7 +45,10 @@ class Baseline:
 
     @classmethod
     def for_env(cls, env: FormationVecEnv, gains: BaselineGains | None = None) -> Baseline:
-        """The baseline for an env's action scaling and its scenario's formation set-point."""
+        """The baseline for an env's action scaling and its scenario's formation set-point (a formation's
+        env: every follower's own, the env's arrays, filled in at each reset)."""
+        if env.FORMATIONS:
+            return cls(env.airspeed_range, env.roll_max_rad, env.r_d, env.eta_l_d, env.xi_f_d, gains)
         f = env.base_scenario.formation
         return cls(env.airspeed_range, env.roll_max_rad, f.range_m, f.eta_l_rad, f.xi_f_rad, gains)
 

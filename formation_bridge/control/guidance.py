@@ -71,6 +71,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -394,13 +395,63 @@ def _avoid_scalar(d_x: float, d_y: float, z: float, u_x: float, u_y: float, a_x:
     return along * t_x, along * t_y
 
 
+class Neighbours(NamedTuple):
+    """The other aircraft a follower's sensor sees besides the one it follows, (M, N) arrays: each
+    one's relative state with the follower as if it were the leader (``r``; ``eta_l`` the follower's
+    azimuth from it, ``eta_f`` its azimuth from the follower, ``xi_f``; rad) and its broadcast
+    airspeed (m/s) and roll (rad). ``seen`` is False where the sensor does not see it."""
+
+    r: np.ndarray
+    eta_l: np.ndarray
+    eta_f: np.ndarray
+    xi_f: np.ndarray
+    airspeed: np.ndarray
+    phi: np.ndarray
+    seen: np.ndarray
+
+
+NEIGHBOUR_R_D_M = math.inf
+"""A neighbour is no set-point: its keep-out radius is ``separation_m`` itself (``separation_fraction * r_d`` is
+a cap that keeps a follower's own slot outside the sphere of the aircraft it follows)."""
+
+
+def avoid_neighbours(v_x, v_y, chi_f, airspeed_f, goal_dist, nb: Neighbours, gains: GuidanceGains):
+    """The commanded velocity ``(v_x, v_y)`` (m/s, in the followed aircraft's course axes; ``chi_f``
+    the follower's course in them) kept out of every seen neighbour's keep-out sphere by
+    :func:`avoid_leader` in that neighbour's own axes, the farthest first and the nearest last (the
+    nearest has the last word); and where it changed (a mask). ``goal_dist``: the distance to the
+    follower's set-point (m). Unchanged, bit for bit, away from a conflict."""
+    order = np.argsort(-np.where(nb.seen, nb.r, -np.inf), axis=0, kind="stable")  # farthest seen first
+    nb = Neighbours(*(np.take_along_axis(np.broadcast_to(a, nb.r.shape), order, axis=0) for a in nb))
+    changed = np.zeros(np.shape(v_x), dtype=bool)
+    for j in range(nb.r.shape[0]):
+        r = np.where(nb.seen[j], nb.r[j], 1e6)  # (an unseen neighbour: far away, and its result unused)
+        h = r * np.cos(nb.xi_f[j])
+        d_x, d_y = h * np.cos(nb.eta_l[j]), h * np.sin(nb.eta_l[j])
+        chi_j = nb.eta_l[j] - nb.eta_f[j] + np.pi  # the follower's course in the neighbour's axes
+        c, s = np.cos(chi_j - chi_f), np.sin(chi_j - chi_f)  # the followed aircraft's axes -> the neighbour's
+        w_x, w_y = c * v_x - s * v_y, s * v_x + c * v_y
+        omega = G_MPS2 * np.tan(nb.phi[j]) / np.maximum(nb.airspeed[j], 1.0)
+        f_x, f_y = nb.airspeed[j] - omega * d_y, omega * d_x
+        u_x, u_y, conflict = avoid_leader(d_x, d_y, r * np.sin(nb.xi_f[j]), w_x - f_x, w_y - f_y,
+                                          airspeed_f * np.cos(chi_j) - f_x, airspeed_f * np.sin(chi_j) - f_y,
+                                          goal_dist, NEIGHBOUR_R_D_M, gains, f_x, f_y)
+        conflict = conflict & nb.seen[j]
+        w_x, w_y = u_x + f_x, u_y + f_y
+        v_x, v_y = np.where(conflict, c * w_x + s * w_y, v_x), np.where(conflict, -s * w_x + c * w_y, v_y)
+        changed |= conflict
+    return v_x, v_y, changed
+
+
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
-                      gains: GuidanceGains, airspeed_error_l=0.0, airspeed_target_age_l=0.0, turn_rate_l=math.nan
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      gains: GuidanceGains, airspeed_error_l=0.0, airspeed_target_age_l=0.0, turn_rate_l=math.nan,
+                      neighbours: Neighbours | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Airspeed (m/s) and roll (rad) commands, arrays broadcast to a common shape (N,);
     ``airspeed_error_l``: the leader's broadcast airspeed error (target - airspeed, m/s);
     ``airspeed_target_age_l``: the time since that target last changed (s; fades the feed-forward);
-    ``turn_rate_l``: the leader's turn rate about its velocity (rad/s; NaN where not known)."""
+    ``turn_rate_l``: the leader's turn rate about its velocity (rad/s; NaN where not known);
+    ``neighbours``: the other aircraft the follower's sensor sees, each kept clear as the leader is
+    (:func:`avoid_neighbours`; None: only the leader)."""
     h = r * np.cos(xi_f)
     h_d = r_d * np.cos(xi_f_d)
     d_x, d_y = h * np.cos(eta_l), h * np.sin(eta_l)
@@ -420,6 +471,8 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
                                           airspeed_f * np.cos(chi_f) - f_x, airspeed_f * np.sin(chi_f) - f_y,
                                           goal, r_d, gains, f_x, f_y)
         v_x, v_y = np.where(conflict, u_x + f_x, v_x), np.where(conflict, u_y + f_y, v_y)
+        if neighbours is not None:
+            v_x, v_y, _ = avoid_neighbours(v_x, v_y, chi_f, airspeed_f, goal, neighbours, gains)
     airspeed_cmd = np.hypot(v_x, v_y)
     gap = airspeed_cmd - airspeed_f
     airspeed_cmd = airspeed_cmd + (gains.airspeed_lead - 1.0) * np.sign(gap) * np.maximum(
@@ -485,11 +538,11 @@ def normalise_action(airspeed_cmd, roll_cmd, airspeed_range: tuple[float, float]
 
 
 def guidance_action(o, airspeed_range: tuple[float, float], roll_max_rad: float,
-                    gains: GuidanceGains) -> np.ndarray:
+                    gains: GuidanceGains, neighbours: Neighbours | None = None) -> np.ndarray:
     """The law on :class:`~formation_bridge.control.observations.ObsInputs` -> actions in [-1, 1] (N, 2)."""
     airspeed_cmd, roll_cmd = guidance_commands(o.r, o.eta_l, o.eta_f, o.xi_f, o.airspeed_l, o.airspeed_f, o.phi_l,
                                                o.r_d, o.eta_l_d, o.xi_f_d, gains, o.airspeed_error_l,
-                                               o.airspeed_target_age_l, o.turn_rate_l)
+                                               o.airspeed_target_age_l, o.turn_rate_l, neighbours)
     return normalise_action(airspeed_cmd, roll_cmd, airspeed_range, roll_max_rad)
 
 

@@ -77,7 +77,15 @@ from formation_bridge.physics.relative import (
     relative_state,
     turn_rates_about_velocity,
 )
-from formation_bridge.scenarios import ProgramTable, Scenario, load_scenario, random_scenario, sample_program, validate
+from formation_bridge.scenarios import (
+    ProgramTable,
+    Scenario,
+    load_scenario,
+    random_scenario,
+    require_pair,
+    sample_program,
+    validate,
+)
 from formation_bridge.sensors import (
     BodyMeasurement,
     SensorTiming,
@@ -217,6 +225,9 @@ class FormationVecEnv:
     observation is in ``info["final_observation"]`` (rows of ended worlds) for bootstrapping.
     """
 
+    FORMATIONS = False
+    """Whether ``followers:`` scenarios fly here (``formation_env.FormationFleetEnv``)."""
+
     def __init__(self, config: EnvConfig, n_worlds: int = 1, seed: int | None = None, *,
                  autoreset: bool = True, rng: np.random.Generator | None = None) -> None:
         self.config = config
@@ -227,6 +238,8 @@ class FormationVecEnv:
         for name in config.scenarios:
             if name != RANDOM:
                 self._scenarios[name] = load_scenario(name, self.airframe)
+                if not self.FORMATIONS:
+                    require_pair(self._scenarios[name], "this env (train, eval --sim jsbsim)")
         first = next(iter(self._scenarios.values()), None) or load_scenario("circle_paper", self.airframe)
         self.base_scenario = first
         self.control_hz = config.control_hz or first.control_hz
@@ -240,7 +253,7 @@ class FormationVecEnv:
         self.observation_size = _observation_size(config.observation, self.action_size)
 
         self.autopilot_profile = None if config.autopilot_profile is None else load_profile(config.autopilot_profile)
-        self.world = make_world(config.sim, self.airframe, n_worlds, self.dt_s, self.autopilot_profile)
+        self.world = self._make_world(n_worlds)
         self._jsbsim = config.sim == "jsbsim"
         self._no_failure = np.zeros(n_worlds, dtype=bool)
         self._read_world()
@@ -280,6 +293,13 @@ class FormationVecEnv:
 
     # -- episode start ---------------------------------------------------------------------
 
+    def _make_world(self, n_worlds: int) -> Any:
+        return make_world(self.config.sim, self.airframe, n_worlds, self.dt_s, self.autopilot_profile)
+
+    def _followed_airspeed_target(self) -> np.ndarray:
+        """The airspeed target the followed aircraft broadcasts (N,): the leader's programme's."""
+        return self.world.program.commands(self.world.t_s).airspeed_mps
+
     def _draw_scenario(self) -> Scenario:
         name = self.config.scenarios[int(self.rng.integers(len(self.config.scenarios)))]
         if name == RANDOM:
@@ -293,6 +313,37 @@ class FormationVecEnv:
             self.rng = np.random.default_rng(seed)
         mask = np.ones(self.n, dtype=bool) if mask is None else mask
         rows = np.nonzero(mask)[0]
+        self._place(mask, rows)
+        self._read_world()
+        self.steps[mask] = 0
+        self.prev_action[mask] = 0.0
+        self._target_anchor[mask] = np.nan
+        self.timing.reset(mask)
+        meas = self._measure()
+        # The sensor has been tracking before the episode: its first delivery is the current truth.
+        self._ring[:, :, mask] = meas[None][:, :, mask]
+        self._held[:, mask] = meas[:, mask]
+        if self.estimators is not None:
+            # A fresh filter per episode (the bridge's starts cold): it initialises from the first
+            # fix delivered in this episode, and the raw value stands in until then.
+            self._ring_body[:, :, mask] = self._body[None][:, :, mask]
+            self._ring_t[:, mask] = 0.0
+            self._last_fix_t[mask] = -np.inf
+            for i in rows:
+                self.estimators[i] = self._new_estimator()
+        # only the new episodes' sensors move on; the other worlds keep this step's deliveries
+        arrived, source = self.timing.step(self.rng, mask)
+        self._arrived, self._source = np.where(mask, arrived, self._arrived), np.where(mask, source, self._source)
+        kept = self._last_inputs
+        obs = self._observe(feed=mask)
+        if kept is not None and not mask.all():  # the other worlds keep their inputs, hence their observation
+            self._last_inputs = ObsInputs(*(np.where(mask if new.ndim == 1 else mask[:, None], new, old)
+                                            for new, old in zip(self._last_inputs, kept, strict=True)))
+            obs = observe(self.config.observation, self._last_inputs)
+        return obs, {}
+
+    def _place(self, mask: np.ndarray, rows: np.ndarray) -> None:
+        """Draw the worlds ``rows`` (``mask``) a scenario, programme, set-point and start, and place them."""
         x_new = np.zeros((7, 2, len(rows)))
         wind = np.zeros((3, len(rows)))
         for j, i in enumerate(rows):
@@ -322,33 +373,6 @@ class FormationVecEnv:
             self.episode_steps[i] = self.config.episode_steps or int(round(scn.duration_s * self.control_hz))
             self.scenario_names[i] = scn.name
         self.world.set_state(mask, x_new, wind)
-        self._read_world()
-        self.steps[mask] = 0
-        self.prev_action[mask] = 0.0
-        self._target_anchor[mask] = np.nan
-        self.timing.reset(mask)
-        meas = self._measure()
-        # The sensor has been tracking before the episode: its first delivery is the current truth.
-        self._ring[:, :, mask] = meas[None][:, :, mask]
-        self._held[:, mask] = meas[:, mask]
-        if self.estimators is not None:
-            # A fresh filter per episode (the bridge's starts cold): it initialises from the first
-            # fix delivered in this episode, and the raw value stands in until then.
-            self._ring_body[:, :, mask] = self._body[None][:, :, mask]
-            self._ring_t[:, mask] = 0.0
-            self._last_fix_t[mask] = -np.inf
-            for i in rows:
-                self.estimators[i] = self._new_estimator()
-        # only the new episodes' sensors move on; the other worlds keep this step's deliveries
-        arrived, source = self.timing.step(self.rng, mask)
-        self._arrived, self._source = np.where(mask, arrived, self._arrived), np.where(mask, source, self._source)
-        kept = self._last_inputs
-        obs = self._observe(feed=mask)
-        if kept is not None and not mask.all():  # the other worlds keep their inputs, hence their observation
-            self._last_inputs = ObsInputs(*(np.where(mask if new.ndim == 1 else mask[:, None], new, old)
-                                            for new, old in zip(self._last_inputs, kept, strict=True)))
-            obs = observe(self.config.observation, self._last_inputs)
-        return obs, {}
 
     def _read_world(self) -> None:
         """Read both aircraft views once per world change (sensing, reward and observation share them)."""
@@ -456,7 +480,7 @@ class FormationVecEnv:
         r, eta_l, eta_f, xi_f = self._rel
         # the leader's autopilot broadcasts its airspeed target as an error against the airspeed it
         # broadcasts (fc_sim: NAV_CONTROLLER_OUTPUT beside VFR_HUD); its target is the programme's
-        target_l = self.world.program.commands(self.world.t_s).airspeed_mps
+        target_l = self._followed_airspeed_target()
         # (NaN anchors compare False: a fresh episode's first target is a change)
         moved = ~(np.abs(target_l - self._target_anchor) <= LEADER_TARGET_STEP_MPS)
         self._target_anchor = np.where(moved, target_l, self._target_anchor)

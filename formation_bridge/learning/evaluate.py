@@ -22,7 +22,9 @@ from typing import Any
 import numpy as np
 
 from formation_bridge.learning.env import RANDOM, EnvConfig, FormationVecEnv
-from formation_bridge.metrics import EpisodeMetrics, aggregate, episode_metrics
+from formation_bridge.learning.formation_env import FormationFleetEnv
+from formation_bridge.metrics import EpisodeMetrics, aggregate, episode_metrics, formation_aggregate
+from formation_bridge.scenarios import load_scenario
 
 Controller = Callable[[np.ndarray], np.ndarray]
 
@@ -41,13 +43,14 @@ def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, 
     step (it may raise, e.g. KeyboardInterrupt, to stop the evaluation).
     """
     cfg = replace(config, episode_steps=episode_steps)
-    env = FormationVecEnv(cfg, episodes, seed=seed, autoreset=False)
+    env = make_env(cfg, episodes, seed)
     if factory:
         controller = controller(env)
     scenario = env.base_scenario
     obs, _ = env.reset()
-    n, steps = episodes, int(env.episode_steps.max())
+    n, steps = env.n, int(env.episode_steps.max())
     t = np.zeros((steps, n))
+    near = np.zeros((steps, n)) if env.FORMATIONS else None
     e_r, e_eta, e_xi = np.zeros((steps, n)), np.zeros((steps, n)), np.zeros((steps, n))
     roll, airspeed = np.zeros((steps, n)), np.zeros((steps, n))
     alive = np.ones(n, dtype=bool)
@@ -60,6 +63,8 @@ def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, 
         obs, rew, terminated, truncated, info = env.step(action)
         t[k], e_r[k], e_eta[k], e_xi[k] = info["t_s"], info["e_r"], info["e_eta"], info["e_xi"]
         roll[k], airspeed[k] = info["command_roll_rad"], info["command_airspeed_mps"]
+        if near is not None:
+            near[k] = info["nearest_m"]
         clamps += int(np.sum(info["airspeed_clamped"][alive]))
         returns += np.where(alive, rew, 0.0)
         length += alive
@@ -69,16 +74,31 @@ def run_scenario(controller: Controller | ControllerFactory, config: EnvConfig, 
             progress((k + 1) / steps)
         if not alive.any():
             break
+    if near is None:  # a pair: the range to the leader
+        near = e_r + env.r_d
     metrics = []
     for i in range(n):
         m = int(length[i])
         metrics.append(episode_metrics(t[:m, i], e_r[:m, i], e_eta[:m, i], e_xi[:m, i], roll[:m, i], airspeed[:m, i],
                                        settle_by_s=scenario.settle_by_s, steady_window_s=scenario.steady_window_s,
-                                       failed=bool(failed[i]), range_m=e_r[:m, i] + scenario.formation.range_m))
+                                       failed=bool(failed[i]), range_m=near[:m, i]))
     # (random manoeuvres are named so, not after the env's base scenario, whose set-point they share)
     name = RANDOM if cfg.scenarios == (RANDOM,) else scenario.name
     extra = {"airspeed_clamp_fraction": clamps / max(1, int(length.sum())), "name": name}
+    if env.FORMATIONS:
+        extra["followers"] = env.follower_names
+        extra["collision_range_m"] = cfg.collision_range_m
+        extra["guard_fraction"] = float(env.guard_steps.sum() / max(1, int(length.sum())))
     return metrics, returns.tolist(), extra
+
+
+def make_env(config: EnvConfig, episodes: int, seed: int) -> FormationVecEnv:
+    """The env of one scenario's evaluation: ``episodes`` worlds of a pair, or ``episodes`` formations
+    (one pair-world per follower) of a ``followers:`` scenario."""
+    name = config.scenarios[0]
+    if name != RANDOM and load_scenario(name).is_formation:
+        return FormationFleetEnv(config, episodes, seed=seed)
+    return FormationVecEnv(config, episodes, seed=seed, autoreset=False)
 
 
 def policy_step_us(controller: Controller, obs_size: int, repeats: int = 2000) -> float:
@@ -121,10 +141,17 @@ def evaluate_controller(controller: Controller | ControllerFactory, config: EnvC
 
         metrics, returns, extra = run_scenario(controller, cfg, episodes, seed + 7919 * j, episode_steps,
                                                factory=factory, progress=scenario_progress if progress else None)
-        if time_policy and step_us is None:
-            one = FormationVecEnv(cfg, 1, seed=0)
+        if time_policy and step_us is None:  # (the step does not depend on the scenario: a formation's times a pair)
+            one = FormationVecEnv(replace(cfg, scenarios=("circle_paper",)) if "followers" in extra else cfg, 1, seed=0)
             step_us = policy_step_us(controller(one) if factory else controller, one.observation_size)
-        entry = aggregate(extra["name"], metrics, step_us)
+        if "followers" in extra:
+            k = len(extra["followers"])
+            per_follower = {name: metrics[f * episodes:(f + 1) * episodes] for f, name in enumerate(extra["followers"])}
+            entry = formation_aggregate(extra["name"], per_follower, step_us, extra["collision_range_m"])
+            entry["guard_fraction"] = extra["guard_fraction"]
+            returns = np.asarray(returns).reshape(k, episodes).mean(axis=0).tolist()
+        else:
+            entry = aggregate(extra["name"], metrics, step_us)
         entry["mean_return"] = float(np.mean(returns))
         entry["airspeed_clamp_fraction"] = extra["airspeed_clamp_fraction"]
         results.append(entry)

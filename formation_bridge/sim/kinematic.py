@@ -21,7 +21,8 @@ V^2 / (g tan phi) to rounding error. Attitude for the sensor model:
 theta = gamma (angle of attack neglected), psi = chi (no sideslip).
 
 State layout: ``x`` has shape (7, 2, N): rows :data:`STATE_ROWS`, column 0 the leader and 1
-the follower. :func:`transition` is the pure step; :class:`KinematicWorld` owns the arrays.
+the follower. :func:`transition` is the pure step (for any number of aircraft); :class:`KinematicWorld`
+owns the arrays of a pair, :class:`FormationWorld` those of a leader and several followers.
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ def params_for(airframe: Airframe, dt_s: float, shape: tuple[int, ...] = (1, 1),
                follower_profile: AutopilotProfile | None = None) -> Params:
     """Constants of one airframe, broadcast to ``shape`` ((2, N) or broadcastable to it).
 
-    With ``follower_profile`` the follower's column (row 1 of the leading axis) takes that
+    With ``follower_profile`` the followers' rows (1, 2, ... of the leading axis) take that
     autopilot's measured lags, rate limits and climb/sink limits; the leader keeps the airframe's.
     """
     e = airframe.envelope
@@ -84,7 +85,9 @@ def params_for(airframe: Airframe, dt_s: float, shape: tuple[int, ...] = (1, 1),
     def per_aircraft(name: str) -> np.ndarray:
         if follower is leader:
             return np.full(shape, leader[name])
-        return np.broadcast_to(np.array([[leader[name]], [follower[name]]]), shape).copy()
+        column = np.full((shape[0], 1), follower[name])  # the followers' rows: 1, 2, ...
+        column[LEADER] = leader[name]
+        return np.broadcast_to(column, shape).copy()
 
     def full(value: float) -> np.ndarray:
         return np.full(shape, float(value))
@@ -279,6 +282,104 @@ class KinematicWorld:
 
     @property
     def leader(self) -> AircraftView:
+        return view(self.x, LEADER)
+
+    @property
+    def follower(self) -> AircraftView:
+        return view(self.x, FOLLOWER)
+
+
+class FormationWorld:
+    """N formations of a leader and K followers, seen as K * N pair-worlds.
+
+    The state is (7, 1 + K, N): aircraft 0 the leader, k + 1 follower k. ``references[k]`` is the
+    aircraft follower k follows (0: the leader). To the env the formations are K * N pairs
+    (the aircraft followed, the follower): pair ``k * N + i`` is follower k of formation i, so
+    :attr:`x`, :attr:`leader`, :attr:`follower`, :attr:`t_s` and :meth:`step` read and take
+    what :class:`KinematicWorld` does, and with K = 1 and ``references = (0,)`` they are the same
+    numbers (tests/test_formations.py).
+    """
+
+    def __init__(self, airframe: Airframe, n_formations: int, references: tuple[int, ...], dt_s: float,
+                 follower_profile: AutopilotProfile | None = None) -> None:
+        self.airframe = airframe
+        self.n_formations = n_formations
+        self.k = len(references)
+        self.references = np.array(references, dtype=np.int64)
+        self.n = self.k * n_formations
+        self.dt_s = dt_s
+        self.params = params_for(airframe, dt_s, (1 + self.k, n_formations), follower_profile)
+        self.follower_roll_delay = CommandDelay(0.0 if follower_profile is None else follower_profile.roll.delay_s,
+                                                dt_s, self.n)
+        self.state = np.zeros((7, 1 + self.k, n_formations))
+        self.state[V_] = airframe.envelope.airspeed_min_mps  # placeholder until placed
+        self.clock_s = np.zeros(n_formations)
+        self.wind_ned = np.zeros((3, n_formations))
+        self.altitude_cmd_m = np.zeros(self.n)
+        self.airspeed_target_mps = np.zeros((self.k, n_formations))
+        """Each follower's airspeed target (its last command inside the envelope): what its autopilot
+        broadcasts, as the leader's broadcasts its programme's."""
+        self.program = None  # ProgramTable over the N formations, set by the caller before stepping
+        self._cmd = np.zeros((3, 1 + self.k, n_formations))
+
+    def place(self, rows: np.ndarray, state: np.ndarray, wind_ned: np.ndarray) -> None:
+        """Place formations ``rows``: state (7, 1 + K, M), wind (3, M); their clocks restart at 0."""
+        self.state[:, :, rows] = state
+        self.wind_ned[:, rows] = wind_ned
+        self.clock_s[rows] = 0.0
+        pairs = (np.arange(self.k)[:, None] * self.n_formations + rows[None, :]).reshape(-1)
+        self.altitude_cmd_m[pairs] = -state[D_, 1:].reshape(-1)
+        self.airspeed_target_mps[:, rows] = state[V_, 1:]
+        mask = np.zeros(self.n, dtype=bool)
+        mask[pairs] = True
+        self.follower_roll_delay.fill(mask, self.x[PHI_, FOLLOWER, mask])
+
+    def step(self, roll_cmd_rad: np.ndarray, airspeed_cmd_mps: np.ndarray,
+             altitude_cmd_m: np.ndarray | None = None) -> None:
+        """Advance every formation by dt_s with the followers' setpoints (K * N,); altitude None = hold."""
+        if altitude_cmd_m is not None:
+            self.altitude_cmd_m = np.asarray(altitude_cmd_m, dtype=float)
+        k, n = self.k, self.n_formations
+        leader = self.program.commands(self.clock_s)
+        cmd = self._cmd
+        cmd[0, LEADER], cmd[1, LEADER], cmd[2, LEADER] = leader.roll_rad, leader.airspeed_mps, leader.climb_mps
+        cmd[0, 1:] = self.follower_roll_delay.push(np.asarray(roll_cmd_rad, dtype=float)).reshape(k, n)
+        cmd[1, 1:] = np.asarray(airspeed_cmd_mps, dtype=float).reshape(k, n)
+        cmd[2, 1:] = self.params.altitude_gain[1:] * (self.altitude_cmd_m.reshape(k, n) + self.state[D_, 1:])
+        self.airspeed_target_mps = _clip(cmd[1, 1:], self.params.airspeed_min[1:], self.params.airspeed_max[1:])
+        self.state = transition(self.state, cmd, self.params, self.wind_ned, self.dt_s)
+        self.clock_s = self.clock_s + self.dt_s
+
+    def pairs(self, per_aircraft: np.ndarray) -> np.ndarray:
+        """(..., 1 + K, N) values of every aircraft -> (..., 2, K * N): the aircraft followed and the follower."""
+        followed = per_aircraft[..., self.references, :].reshape(*per_aircraft.shape[:-2], self.n)
+        follower = per_aircraft[..., 1:, :].reshape(*per_aircraft.shape[:-2], self.n)
+        return np.stack([followed, follower], axis=-2)
+
+    def followed_airspeed_target(self) -> np.ndarray:
+        """The airspeed target each follower's followed aircraft broadcasts (K * N,), m/s."""
+        targets = np.concatenate([self.program.commands(self.clock_s).airspeed_mps[None], self.airspeed_target_mps])
+        return targets[self.references].reshape(-1)
+
+    def separations(self) -> np.ndarray:
+        """(1 + K, 1 + K, N) distances between every two aircraft of each formation, m (inf on the diagonal)."""
+        p = self.state[[N_, E_, D_]]
+        gap = np.sqrt(np.sum(np.square(p[:, :, None, :] - p[:, None, :, :]), axis=0))
+        gap[np.arange(1 + self.k), np.arange(1 + self.k)] = np.inf
+        return gap
+
+    @property
+    def x(self) -> np.ndarray:
+        """(7, 2, K * N): the pair-worlds' state."""
+        return self.pairs(self.state)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return np.tile(self.clock_s, self.k)
+
+    @property
+    def leader(self) -> AircraftView:
+        """The aircraft each follower follows (K * N)."""
         return view(self.x, LEADER)
 
     @property
