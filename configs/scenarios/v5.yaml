@@ -1,6 +1,6 @@
 # A V of five on the circle of circle_paper: two wings of two, each aircraft 30 m behind and to the
 # side (eta_l = 225 deg left, 135 deg right) of the one ahead of it, whose sensor it flies on.
-# Followers start behind the aircraft they follow (docs/formations.md).
+# Each follower starts 50-90 m behind the aircraft it follows (docs/formations.md).
 name: v5
 duration_s: 300
 control_hz: 20

@@ -217,7 +217,7 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
     from formation_bridge.commands.simulate import check_controller, no_policy_note
     from formation_bridge.companion.bridge import make_bridge, open_links, parse_link_url, run_bridge
     from formation_bridge.physics.airframe import load_airframe
-    from formation_bridge.scenarios import load_scenario
+    from formation_bridge.scenarios import load_scenario, require_pair
 
     stream = stream or sys.stderr
     _check(opts)
@@ -229,7 +229,9 @@ def run_fly(opts: FlyOptions, stream: TextIO | None = None) -> dict[str, Any]:
         from formation_bridge.companion.signing import load_key
 
         key = load_key(opts.signing_key)
-    scn_name = load_scenario(opts.scenario, load_airframe("aerosonde")).name  # bad: exit 2 before anything exists
+    scn = load_scenario(opts.scenario, load_airframe("aerosonde"))  # bad: exit 2 before anything exists
+    require_pair(scn, "fly", source=opts.scenario)
+    scn_name = scn.name
     # a bad gains file or policy, or both together: exit 2, nothing created; the note (no
     # policies/default) only once every input is good (the links open)
     policy_dir, who, note_due, law_gains = check_controller(opts.policy, opts.controller, opts.law_gains)

@@ -159,9 +159,10 @@ def prepare_run(scenario: str, policy: str | None, duration_s: float | None, out
     The no-policy note is left to the caller (``note_due``): the external mode still has an
     input to check once its world process runs (is the endpoint an ArduPlane?)."""
     from formation_bridge.physics.airframe import load_airframe
-    from formation_bridge.scenarios import load_scenario, scenario_path
+    from formation_bridge.scenarios import load_scenario, require_pair, scenario_path
 
     scn = load_scenario(scenario, load_airframe(None))  # unknown name, bad file, unflyable: InputError
+    require_pair(scn, "sim", source=scenario)
     if signing_key is not None:
         from formation_bridge.companion.signing import load_key
 

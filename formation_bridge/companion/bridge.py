@@ -1549,10 +1549,11 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     else a residual policy's base law's (the guard then flies the law the policy corrects), else the
     law's defaults. Bad input: InputError."""
     from formation_bridge.physics.airframe import load_airframe
-    from formation_bridge.scenarios import load_scenario
+    from formation_bridge.scenarios import load_scenario, require_pair
 
     af = load_airframe(airframe)
     scn = load_scenario(scenario, af)
+    require_pair(scn, "the bridge", source=str(scenario))
     f = scn.formation
     gains = None if law_gains is None else load_law_gains(law_gains)
     controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad, gains)

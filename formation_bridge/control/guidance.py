@@ -63,6 +63,12 @@ slot behind it flies straight back through the leader. So the law keeps a sphere
 
 Away from a conflict (and below the cap) the law is unchanged, bit for bit (tests/test_guidance.py).
 
+Neighbours (a formation, docs/formations.md): every other aircraft the follower's sensor sees is
+kept clear the same way (:func:`avoid_neighbours`): the commanded velocity is turned into that
+aircraft's course axes (the follower's course there is ``eta_l - eta_f + pi`` of their relative
+state), :func:`avoid_leader` runs with that aircraft in the leader's place and a keep-out radius
+of ``separation_m``, and the result is turned back; the farthest first, the nearest last.
+
 Altitude is left to the altitude mode (the flight controller holds or follows the
 formation's vertical offset), as for the 2D policies.
 """

@@ -239,7 +239,7 @@ class FormationVecEnv:
             if name != RANDOM:
                 self._scenarios[name] = load_scenario(name, self.airframe)
                 if not self.FORMATIONS:
-                    require_pair(self._scenarios[name], "this env (train, eval --sim jsbsim)")
+                    require_pair(self._scenarios[name], "training")
         first = next(iter(self._scenarios.values()), None) or load_scenario("circle_paper", self.airframe)
         self.base_scenario = first
         self.control_hz = config.control_hz or first.control_hz
