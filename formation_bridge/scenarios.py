@@ -1,5 +1,11 @@
 """Scenarios: the leader's programme, the formation set-point and the follower's start.
 
+A scenario flies a pair (``formation`` + ``follower_start``) or a formation of several
+followers (``followers``: each :class:`FollowerSpec` follows the leader or another follower, its
+slot and start relative to that aircraft; docs/formations.md). :meth:`Scenario.slots` gives
+either as followers in flying order; a formation's references, cycles and slot separation
+(:data:`SLOT_SEPARATION_MIN_M`, composed by :func:`nominal_slots_ned`) are checked on load.
+
 A scenario file (SPEC "Scenario file") is loaded into the frozen dataclasses below, checked
 for type errors on load and against an airframe's envelope by :func:`validate`. Numbers
 given as ``[lo, hi]`` are sampled uniformly per episode (:class:`~formation_bridge.config.Interval`).

@@ -14,6 +14,9 @@ slot: 30 m at 225 deg), and the worst follower's figures over the pair's.
 
 ``--no-feedforward`` flies the law without the followed aircraft's broadcast airspeed target
 (``leader_airspeed_feedforward: 0``): what that broadcast does for the chain.
+``--leader-turn-rate`` is an experiment: every follower also hears the leader's broadcast, and
+its law takes the leader's turn rate (from its roll, pitch, climb, airspeed) in place of the
+followed aircraft's (:class:`LeaderTurnRateEnv`).
 """
 
 from __future__ import annotations
@@ -25,16 +28,34 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from formation_bridge.config import read_yaml
 from formation_bridge.control.baseline import Baseline, baseline_config
+from formation_bridge.control.observations import observe
+from formation_bridge.learning import evaluate
 from formation_bridge.learning.env import EnvConfig
 from formation_bridge.learning.evaluate import evaluate_controller
+from formation_bridge.learning.formation_env import FormationFleetEnv
+from formation_bridge.physics.relative import turn_rates_about_velocity
 from formation_bridge.scenarios import LEADER_NAME, load_scenario, scenario_path
+from formation_bridge.sim.kinematic import view
 
 SCENARIOS = ("v5", "echelon4", "line_astern5", "v5_racetrack", "echelon4_racetrack", "line_astern5_racetrack")
 PAIR_SLOT = {"range_m": 30, "eta_l_deg": 225, "xi_f_deg": 0}
+
+
+class LeaderTurnRateEnv(FormationFleetEnv):
+    """The experiment of ``--leader-turn-rate``: each follower's turn-rate input is the leader's
+    (its broadcast, heard by every follower), not the followed aircraft's."""
+
+    def _observe(self, feed=None):
+        super()._observe(feed)
+        leader = view(self.world.state, 0)  # (N,): each formation's leader
+        omega = turn_rates_about_velocity(leader.phi_rad, leader.gamma_rad, leader.climb_mps, leader.airspeed_mps)
+        self._last_inputs = self._last_inputs._replace(turn_rate_l=np.tile(omega, self.k))
+        return observe(self.config.observation, self._last_inputs)
 
 
 def chains(name: str) -> list[list[str]]:
@@ -131,19 +152,23 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--estimator", choices=["ekf", "none"], default="ekf")
     p.add_argument("--no-feedforward", action="store_true")
+    p.add_argument("--leader-turn-rate", action="store_true")
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
     cfg = replace(baseline_config(EnvConfig()), estimator=a.estimator)
     if a.no_feedforward:
         gains = replace(cfg.action.base_gains, leader_airspeed_feedforward=0.0)
         cfg = replace(cfg, action=replace(cfg.action, base_gains=gains))
+    if a.leader_turn_rate:
+        evaluate.FormationFleetEnv = LeaderTurnRateEnv  # (the experiment's env for every formation)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.scenario:
             rows.append(measure(name, cfg, a.episodes, a.seed, Path(tmp)))
             print_row(rows[-1])
     if a.json:
-        print(json.dumps({"estimator": a.estimator, "feedforward": not a.no_feedforward, "results": rows}))
+        print(json.dumps({"estimator": a.estimator, "feedforward": not a.no_feedforward,
+                          "leader_turn_rate": a.leader_turn_rate, "results": rows}))
     return 0
 
 

@@ -6,6 +6,10 @@ episodes of one scenario run side by side as the worlds of one :class:`Formation
 (no autoreset); a world that terminates (collision, lost leader, JSBSim failure) is a failed
 episode and stops being recorded.
 
+A ``followers:`` scenario's episodes are formations
+(:class:`~formation_bridge.learning.formation_env.FormationFleetEnv`, one pair-world per
+follower): scored per follower and as the worst follower (:func:`~formation_bridge.metrics.formation_aggregate`).
+
 What the controller sees is the env's observation: with ``estimator="ekf"`` and sensor
 observations, the relative state is the estimate of the relative-state EKF the companion
 bridge runs (one per world), not the raw sensor inversion (docs/estimator.md, "The EKF in
@@ -169,16 +173,23 @@ def format_table(result: dict[str, Any]) -> str:
             f"{'settle s':>10}{'overshoot':>11}{'closest':>10}{'return':>10}")
     lines = [head, "-" * len(head)]
 
-    def f(v: Any, fmt: str) -> str:
-        return "-" if v is None else format(v, fmt)
-
+    rows = []
     for e in [*result["scenarios"], {**result["overall"], "scenario": "overall"}]:
-        in_band = "-" if e.get("in_band_pct") is None else f"{e['in_band_pct']:.0f}%"
-        lines.append(f"{e['scenario']:<16}{e['episodes']:>4}{e['success_rate']:>9.0%}{in_band:>9}"
-                     f"{f(e['range_rms_m'], '.2f'):>9} m{f(e['azimuth_rms_deg'], '.2f'):>7} °"
-                     f"{f(e['elevation_rms_deg'], '.2f'):>7} °{f(e['settling_time_s'], '.1f'):>10}"
-                     f"{f(e['overshoot_pct'], '.1f'):>10}%{f(e.get('closest_approach_m'), '.1f'):>8} m"
-                     f"{f(e.get('mean_return'), '.1f'):>10}")
+        rows.append((e["scenario"], e))
+        rows.extend((f"  {follower['name']}", follower) for follower in e.get("followers", ()))
+    lines.extend(_table_row(label, e) for label, e in rows)
     if result["overall"].get("policy_step_us") is not None:
         lines.append(f"policy step: {result['overall']['policy_step_us']:.1f} µs median (numpy, one observation)")
     return "\n".join(lines)
+
+
+def _table_row(label: str, e: dict[str, Any]) -> str:
+    def f(v: Any, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    in_band = "-" if e.get("in_band_pct") is None else f"{e['in_band_pct']:.0f}%"
+    return (f"{label:<16}{e['episodes']:>4}{e['success_rate']:>9.0%}{in_band:>9}"
+            f"{f(e['range_rms_m'], '.2f'):>9} m{f(e['azimuth_rms_deg'], '.2f'):>7} °"
+            f"{f(e['elevation_rms_deg'], '.2f'):>7} °{f(e['settling_time_s'], '.1f'):>10}"
+            f"{f(e['overshoot_pct'], '.1f'):>10}%{f(e.get('closest_approach_m'), '.1f'):>8} m"
+            f"{f(e.get('mean_return'), '.1f'):>10}")
