@@ -188,8 +188,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if tuple(config.observation) != policy.features:
             raise InputError(f"manifest env.observation {list(config.observation)} differs from observation.features "
                              f"{list(policy.features)}", source=f"{args.policy}/policy.yaml")
-    if args.sim == "jsbsim":
-        config = replace(config, sim="jsbsim")
+    config = replace(config, sim=args.sim)  # (the world asked for, also over a policy manifest's training world)
     airframe = load_airframe(config.airframe)
     for name in args.scenario:
         load_scenario(name, airframe)  # bad names/files and unflyable scenarios: exit 2 before any work
