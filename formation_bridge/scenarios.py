@@ -301,6 +301,7 @@ class ProgramTable:
         self.roll_rad = np.zeros((n, s))
         self.climb_mps = np.zeros((n, s))
         self.cycle_s = np.full(n, np.inf)
+        self.n_segments = np.ones(n, dtype=np.int64)
         self._valid_from = np.full(n, np.inf)  # cache: world i's commands hold for t in [from, until)
         self._valid_until = np.full(n, -np.inf)
         self._cache = LeaderCommands(np.zeros(n), np.zeros(n), np.zeros(n))
@@ -321,6 +322,7 @@ class ProgramTable:
             table[i] = arr[-1, column]
             table[i, :k] = arr[:, column]
         self.cycle_s[i] = self.end_s[i, k - 1]
+        self.n_segments[i] = k
         self._valid_from[i], self._valid_until[i] = np.inf, -np.inf
 
     def lookup(self, t_s: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -334,6 +336,17 @@ class ProgramTable:
         start = np.where(idx > 0, end_s[k, np.maximum(idx - 1, 0)], 0.0)
         base = cycles * cycle_s
         return idx, base + start, base + end_s[k, idx]
+
+    def upcoming(self, t_s: np.ndarray) -> tuple[np.ndarray, LeaderCommands]:
+        """The leader's intent at time t_s (N,) of each world: the time (s) until its current segment
+        ends, and the commands of the segment that follows (the programme repeats: after the last
+        segment comes the first)."""
+        t_s = np.asarray(t_s, dtype=float)
+        rows = np.arange(len(t_s))
+        idx, _, until = self.lookup(t_s, rows)
+        nxt = (idx + 1) % self.n_segments
+        return until - t_s, LeaderCommands(self.airspeed_mps[rows, nxt], self.roll_rad[rows, nxt],
+                                           self.climb_mps[rows, nxt])
 
     def commands(self, t_s: np.ndarray) -> LeaderCommands:
         """Leader guidance: the commands of the segment active at time t_s (N,) of each world."""

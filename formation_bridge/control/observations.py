@@ -46,6 +46,28 @@ class ObsInputs(NamedTuple):
     """The leader's turn rate about its airspeed vector from its broadcast roll, pitch, climb and
     airspeed (:func:`~formation_bridge.physics.relative.turn_rate_about_velocity`), rad/s; NaN where unknown
     (the law then takes ``g tan(phi_l) / V_l``)."""
+    intent_t_next_s: np.ndarray | float = math.nan
+    """The leader's intent (its broadcast upcoming manoeuvre): the time from that broadcast to the start
+    of its next programme segment, s; NaN where the leader broadcasts none. The next four fields are
+    the rest of the same broadcast."""
+    intent_roll_rad: np.ndarray | float = math.nan
+    """The next segment's commanded bank, rad (+ right)."""
+    intent_airspeed_mps: np.ndarray | float = math.nan
+    """The next segment's airspeed, m/s."""
+    intent_climb_mps: np.ndarray | float = math.nan
+    """The next segment's climb rate, m/s (+ up)."""
+    intent_age_s: np.ndarray | float = math.nan
+    """How old that broadcast is now, s: the segment starts ``intent_t_next_s - intent_age_s`` from now.
+    A controller treats an intent older than its bound as absent (:func:`intent_in_force`)."""
+
+
+def intent_in_force(o: ObsInputs, max_age_s: float) -> np.ndarray:
+    """Per world, whether the leader's intent is there, finite and at most ``max_age_s`` old (the
+    staleness rule: an older one is treated as absent, and the leader is predicted from its state)."""
+    values = np.stack(np.broadcast_arrays(o.intent_t_next_s, o.intent_roll_rad, o.intent_airspeed_mps,
+                                          o.intent_climb_mps, o.intent_age_s))
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(values).all(axis=0) & (values[4] >= 0.0) & (values[4] <= max_age_s)
 
 
 class Feature(NamedTuple):

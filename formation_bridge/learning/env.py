@@ -161,6 +161,11 @@ class EnvConfig:
     """Relative state of a ``sensor`` observation: ``none`` the held raw inversion of the last
     delivered fix; ``ekf`` the relative-state EKF the bridge runs, one per world (per-world Python:
     slower; for evaluation). Needs ``obs_source: sensor``."""
+    leader_intent_hz: float | None = None
+    """The leader broadcasts its intent (the time to its next programme segment and that segment's
+    roll, airspeed and climb: :meth:`~formation_bridge.scenarios.ProgramTable.upcoming`) at this rate,
+    on its own clock, into the ``intent_*`` fields of the controllers' inputs (ObsInputs), each with its
+    age; None: no intent (those fields NaN)."""
     estimator_tuning: dict[str, Any] = field(default_factory=dict)
     """With ``estimator: ekf``: fields of :class:`~formation_bridge.control.estimator.EstimatorParams`
     set over the sensor profile's (e.g. ``q_bias_m2_s3``), for experiments; empty: the bridge's
@@ -178,6 +183,8 @@ class EnvConfig:
             require(0 < self.control_hz <= 200, "control_hz", "must be in (0, 200]")
         require(0 < self.collision_range_m < self.lost_range_m, "collision_range_m",
                 "needs 0 < collision_range_m < lost_range_m")
+        if self.leader_intent_hz is not None:
+            require(0 < self.leader_intent_hz <= 200, "leader_intent_hz", "must be in (0, 200] or null")
         require(self.sim in ("kinematic", "jsbsim"), "sim", f"must be kinematic or jsbsim (got {self.sim!r})")
         require(self.estimator in ("none", "ekf"), "estimator", f"must be none or ekf (got {self.estimator!r})")
         require(self.estimator == "none" or self.obs_source == "sensor", "estimator",
@@ -267,6 +274,9 @@ class FormationVecEnv:
         # feed-forward: GuidanceGains.leader_airspeed_feedforward_fade_s); NaN: none yet this episode.
         self._target_anchor = np.full(n_worlds, np.nan)
         self._target_since_s = np.zeros(n_worlds)
+        self._intent = np.full((5, n_worlds), np.nan)
+        """The leader's last intent broadcast per world: time to its next segment, that segment's roll,
+        airspeed and climb, and when it was sent (episode clock, s); NaN: none yet this episode."""
         self.estimators: list[RelativeEstimator] | None = None
         """With ``estimator: ekf``: each world's filter (a fresh one per episode)."""
         if config.estimator == "ekf":
@@ -326,6 +336,7 @@ class FormationVecEnv:
         self.steps[mask] = 0
         self.prev_action[mask] = 0.0
         self._target_anchor[mask] = np.nan
+        self._intent[:, mask] = np.nan
         self.timing.reset(mask)
         meas = self._measure()
         # The sensor has been tracking before the episode: its first delivery is the current truth.
@@ -461,6 +472,7 @@ class FormationVecEnv:
         moved = ~(np.abs(target_l - self._target_anchor) <= LEADER_TARGET_STEP_MPS)
         self._target_anchor = np.where(moved, target_l, self._target_anchor)
         self._target_since_s = np.where(moved, self.world.t_s, self._target_since_s)
+        t_next, roll_next, airspeed_next, climb_next, intent_age = self._leader_intent()
         self._last_inputs = ObsInputs(
             r=r, eta_l=eta_l, eta_f=eta_f, xi_f=xi_f, airspeed_l=v_l, airspeed_f=v_f,
             phi_l=leader.phi_rad, phi_f=follower.phi_rad, climb_l=leader.climb_mps, climb_f=follower.climb_mps,
@@ -470,8 +482,31 @@ class FormationVecEnv:
             # airspeed as observed), as the bridge computes it; the kinematic world: pitch = flight path
             turn_rate_l=turn_rates_about_velocity(leader.phi_rad, self.world.theta_rad[LEADER] if self._jsbsim
                                                   else leader.gamma_rad, leader.climb_mps, v_l),
+            intent_t_next_s=t_next, intent_roll_rad=roll_next, intent_airspeed_mps=airspeed_next,
+            intent_climb_mps=climb_next, intent_age_s=intent_age,
         )
         return observe(self.config.observation, self._last_inputs)
+
+    def _leader_intent(self) -> np.ndarray:
+        """(5, N): the leader's latest intent broadcast (time to its next segment, that segment's roll,
+        airspeed, climb) and its age, s. The leader sends one every ``1 / leader_intent_hz`` of its
+        episode clock, the first at the episode's start; all NaN without ``leader_intent_hz``."""
+        hz = self.config.leader_intent_hz
+        if hz is None:
+            return np.full((5, self.n), np.nan)
+        t = self.world.t_s
+        due = ~(t - self._intent[4] < 1.0 / hz - 1e-9)  # (NaN: none sent yet this episode)
+        if due.any():
+            t_next, nxt = self.world.program.upcoming(t)
+            sent = np.stack([t_next, nxt.roll_rad, nxt.airspeed_mps, nxt.climb_mps, t])
+            self._intent[:, due] = sent[:, due]
+        return np.concatenate([self._intent[:4], (t - self._intent[4])[None]])
+
+    @property
+    def last_inputs(self) -> ObsInputs:
+        """What the latest observation was computed from (:class:`ObsInputs`, arrays (N,)): the inputs
+        of a controller that reads them directly (the MPC), beside the observation's features."""
+        return self._last_inputs
 
     # -- stepping ---------------------------------------------------------------------------
 
