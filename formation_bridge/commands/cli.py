@@ -174,11 +174,27 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from formation_bridge.scenarios import load_scenario
     from formation_bridge.sensors import sensor_profile
 
+    mpc_stats: list = []
+    if args.no_intent and args.controller != "mpc":
+        raise InputError("--no-intent goes with --controller mpc (no other controller reads the intent)")
     if args.controller == "baseline":
         from formation_bridge.control.baseline import Baseline, baseline_config
 
         config = baseline_config(EnvConfig())
         controller, factory, who = Baseline.for_env, True, "baseline"
+    elif args.controller == "mpc":
+        from formation_bridge.control.baseline import baseline_config
+        from formation_bridge.control.mpc import MPC
+
+        # the leader broadcasts its intent at 2 Hz (as the simulated leader FC does) unless --no-intent
+        config = replace(baseline_config(EnvConfig()), leader_intent_hz=None if args.no_intent else 2.0)
+
+        def controller(env):
+            built = MPC.for_env(env)
+            mpc_stats.append(built.mpc)
+            return built
+
+        factory, who = True, "mpc" if not args.no_intent else "mpc (no intent)"
     else:
         from formation_bridge.control.policy import load_policy
 
@@ -201,17 +217,36 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     # The estimator only exists between a sensor and the controller: truth needs none.
     estimator = args.estimator if config.obs_source == "sensor" else "none"
     result = evaluate_controller(controller, config, scenarios=tuple(args.scenario), episodes=args.episodes,
-                                 seed=args.seed, noise=args.noise, time_policy=True, factory=factory,
-                                 estimator=estimator)
+                                 seed=args.seed, noise=args.noise, time_policy=args.controller != "mpc",
+                                 factory=factory, estimator=estimator)
+    if mpc_stats:
+        result["mpc"] = _mpc_summary(mpc_stats)
     result["policy"] = who
     result["sim"] = args.sim
     result["noise"] = args.noise
     result["obs_source"] = config.obs_source
     result["estimator"] = estimator
     sys.stderr.write(format_table(result) + "\n")
+    if mpc_stats:
+        m = result["mpc"]
+        sys.stderr.write(f"mpc solve: {m['solve_ms_median']:.2f} ms median, {m['solve_ms_p99']:.2f} ms p99 per call "
+                         f"({args.episodes} worlds); fallbacks to the law {m['fallbacks']} of {m['world_ticks']} "
+                         f"ticks\n")
     if args.json:
         _emit_json(result)
     return 0
+
+
+def _mpc_summary(controllers: list) -> dict:
+    """The MPC's solve time (ms per call: one call solves the episodes of a scenario together) and its
+    fallbacks to the law over an evaluation."""
+    import numpy as np
+
+    times = np.concatenate([m.solve_ms for m in controllers])
+    ticks = sum(m.world_ticks for m in controllers)
+    fallbacks = sum(m.fallbacks for m in controllers)
+    return {"solve_ms_median": float(np.median(times)), "solve_ms_p99": float(np.percentile(times, 99)),
+            "world_ticks": ticks, "fallbacks": fallbacks, "fallback_pct": 100.0 * fallbacks / max(ticks, 1)}
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
@@ -330,7 +365,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "docs/reference.md).")
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--policy", metavar="DIR")
-    who.add_argument("--controller", choices=["baseline"])
+    who.add_argument("--controller", choices=["baseline", "mpc"],
+                     help="baseline: the classical guidance law; mpc: the model-predictive controller (docs/mpc.md)")
+    p.add_argument("--no-intent", action="store_true",
+                   help="the leader broadcasts no intent (its next manoeuvre): the mpc then predicts it from its "
+                   "state alone (a constant turn)")
     p.add_argument("--sim", choices=["kinematic", "jsbsim"], default="kinematic",
                    help="the world: the batched kinematic model or the JSBSim 6-DOF twin (default: kinematic)")
     p.add_argument("--scenario", nargs="+", default=["circle_paper"], metavar="NAME|FILE",
