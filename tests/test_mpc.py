@@ -42,7 +42,7 @@ def test_the_model_is_the_kinematic_worlds_transition_at_its_step(profile_name):
     profile = None if profile_name is None else load_profile(profile_name)
     dt = 0.05
     rng = np.random.default_rng(1)
-    steps = 400  # 20 s of commands that hit the slews, the roll rate and the bank limit
+    # 20 s of commands that hit the slews, the roll rate and the bank limit
     v_cmd = np.repeat(rng.uniform(15.0, 36.0, 20), 20)
     roll_cmd = np.repeat(rng.uniform(-1.0, 1.0, 20), 20)
     x0 = np.array([10.0, -5.0, -300.0, 22.0, 0.3, 0.0, 0.1])

@@ -89,7 +89,8 @@ LAW_GAINS_HELP = ("the classical guidance law's gains: a YAML mapping of "
                   "airspeed_lead for the autopilot's airspeed lag (docs/guidance.md, \"Airspeed lead\")")
 
 
-CONTROLLER_HELP = "baseline: fly the classical guidance law (formation_bridge.control.guidance) instead of a policy"
+CONTROLLER_HELP = ("baseline: fly the classical guidance law (formation_bridge.control.guidance) instead of a policy; "
+                   "mpc: the model-predictive controller (docs/mpc.md)")
 
 
 # -- subcommands ---------------------------------------------------------------------------------
@@ -332,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="circle_paper", metavar="NAME|FILE")
     who = p.add_mutually_exclusive_group()
     who.add_argument("--policy", metavar="DIR", help="policy directory (default: policies/default)")
-    who.add_argument("--controller", choices=["baseline"], help=CONTROLLER_HELP)
+    who.add_argument("--controller", choices=["baseline", "mpc"], help=CONTROLLER_HELP)
     p.add_argument("--duration", type=_positive_float, metavar="S", help="simulated seconds (default: the scenario's)")
     p.add_argument("--seed", type=_seed, default=0, help="the one seed of every random generator (default: 0)")
     p.add_argument("--realtime", action="store_true", help="run at wall-clock speed (default: lockstep)")
@@ -405,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     who = p.add_mutually_exclusive_group()
     who.add_argument("--policy", metavar="DIR", help="policy directory (default: policies/default, else the "
                      "classical baseline)")
-    who.add_argument("--controller", choices=["baseline"], help=CONTROLLER_HELP)
+    who.add_argument("--controller", choices=["baseline", "mpc"], help=CONTROLLER_HELP)
     p.add_argument("--scenario", default="circle_paper", metavar="NAME|FILE",
                    help="where the formation set-point (range, eta_l, xi_f) and the sensor profile come from "
                    "(default: circle_paper)")

@@ -94,13 +94,15 @@ def no_policy_note() -> str:
 
 def resolve_controller(policy: str | None, controller: str | None = None) -> tuple[Any, str | None, str]:
     """(the loaded policy or None, its directory or None, a description): ``controller``
-    "baseline" (``--controller baseline``) the classical guidance law, else ``policy``, else
+    "baseline" (``--controller baseline``) the classical guidance law, "mpc" the MPC, else ``policy``, else
     ``policies/default``, else the law (the caller writes :func:`no_policy_note`). A given but bad
     directory: InputError."""
     from formation_bridge.control.policy import load_policy
 
     if controller == "baseline":
         return None, None, "baseline"
+    if controller == "mpc":  # (the bridge's name for it: companion.bridge.MPC_CONTROLLER)
+        return None, "mpc", "mpc"
     if policy is not None:
         return load_policy(policy), str(policy), str(policy)  # InputError names what is wrong
     default = paths.policies_dir() / "default"

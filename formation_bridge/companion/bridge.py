@@ -73,7 +73,7 @@ from formation_bridge.control.estimator import EstimatorParams, RelativeEstimato
 from formation_bridge.control.guidance import LEADER_TARGET_STEP_MPS, GuidanceGains, guidance_action_scalar
 from formation_bridge.control.observations import ObsInputs, formation_altitude_setpoint, observe_one
 from formation_bridge.errors import InputError
-from formation_bridge.physics.airframe import Envelope
+from formation_bridge.physics.airframe import Airframe, Envelope, Response
 from formation_bridge.physics.relative import MIN_AIRSPEED_MPS, turn_rate_about_velocity
 from formation_bridge.sensors import SensorProfile
 
@@ -160,6 +160,9 @@ class Controller:
         """``command`` inverted: a physical command -> this controller's action in [-1, 1]."""
         raise NotImplementedError  # pragma: no cover - interface
 
+    def fly_within(self, limits: FlightLimits) -> None:
+        """The autopilot's limits are settled: a controller that scales its commands to them does so here."""
+
 
 class PolicyController(Controller):
     def __init__(self, policy) -> None:
@@ -233,6 +236,53 @@ class BaselineController(Controller):
         return Command(lo + 0.5 * (a_airspeed + 1.0) * (hi - lo), a_roll * self.roll_max_rad, None)
 
 
+MPC_CONTROLLER = "mpc"
+"""The name under which ``--controller mpc`` is passed to the bridge and recorded (as "baseline" is)."""
+
+
+class MPCController(Controller):
+    """The model-predictive controller of :mod:`formation_bridge.control.mpc` on the estimate and, when the
+    leader broadcasts it, its intent (the ``intent_*`` inputs; older than the MPC's bound: absent). Its
+    follower model is the airframe's response; a failed or late solve flies the guidance law
+    (``stats["mpc_fallbacks"]`` of the core)."""
+
+    def __init__(self, envelope: Envelope, response: Response, r_d: float, eta_l_d: float, xi_f_d: float,
+                 control_hz: float, gains: GuidanceGains | None = None, roll_deg: float = 45.0) -> None:
+        from formation_bridge.control.mpc import MPC, MPCConfig, follower_model
+
+        self.features = ()
+        self.action_size = 2
+        self.name = MPC_CONTROLLER
+        self.airspeed_range = (envelope.airspeed_min_mps, envelope.airspeed_max_mps)
+        self.roll_max_rad = math.radians(roll_deg)
+        config = MPCConfig(gains=gains or GuidanceGains())
+        airframe = Airframe(name="follower", envelope=envelope, response=response)
+        self.mpc = MPC(airframe, follower_model(airframe, config.model_dt_s), self.airspeed_range, self.roll_max_rad,
+                       1.0 / control_hz, config)
+        self.set_point = (r_d, eta_l_d, xi_f_d)
+
+    def fly_within(self, limits: FlightLimits) -> None:
+        """As the law: commands inside the autopilot's and the airframe's common airspeed range and bank."""
+        self.airspeed_range = (limits.airspeed_min_mps.value, limits.airspeed_max_mps.value)
+        self.roll_max_rad = min(self.roll_max_rad, limits.roll_limit_rad)
+        self.mpc.airspeed_range, self.mpc.roll_max_rad = self.airspeed_range, self.roll_max_rad
+
+    def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
+        """The MPC on one world's inputs (floats -> one-element arrays)."""
+        arrays = ObsInputs(*(np.asarray(v, dtype=float).reshape(-1) if i != 13 else np.asarray(v, dtype=float)
+                             for i, v in enumerate(inputs)))
+        return self.mpc.act(arrays)[0]
+
+    def command(self, action: np.ndarray) -> Command:
+        lo, hi = self.airspeed_range
+        a_airspeed, a_roll = min(max(float(action[0]), -1.0), 1.0), min(max(float(action[1]), -1.0), 1.0)
+        return Command(lo + 0.5 * (a_airspeed + 1.0) * (hi - lo), a_roll * self.roll_max_rad, None)
+
+    def normalise(self, cmd: Command) -> np.ndarray:
+        lo, hi = self.airspeed_range
+        return np.clip([2.0 * (cmd.airspeed_mps - lo) / (hi - lo) - 1.0, cmd.roll_rad / self.roll_max_rad], -1.0, 1.0)
+
+
 _NO_OBSERVATION = np.zeros((1, 0))
 """The observation of a controller without features (the baseline reads its inputs directly)."""
 
@@ -254,6 +304,8 @@ class BridgeConfig:
     control_hz: float = 20.0
     altitude_gain_per_s: float = 0.405
     """The autopilot's altitude-hold gain (airframe.yaml response:), for the leader-climb feedforward."""
+    response: Response = field(default_factory=Response)
+    """The follower autopilot's response (airframe.yaml ``response:``): the MPC's follower model."""
     streams_s: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_STREAMS_S))
     heartbeat_timeout_s: float = 3.0
     """No autopilot HEARTBEAT for this long (autopilot time) -> stop commanding."""
@@ -569,7 +621,7 @@ class BridgeCore:
         self.limits = flight_limits(self.cfg.envelope, self.params)
         self.limits_settled = True
         for law in (self.controller, self._guard):
-            if isinstance(law, BaselineController):
+            if law is not None:
                 law.fly_within(self.limits)
         self._event(f"limits ({why}): {self.limits.describe()}")
 
@@ -1029,7 +1081,17 @@ class BridgeCore:
                 "turn_gain_estimate": self._turn_fit[0] / self._turn_fit[1] if self._turn_fit[1] > 0 else None,
                 "step_us_median": steps["median"], "step_us_p90": steps["p90"],
                 "events": [{"t_s": t, "event": e} for t, e in self.events], "t_s": self.t_s,
-                "config": self.config_record()}
+                **self._mpc_summary(), "config": self.config_record()}
+
+    def _mpc_summary(self) -> dict:
+        """The MPC's solves and fallbacks to the law (nothing for another controller)."""
+        mpc = getattr(self.controller, "mpc", None)
+        if mpc is None:
+            return {}
+        ms = np.asarray(mpc.solve_ms)
+        return {"mpc": {"solves": mpc.solves, "fallbacks": mpc.fallbacks,
+                        "solve_ms_median": float(np.median(ms)) if ms.size else None,
+                        "solve_ms_p99": float(np.percentile(ms, 99)) if ms.size else None}}
 
     def control_rate_hz(self) -> float | None:
         """Setpoints sent per autopilot second while commanding (None: fewer than two)."""
@@ -1478,11 +1540,15 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
 
 
 def make_controller(policy_dir: str | None, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float,
-                    gains: GuidanceGains | None = None) -> Controller:
+                    gains: GuidanceGains | None = None, response: Response | None = None,
+                    control_hz: float = 20.0) -> Controller:
     """A loaded policy (numpy; no torch), or the classical baseline (with ``gains``; None: the
-    law's defaults) if ``policy_dir`` is None."""
+    law's defaults) if ``policy_dir`` is None, or the MPC (:data:`MPC_CONTROLLER`: ``response`` its
+    follower model, ``control_hz`` its tick)."""
     if policy_dir is None:
         return BaselineController(envelope, r_d, eta_l_d, xi_f_d, gains=gains)
+    if policy_dir == MPC_CONTROLLER:
+        return MPCController(envelope, response or Response(), r_d, eta_l_d, xi_f_d, control_hz, gains)
     from formation_bridge.control.policy import load_policy
 
     return PolicyController(load_policy(policy_dir))
@@ -1555,7 +1621,8 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     scn = load_scenario(scenario, af)
     f = scn.formation
     gains = None if law_gains is None else load_law_gains(law_gains)
-    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad, gains)
+    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad, gains, af.response,
+                                 float(rate_hz or scn.control_hz))
     policy = getattr(controller, "policy", None)
     if law_gains is not None:
         check_law_gains_policy(law_gains, policy)
@@ -1568,7 +1635,8 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     streams[mc.MSG_ID_ATTITUDE] = min(streams[mc.MSG_ID_ATTITUDE], 1.0 / rate)  # at least one ATTITUDE per tick
     cfg = BridgeConfig(envelope=af.envelope, sensor=scn.sensor_profile, r_d_m=f.range_m, eta_l_d_rad=f.eta_l_rad,
                        xi_f_d_rad=f.xi_f_rad, target_sysid=target_sysid, leader_sysid=leader_sysid, sysid=sysid,
-                       control_hz=rate, altitude_gain_per_s=af.response.altitude_gain_per_s, streams_s=streams,
+                       control_hz=rate, altitude_gain_per_s=af.response.altitude_gain_per_s, response=af.response,
+                       streams_s=streams,
                        until_s=until_s, law_gains=law_gains_for(policy, gains))  # a residual's guard: its base law
     return BridgeSetup(BridgeCore(cfg, controller), scn, rate, policy_hz)
 

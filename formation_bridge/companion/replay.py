@@ -49,6 +49,7 @@ from formation_bridge.companion.bridge import (
     AUTOPILOT,
     CONFIG_FORMAT,
     LEADER,
+    MPC_CONTROLLER,
     SENSOR,
     TELEMETRY_COLUMNS,
     BridgeConfig,
@@ -68,6 +69,8 @@ KINDS = (ROLL, AIRSPEED, ALTITUDE)
 OVERRIDE_TIMEOUT_MS = 3000
 """ArduPlane drops a forced roll 3 s after the last SET_ATTITUDE_TARGET (notes/mavlink.md)."""
 STEADY_WINDOW_S = 60.0
+NOT_POLICIES = (None, "baseline", MPC_CONTROLLER)
+"""Controllers recorded by name, not by a policy directory."""
 RECORD_HEADER_BYTES = 8
 
 
@@ -184,7 +187,7 @@ class ReplaySetup(NamedTuple):
 
 def config_from_record(record: dict[str, Any], source: str) -> BridgeConfig:
     """:class:`BridgeConfig` from :meth:`BridgeCore.config_record` (``bridge.json`` "config")."""
-    from formation_bridge.physics.airframe import Envelope
+    from formation_bridge.physics.airframe import Envelope, Response
     from formation_bridge.sensors import SensorProfile
 
     if record.get("format") != CONFIG_FORMAT:
@@ -199,6 +202,8 @@ def config_from_record(record: dict[str, Any], source: str) -> BridgeConfig:
         if "streams_s" in kw:
             kw["streams_s"] = {int(k): float(v) for k, v in kw["streams_s"].items()}
         kw["law_gains"] = GuidanceGains(**record["law_gains"])
+        if "response" in record:
+            kw["response"] = Response(**record["response"])
         return BridgeConfig(**kw)
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(f"unusable bridge configuration ({err.__class__.__name__}: {err})", source=source,
@@ -254,7 +259,7 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
     if isinstance(record, dict):
         flown = record.get("controller") or None
         flown_sha = record.get("controller_sha256")
-        flown_dir = None if flown in (None, "baseline") else _find_policy(flown, log_dir)
+        flown_dir = None if flown in NOT_POLICIES else _find_policy(flown, log_dir)
         cfg = config_from_record(record, str(log_dir / "bridge.json"))
         config_from = "bridge.json"
     elif summary is not None:
@@ -263,8 +268,8 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
         except (KeyError, IndexError, TypeError):
             raise InputError("no scenario in it", source=str(log_dir / "summary.json"), key="scenarios") from None
         flown = summary.get("policy") or None
-        flown_dir = None if flown in (None, "baseline") else _find_policy(flown, log_dir)
-        if flown not in (None, "baseline") and flown_dir is None and policy is None:
+        flown_dir = None if flown in NOT_POLICIES else _find_policy(flown, log_dir)
+        if flown not in NOT_POLICIES and flown_dir is None and policy is None:
             raise InputError(f"the policy that flew ({flown}) is not found: pass --policy DIR",
                              source=str(log_dir / "summary.json"), key="policy")
         cfg = config_from_scenario(scenario, str(flown_dir) if flown_dir else None, summary.get("duration_s"))
@@ -277,11 +282,14 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
                      "set-point and sensor profile, baseline, ids 1/191, leader 2): exact only if the flight used them")
 
     if policy is None:
-        if flown not in (None, "baseline") and flown_dir is None:
+        if flown not in NOT_POLICIES and flown_dir is None:
             raise InputError(f"the policy that flew ({flown}) is not found: pass --policy DIR",
                              source=str(log_dir / config_from), key="controller")
-        use_dir = flown_dir
+        use_dir = Path(MPC_CONTROLLER) if flown == MPC_CONTROLLER else flown_dir
         same = config_from != "defaults"
+    elif policy == MPC_CONTROLLER and not Path(policy).is_dir():
+        use_dir = Path(MPC_CONTROLLER)
+        same = flown == MPC_CONTROLLER
     elif policy == "baseline" and not Path(policy).is_dir():
         use_dir = None
         same = flown == "baseline"
@@ -289,7 +297,7 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
         use_dir = Path(policy)
         same = flown_dir is not None and _same_path(use_dir, flown_dir)
     controller = make_controller(None if use_dir is None else str(use_dir), cfg.envelope, cfg.r_d_m,
-                                 cfg.eta_l_d_rad, cfg.xi_f_d_rad, cfg.law_gains)
+                                 cfg.eta_l_d_rad, cfg.xi_f_d_rad, cfg.law_gains, cfg.response, cfg.control_hz)
     loaded = getattr(controller, "policy", None)
     if not same:  # another controller than flew: the law's gains as the bridge would choose them for it
         gains = what_if_gains(loaded, _flown_residual(flown, flown_dir), cfg.law_gains)
@@ -299,7 +307,8 @@ def load_setup(log: Path, policy: str | None = None) -> ReplaySetup:
             notes.append(f"law gains: {whose}, not the recorded ones (see replay.what_if_gains)")
             cfg = replace(cfg, law_gains=gains)
             if loaded is None:
-                controller = make_controller(None, cfg.envelope, cfg.r_d_m, cfg.eta_l_d_rad, cfg.xi_f_d_rad, gains)
+                controller = make_controller(None if use_dir is None else str(use_dir), cfg.envelope, cfg.r_d_m,
+                                             cfg.eta_l_d_rad, cfg.xi_f_d_rad, gains, cfg.response, cfg.control_hz)
     if loaded is not None:
         if not same and loaded.control_hz != cfg.control_hz:
             notes.append(f"control rate {loaded.control_hz:g} Hz (the policy's) instead of the logged "
