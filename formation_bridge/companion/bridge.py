@@ -129,6 +129,18 @@ class Command(NamedTuple):
     """Policy's altitude action (m relative to own altitude), or None (2-D policy)."""
 
 
+class LeaderIntent(NamedTuple):
+    """The leader's last complete intent broadcast (codec ``INTENT_NAMES``), SI units."""
+
+    t_next_s: float
+    """From the broadcast to the start of its next segment, s."""
+    roll_rad: float
+    airspeed_mps: float
+    climb_mps: float
+    received_s: float
+    """When the bridge had all of it (autopilot clock): its age is counted from here."""
+
+
 class Setpoint(NamedTuple):
     """What goes on the wire in one tick (clamped, finite)."""
 
@@ -387,6 +399,10 @@ class BridgeCore:
         flies its airspeed target (:data:`~formation_bridge.companion.codec.AIRSPEED_TARGET_MODES`);
         None: its last one did not. Its NAV_CONTROLLER_OUTPUT airspeed error is fed forward only while
         that heartbeat is fresh (``heartbeat_timeout_s``)."""
+        self.leader_intent: LeaderIntent | None = None
+        """The leader's last complete intent broadcast (None: none yet)."""
+        self._intent_parts: dict = {}
+        """The parts of the intent broadcast being received (its time_boot_ms under "stamp")."""
         self.fix: mc.BodyFix | None = None
         self.prev_action = np.zeros(controller.action_size)
         self.commanding = False
@@ -407,7 +423,8 @@ class BridgeCore:
         self.step_us: list[float] = []
         self.stats = {"ticks": 0, "commands": 0, "nonfinite_skipped": 0, "denied": 0, "fixes": 0, "fixes_fused": 0,
                       "timesync_answered": 0, "ignored": 0, "stale_attitude": 0, "clock_jumps_held": 0,
-                      "controller_errors": 0, "failed_holds": 0, "acks_for_others": 0}
+                      "controller_errors": 0, "failed_holds": 0, "acks_for_others": 0, "intents": 0,
+                      "intent_refused": 0}
         self._clock_jump_s: float | None = None
         """Time of an ATTITUDE that jumped the clock, held until the next one confirms or refutes it."""
         self._streams_seen: Counter = Counter()
@@ -460,7 +477,8 @@ class BridgeCore:
         if kind == "BAD_DATA":
             return []
         if src == self.cfg.leader_sysid:
-            if link == LEADER or kind in ("HEARTBEAT", "ATTITUDE", "VFR_HUD", "NAV_CONTROLLER_OUTPUT"):
+            if link == LEADER or kind in ("HEARTBEAT", "ATTITUDE", "VFR_HUD", "NAV_CONTROLLER_OUTPUT",
+                                          "NAMED_VALUE_FLOAT"):
                 self._held.append(("leader", msg))
             return []
         if kind == "LANDING_TARGET" and link == SENSOR:
@@ -796,6 +814,7 @@ class BridgeCore:
                     "airspeed_target_since_s"):  # stamped on the old clock
             self.leader.pop(key, None)
         self._leader_flies_target_s = None
+        self.leader_intent, self._intent_parts = None, {}
         self.last_heartbeat_s = self.last_leader_s = self.last_fix_s = None
         self.sent_airspeed = self.sent_altitude = None
         self._streams_seen.clear()
@@ -808,43 +827,9 @@ class BridgeCore:
         # Leader broadcasts first, then fixes: the result must not depend on how the links interleaved.
         held = [h for h in held if h[0] == "leader"] + [h for h in held if h[0] == "fix"]
         for what, msg in held:
-            kind = msg.get_type()
             if what == "leader":
                 self.last_leader_s = t
-                if kind == "ATTITUDE":
-                    att = mc.decode_attitude(msg)
-                    self.leader.update(roll=att.roll_rad, pitch=att.pitch_rad, heading=att.yaw_rad)
-                    self.estimator.on_leader_attitude(t, att.roll_rad, att.yaw_rad, att.pitch_rad)
-                elif kind == "VFR_HUD":
-                    hud = mc.decode_vfr_hud(msg)
-                    self.leader.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps)
-                    self.estimator.on_leader_vfr_hud(t, hud.airspeed_mps, hud.climb_mps)
-                elif msg.get_srcComponent() != mc.AUTOPILOT_COMPONENT:
-                    pass  # the leader's companion, camera, gimbal...: not its autopilot
-                elif kind == "HEARTBEAT":
-                    hb = mc.decode_heartbeat(msg)
-                    if hb.is_autopilot:  # an armed ArduPlane flying an airspeed target (docs/mavlink.md)
-                        ardupilot = hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-                        flies = ardupilot and hb.armed and hb.custom_mode in mc.AIRSPEED_TARGET_MODES
-                        if flies and "airspeed_target" in self.leader and not t_fresh(
-                                self._leader_flies_target_s, t, self.cfg.heartbeat_timeout_s):
-                            # it starts flying its target now: its age counts from here, not from
-                            # when it was first sent (in MANUAL, disarmed...)
-                            self.leader.update(airspeed_target_anchor=self.leader["airspeed_target"],
-                                               airspeed_target_since_s=t)
-                        self._leader_flies_target_s = t if flies else None
-                elif kind == "NAV_CONTROLLER_OUTPUT" and "airspeed" in self.leader:
-                    # the leader autopilot's airspeed target, sent as an error against its airspeed (ArduPlane's
-                    # cm/s), kept as the target itself: the error against the *latest* airspeed is what the law
-                    # adds (the two messages come in different streams at different rates); absurd: not used
-                    e = mc.decode_aspd_error(msg)
-                    target = self.leader["airspeed"] + e
-                    if math.isfinite(target) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
-                        self.leader.update(airspeed_target=target, airspeed_target_s=t)
-                        # where and when it last changed: its age fades the law's feed-forward
-                        anchor = self.leader.get("airspeed_target_anchor", math.nan)
-                        if not abs(target - anchor) <= LEADER_TARGET_STEP_MPS:  # (NaN: the first)
-                            self.leader.update(airspeed_target_anchor=target, airspeed_target_since_s=t)
+                self._use_leader(msg.get_type(), msg, t)
                 continue
             fix = mc.decode_landing_target(msg)
             if fix is None:
@@ -857,6 +842,70 @@ class BridgeCore:
             if self.estimator.on_measurement(t, t_sample, fix.range_m, fix.azimuth_rad, fix.elevation_rad):
                 self.stats["fixes_fused"] += 1
                 self.last_fix_s = t
+
+    def _use_leader(self, kind: str, msg, t: float) -> None:
+        """One message of the leader's broadcast, at the bridge's time ``t``."""
+        if kind == "ATTITUDE":
+            att = mc.decode_attitude(msg)
+            self.leader.update(roll=att.roll_rad, pitch=att.pitch_rad, heading=att.yaw_rad)
+            self.estimator.on_leader_attitude(t, att.roll_rad, att.yaw_rad, att.pitch_rad)
+        elif kind == "VFR_HUD":
+            hud = mc.decode_vfr_hud(msg)
+            self.leader.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps)
+            self.estimator.on_leader_vfr_hud(t, hud.airspeed_mps, hud.climb_mps)
+        elif msg.get_srcComponent() != mc.AUTOPILOT_COMPONENT:
+            pass  # the leader's companion, camera, gimbal...: not its autopilot
+        elif kind == "HEARTBEAT":
+            self._use_leader_heartbeat(msg, t)
+        elif kind == "NAV_CONTROLLER_OUTPUT" and "airspeed" in self.leader:
+            self._use_leader_airspeed_target(msg, t)
+        elif kind == "NAMED_VALUE_FLOAT":
+            self._use_leader_intent(msg, t)
+
+    def _use_leader_heartbeat(self, msg, t: float) -> None:
+        hb = mc.decode_heartbeat(msg)
+        if hb.is_autopilot:  # an armed ArduPlane flying an airspeed target (docs/mavlink.md)
+            ardupilot = hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+            flies = ardupilot and hb.armed and hb.custom_mode in mc.AIRSPEED_TARGET_MODES
+            if flies and "airspeed_target" in self.leader and not t_fresh(
+                    self._leader_flies_target_s, t, self.cfg.heartbeat_timeout_s):
+                # it starts flying its target now: its age counts from here, not from
+                # when it was first sent (in MANUAL, disarmed...)
+                self.leader.update(airspeed_target_anchor=self.leader["airspeed_target"],
+                                   airspeed_target_since_s=t)
+            self._leader_flies_target_s = t if flies else None
+
+    def _use_leader_airspeed_target(self, msg, t: float) -> None:
+        # the leader autopilot's airspeed target, sent as an error against its airspeed (ArduPlane's
+        # cm/s), kept as the target itself: the error against the *latest* airspeed is what the law
+        # adds (the two messages come in different streams at different rates); absurd: not used
+        e = mc.decode_aspd_error(msg)
+        target = self.leader["airspeed"] + e
+        if math.isfinite(target) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
+            self.leader.update(airspeed_target=target, airspeed_target_s=t)
+            # where and when it last changed: its age fades the law's feed-forward
+            anchor = self.leader.get("airspeed_target_anchor", math.nan)
+            if not abs(target - anchor) <= LEADER_TARGET_STEP_MPS:  # (NaN: the first)
+                self.leader.update(airspeed_target_anchor=target, airspeed_target_since_s=t)
+
+    def _use_leader_intent(self, msg, t: float) -> None:
+        """A part of the leader's intent (:func:`~formation_bridge.companion.codec.decode_intent_value`;
+        a refused value or another name: nothing). The four parts of one broadcast share its
+        time_boot_ms; once all four are in, the intent is the leader's, received at ``t``."""
+        part = mc.decode_intent_value(msg)
+        if part is None:
+            self.stats["intent_refused"] += 1
+            return
+        stamp, name, value = part
+        if self._intent_parts.get("stamp") != stamp:
+            self._intent_parts = {"stamp": stamp}
+        self._intent_parts[name] = value
+        if all(n in self._intent_parts for n in mc.INTENT_NAMES):
+            p = self._intent_parts
+            self.leader_intent = LeaderIntent(p[mc.INTENT_T_NEXT], p[mc.INTENT_ROLL], p[mc.INTENT_AIRSPEED],
+                                              p[mc.INTENT_CLIMB], t)
+            self._intent_parts = {}
+            self.stats["intents"] += 1
 
     # -- the control tick -------------------------------------------------------------------------
 
@@ -923,8 +972,10 @@ class BridgeCore:
         pitch_l = ld.get("pitch", math.nan)
         turn_rate_l = (turn_rate_about_velocity(values[6], pitch_l, values[8], values[4])
                        if math.isfinite(pitch_l) and values[4] >= MIN_AIRSPEED_MPS else math.nan)
+        intent = self.leader_intent
         inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v,
-                           airspeed_target_age_l=age, turn_rate_l=turn_rate_l)
+                           airspeed_target_age_l=age, turn_rate_l=turn_rate_l,
+                           **({} if intent is None else intent_inputs(intent, self.t_s)))
         controller = self._guarded(est.r)
         try:
             obs = _NO_OBSERVATION
@@ -1537,6 +1588,14 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
         if log and summary_file:
             (log / summary_file).write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def intent_inputs(intent: LeaderIntent, t_s: float) -> dict[str, float]:
+    """The ``intent_*`` fields of :class:`ObsInputs` from the leader's last intent, at the bridge's time
+    ``t_s``: its age counts from its reception (the controller treats an old one as absent)."""
+    return {"intent_t_next_s": intent.t_next_s, "intent_roll_rad": intent.roll_rad,
+            "intent_airspeed_mps": intent.airspeed_mps, "intent_climb_mps": intent.climb_mps,
+            "intent_age_s": t_s - intent.received_s}
 
 
 def make_controller(policy_dir: str | None, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float,

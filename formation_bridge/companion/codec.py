@@ -299,6 +299,41 @@ def decode_aspd_error(msg) -> float:
     return float(msg.aspd_error) / ARDUPILOT_ASPD_ERROR_PER_MPS
 
 
+# -- the leader's intent: its next manoeuvre, as NAMED_VALUE_FLOATs (docs/mavlink.md, "The leader's intent")
+
+INTENT_T_NEXT, INTENT_ROLL, INTENT_AIRSPEED, INTENT_CLIMB = "FB_TNEXT", "FB_NROLL", "FB_NASPD", "FB_NCLMB"
+INTENT_NAMES = (INTENT_T_NEXT, INTENT_ROLL, INTENT_AIRSPEED, INTENT_CLIMB)
+"""One intent broadcast: four NAMED_VALUE_FLOATs with the same time_boot_ms (the leader's clock):
+the time (s) from that time to the start of its next segment, that segment's bank (deg on the wire,
++ right), airspeed (m/s) and climb rate (m/s, + up)."""
+INTENT_RANGES = {INTENT_T_NEXT: (0.0, 3600.0), INTENT_ROLL: (-89.0, 89.0), INTENT_AIRSPEED: (1.0, 100.0),
+                 INTENT_CLIMB: (-50.0, 50.0)}
+"""The values accepted, per name, in the wire's units (closed intervals); anything else is refused."""
+
+
+def intent_messages(t_s: float, t_next_s: float, roll_rad: float, airspeed_mps: float,
+                    climb_mps: float) -> list[mavlink.MAVLink_message]:
+    """The four NAMED_VALUE_FLOATs of one intent broadcast at the leader's time ``t_s``."""
+    _finite("NAMED_VALUE_FLOAT", t_s=t_s, t_next_s=t_next_s, roll_rad=roll_rad, airspeed_mps=airspeed_mps,
+            climb_mps=climb_mps)
+    ms = _ms(t_s)
+    values = (t_next_s, math.degrees(roll_rad), airspeed_mps, climb_mps)
+    return [mavlink.MAVLink_named_value_float_message(ms, name.encode("ascii"), float(v))
+            for name, v in zip(INTENT_NAMES, values, strict=True)]
+
+
+def decode_intent_value(msg) -> tuple[int, str, float] | None:
+    """(time_boot_ms, name, value in SI units: s, rad, m/s, m/s) of one intent NAMED_VALUE_FLOAT; None for
+    another name, or a value that is not finite or outside :data:`INTENT_RANGES`."""
+    name = msg.name.decode("ascii", "replace") if isinstance(msg.name, bytes) else str(msg.name)
+    name = name.rstrip("\x00")
+    limits = INTENT_RANGES.get(name)
+    value = float(msg.value)
+    if limits is None or not (math.isfinite(value) and limits[0] <= value <= limits[1]):
+        return None
+    return int(msg.time_boot_ms), name, math.radians(value) if name == INTENT_ROLL else value
+
+
 def command_ack(command: int, result: int, target_system: int = 0, target_component: int = 0
                 ) -> mavlink.MAVLink_message:
     """COMMAND_ACK: the command id (or 11 for a SET_MODE message) and MAV_RESULT."""

@@ -12,7 +12,8 @@ from, as ArduPilot's ``udpin`` serial ports do):
   COMMAND_INT with ArduPlane's checks (FAILED outside GUIDED, DENIED outside the envelope);
   PARAM_REQUEST_READ of its limits by their ArduPlane names (:meth:`FcParams.parameters`).
 - **leader FC** (sysid 2): broadcasts HEARTBEAT, ATTITUDE, VFR_HUD, NAV_CONTROLLER_OUTPUT (its
-  airspeed target as ArduPlane's cm/s error) while flying the
+  airspeed target as ArduPlane's cm/s error) and, at 2 Hz, its intent (its next segment as four
+  NAMED_VALUE_FLOATs: docs/mavlink.md, "The leader's intent"; ``--no-intent``: none) while flying the
   scenario's programme (its own autopilot, as in :class:`~formation_bridge.sim.jsbsim_world.JSBSimWorld`).
 - **relative sensor** (sysid 1, component 100): LANDING_TARGET in MAV_FRAME_BODY_FRD at the
   scenario's sensor profile (rate, noise, dropouts, latency: :mod:`formation_bridge.sensors`);
@@ -367,6 +368,15 @@ def leader_streams(t_s: float, s, sensor, rng: np.random.Generator, target=None)
     return out
 
 
+def leader_intent(t_s: float, program, world_t_s: np.ndarray) -> list:
+    """The leader's intent broadcast at its time ``t_s``: its programme's next segment
+    (:meth:`~formation_bridge.scenarios.ProgramTable.upcoming` at the world's clock ``world_t_s``, one
+    world), the time to it counted from ``t_s``."""
+    t_next, nxt = program.upcoming(world_t_s)
+    return mc.intent_messages(t_s, float(t_next[0]), float(nxt.roll_rad[0]), float(nxt.airspeed_mps[0]),
+                              float(nxt.climb_mps[0]))
+
+
 def global_position_int(origin, t_s: float, s):
     """GLOBAL_POSITION_INT of a truth state ``s`` (AircraftState) in the NED frame of ``origin``
     (:class:`~formation_bridge.sim.jsbsim_aircraft.NedOrigin`): lat/lon 1e-7 deg, alt (ellipsoid) and
@@ -511,6 +521,8 @@ class FcSimConfig:
     status_interval_s: float = 0.5
     leader_interval_s: float = 0.05
     """Leader broadcast of ATTITUDE, VFR_HUD and NAV_CONTROLLER_OUTPUT (and HEARTBEAT at 1 Hz)."""
+    leader_intent_interval_s: float | None = 0.5
+    """The leader's intent (its next segment: codec ``intent_messages``) every this many seconds; None: none."""
     extra: dict = field(default_factory=dict)
 
 
@@ -579,6 +591,7 @@ class FcSim:
             signing.enable(self.sensor_tx, key, 2)
         self.leader_next_us = 0
         self.leader_hb_next_us = 0
+        self.leader_intent_next_us = 0
         self.k = 0
         self.lockstep_timeouts = 0
         self.setpoint_latency_s: list[float] = []
@@ -702,6 +715,10 @@ class FcSim:
             frames.append(mc.pack(mc.heartbeat_autopilot(mc.MODE_AUTO, True), tx))
         target = self.world.program.commands(world_t_s)  # what the leader's autopilot flies from t_s
         frames.extend(mc.pack(msg, tx) for msg in leader_streams(t_s, s, self.sensor, self.rng, target))
+        interval = self.cfg.leader_intent_interval_s
+        if interval is not None and t_us >= self.leader_intent_next_us:
+            self.leader_intent_next_us = t_us + int(round(interval * 1e6))
+            frames.extend(mc.pack(msg, tx) for msg in leader_intent(t_s, self.world.program, world_t_s))
         return frames
 
     def _emit(self, lockstep: bool) -> None:
@@ -936,6 +953,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--truth-log", help="CSV of simulator truth per step")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key file (32 raw bytes or 64 hex characters, mode 0600)")
+    p.add_argument("--no-intent", action="store_true", help="the leader broadcasts no intent (its next segment)")
     a = p.parse_args(argv)
     try:
         key = signing.load_key(a.signing_key) if a.signing_key else None
@@ -943,7 +961,7 @@ def main(argv: list[str] | None = None) -> int:
                           follower_port=a.follower_port, leader_port=a.leader_port, sensor_port=a.sensor_port,
                           single_port=a.single_port, realtime=a.realtime, lockstep_timeout_s=a.lockstep_timeout,
                           start_timeout_s=a.start_timeout, initial_mode=a.initial_mode, truth_log=a.truth_log,
-                          signing_key=key)
+                          signing_key=key, leader_intent_interval_s=None if a.no_intent else 0.5)
         sim = FcSim(cfg)
     except Exception as err:  # bad scenario, key file etc.: one line for the parent
         sys.stdout.write(json.dumps({"event": "error", "message": f"{err.__class__.__name__}: {err}"}) + "\n")
