@@ -639,8 +639,9 @@ class BridgeCore:
         self.limits = flight_limits(self.cfg.envelope, self.params)
         self.limits_settled = True
         for law in (self.controller, self._guard):
-            if law is not None:
-                law.fly_within(self.limits)
+            fly_within = getattr(law, "fly_within", None)  # (a controller that scales to the limits)
+            if fly_within is not None:
+                fly_within(self.limits)
         self._event(f"limits ({why}): {self.limits.describe()}")
 
     def _check_streams(self) -> None:
