@@ -52,7 +52,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -61,8 +61,7 @@ from formation_bridge.control.guidance import GuidanceGains, fade_factor, guidan
 from formation_bridge.control.observations import ObsInputs, intent_in_force
 from formation_bridge.physics.airframe import G_MPS2, Airframe, Response
 
-if TYPE_CHECKING:  # (the companion computer flies the MPC without the training env)
-    from formation_bridge.learning.env import FormationVecEnv
+if TYPE_CHECKING:
     from formation_bridge.physics.autopilot_profile import AutopilotProfile
 
 
@@ -263,9 +262,10 @@ class MPC:
         self.solve_ms: list[float] = []
 
     @classmethod
-    def for_env(cls, env: FormationVecEnv, config: MPCConfig | None = None):
-        """An eval controller for this env: a callable on its observations that reads the env's
-        :attr:`~formation_bridge.learning.env.FormationVecEnv.last_inputs`."""
+    def for_env(cls, env: Any, config: MPCConfig | None = None):
+        """An eval controller for a :class:`~formation_bridge.learning.env.FormationVecEnv` (not
+        imported: ``control`` sits below ``learning``): a callable on its observations that reads the
+        env's ``last_inputs``."""
         mpc = cls(env.airframe, follower_model(env.airframe, (config or MPCConfig()).model_dt_s,
                                                env.autopilot_profile),
                   env.airspeed_range, env.roll_max_rad, env.dt_s, config)
