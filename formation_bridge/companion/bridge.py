@@ -2,7 +2,8 @@
 
 Three inputs (by default all one pymavlink connection): the link to the follower's autopilot,
 the relative sensor (LANDING_TARGET, BODY_FRD) and the datalink with the leader's broadcast
-(its HEARTBEAT / ATTITUDE / VFR_HUD / NAV_CONTROLLER_OUTPUT under its own sysid). A measurement goes:
+(its HEARTBEAT / ATTITUDE / VFR_HUD / NAV_CONTROLLER_OUTPUT, and its intent as
+NAMED_VALUE_FLOATs, under its own sysid). A measurement goes:
 
     LANDING_TARGET --codec--> BodyFix --RelativeEstimator--> EstimatedRelative
         --observations.observe_one(policy features)--> Policy.act (numpy) --scale, clamp-->

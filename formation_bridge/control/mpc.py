@@ -31,8 +31,8 @@ is flown, the far one only shapes it). It minimises the least-squares cost
     + w_V sum_j (V_c,j - V_c,j-1)^2 + w_phi sum_j (phi_c,j - phi_c,j-1)^2    (effort)
     + w_keep sum_k max(R_keep - |p_f,k - p_l,k|, 0)^2 / K          (the keep-out circle)
 
-(``j - 1`` of the first knot: the set-points flown last tick; ``R_keep`` the law's keep-out radius,
-``min(separation_m, separation_fraction r_d)``). The airspeed range and the bank limit bound the
+(``j - 1`` of the first knot: the set-points flown last tick; ``R_keep`` 1.5x the law's keep-out
+radius ``min(separation_m, separation_fraction r_d)``). The airspeed range and the bank limit bound the
 decisions (the model clamps commands as the flight controller does; each step's decisions are
 projected back into the range). A Levenberg-Marquardt step per iteration: a forward-difference
 Jacobian from one batched rollout (every world, every decision perturbed, as one array), the
@@ -77,8 +77,12 @@ class MPCConfig:
     """``w_V``: cost per (m/s)^2 of set-point change between pieces, m^2 of slot error per (m/s)^2."""
     roll_change_weight: float = 20.0
     """``w_phi``: cost per rad^2 of roll set-point change between pieces."""
-    keepout_weight: float = 100.0
-    """``w_keep``: cost per m^2 inside the keep-out circle (per unit of slot error)."""
+    keepout_weight: float = 10000.0
+    """``w_keep``: cost per m^2 inside the keep-out circle (per unit of slot error): large, so that it
+    outweighs the slot error of an approach from 100 m."""
+    keepout_factor: float = 1.5
+    """The keep-out circle's radius in units of the law's keep-out radius: the bridge's separation guard
+    hands over to the law at 1.5x (``bridge.GUARD_ENGAGE``), and the plan's prediction errs by metres."""
     damping: float = 1e-2
     """Levenberg-Marquardt damping, relative to the normal matrix's diagonal."""
     intent_max_age_s: float = 2.0
@@ -97,7 +101,7 @@ class MPCConfig:
             require(d > 0 and abs(n - round(n)) < 1e-9, "knots_s",
                     f"each piece must be a whole number of model_dt_s = {self.model_dt_s} s (got {d})")
         require(self.iterations >= 1, "iterations", f"must be >= 1 (got {self.iterations})")
-        for name in ("airspeed_change_weight", "roll_change_weight", "keepout_weight", "damping"):
+        for name in ("airspeed_change_weight", "roll_change_weight", "keepout_weight", "keepout_factor", "damping"):
             require(getattr(self, name) >= 0, name, f"must be >= 0 (got {getattr(self, name)})")
         require(self.intent_max_age_s >= 0, "intent_max_age_s", "must be >= 0")
         require(self.deadline_ms is None or self.deadline_ms >= 0, "deadline_ms", "must be >= 0 or null")
@@ -368,7 +372,8 @@ class MPC:
         h, h_d = r * np.cos(o.xi_f), o.r_d * np.cos(o.xi_f_d)
         follower0 = (h * np.cos(o.eta_l), h * np.sin(o.eta_l), o.eta_l - o.eta_f + np.pi, v_f, o.phi_f)
         g = self.config.gains
-        keepout = np.minimum(g.separation_m, g.separation_fraction * o.r_d) * np.ones_like(r)
+        radius = np.minimum(g.separation_m, g.separation_fraction * o.r_d)
+        keepout = self.config.keepout_factor * radius * np.ones_like(r)
         return _Problem(follower0, o.climb_l, leader, (h_d * np.cos(o.eta_l_d), h_d * np.sin(o.eta_l_d)),
                         keepout, self._last)
 
