@@ -771,7 +771,7 @@ class ExternalWorld:
         s = self.leader_state
         p_f, v_f = self._follower_now(now)
         phi_f, theta_f, psi_f = self._follower_attitude(now)
-        from formation_bridge.sim.flight_controller import leader_streams
+        from formation_bridge.sim.flight_controller import leader_intent, leader_streams
 
         # leader broadcast (its own autopilot's streams, as fc_sim sends them)
         t_us = int(round(t_s * 1e6))
@@ -782,6 +782,10 @@ class ExternalWorld:
                 self.leader_ep.send(mc.heartbeat_autopilot(mc.MODE_AUTO, True))
             for msg in leader_streams(t_s, s, self.sensor, self.rng, self.program.commands(np.array([t_s]))):
                 self.leader_ep.send(msg)
+            if t_us >= self._leader_intent_next_us:  # its intent at 2 Hz, as fc_sim's leader sends it
+                self._leader_intent_next_us = t_us + 500_000
+                for msg in leader_intent(t_s, self.program, np.array([t_s])):
+                    self.leader_ep.send(msg)
         # sensor: a sample now enters the latency ring, what arrives now goes out, stamped on the autopilot clock
         m = add_noise(measure_body(s.position_ned_m[None], p_f[None], np.array([phi_f]), np.array([theta_f]),
                                    np.array([psi_f])), self.sensor, self.rng)
@@ -877,7 +881,7 @@ class ExternalWorld:
             self._truth_file = open(cfg.truth_log, "w", newline="")  # noqa: SIM115
             self._truth = csv.writer(self._truth_file)
             self._truth.writerow(TRUTH_COLUMNS_EXTERNAL)
-        self._leader_next_us = self._leader_hb_next_us = 0
+        self._leader_next_us = self._leader_hb_next_us = self._leader_intent_next_us = 0
         # Scenario time k dt is wall time wall0 + k dt, for both aircraft: the leader steps by it, the
         # follower's fix is moved to it (the step itself runs a little later: _pump waits for it)
         wall0 = t0_wall
