@@ -31,8 +31,8 @@ is flown, the far one only shapes it). It minimises the least-squares cost
     + w_V sum_j (V_c,j - V_c,j-1)^2 + w_phi sum_j (phi_c,j - phi_c,j-1)^2    (effort)
     + w_keep sum_k max(R_keep - |p_f,k - p_l,k|, 0)^2 / K          (the keep-out circle)
 
-(``j - 1`` of the first knot: the set-points flown last tick; ``R_keep`` 1.5x the law's keep-out
-radius ``min(separation_m, separation_fraction r_d)``). The airspeed range and the bank limit bound the
+(``j - 1`` of the first knot: the set-points flown last tick; ``R_keep`` the law's keep-out radius
+``min(separation_m, separation_fraction r_d)``). The airspeed range and the bank limit bound the
 decisions (the model clamps commands as the flight controller does; each step's decisions are
 projected back into the range). A Levenberg-Marquardt step per iteration: a forward-difference
 Jacobian from one batched rollout (every world, every decision perturbed, as one array), the
@@ -80,9 +80,10 @@ class MPCConfig:
     keepout_weight: float = 10000.0
     """``w_keep``: cost per m^2 inside the keep-out circle (per unit of slot error): large, so that it
     outweighs the slot error of an approach from 100 m."""
-    keepout_factor: float = 1.5
-    """The keep-out circle's radius in units of the law's keep-out radius: the bridge's separation guard
-    hands over to the law at 1.5x (``bridge.GUARD_ENGAGE``), and the plan's prediction errs by metres."""
+    keepout_factor: float = 1.0
+    """The keep-out circle's radius in units of the law's keep-out radius. 1.5x (where the bridge's
+    separation guard hands over to the law) kept figure8's approaches 15 m clear, but without intent
+    the plan then swung wide at every reversal (azimuth RMS 15.4 deg against 7.5 at 1x: docs/mpc.md)."""
     damping: float = 1e-2
     """Levenberg-Marquardt damping, relative to the normal matrix's diagonal."""
     intent_max_age_s: float = 2.0
