@@ -181,3 +181,31 @@ def test_the_env_broadcasts_the_intent_at_its_rate_with_its_age():
     quiet = FormationVecEnv(_mpc_config(), 1, seed=0, autoreset=False)
     quiet.reset()
     assert not intent_in_force(quiet.last_inputs, 2.0).any()
+
+
+def _eval(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "formation_bridge", "eval", *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_eval_controller_mpc_end_to_end(tmp_path):
+    import json
+
+    import yaml
+
+    from formation_bridge.scenarios import scenario_path
+
+    doc = yaml.safe_load(scenario_path("circle_paper").read_text())
+    doc.update(duration_s=30, settle_by_s=20, steady_window_s=10)
+    short = tmp_path / "short_circle.yaml"
+    short.write_text(yaml.safe_dump(doc))
+    proc = _eval("--controller", "mpc", "--scenario", str(short), "--episodes", "2", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["policy"] == "mpc" and out["mpc"]["world_ticks"] == 2 * 600 and out["mpc"]["fallbacks"] == 0
+    assert "mpc solve:" in proc.stderr
+    bad = _eval("--controller", "baseline", "--no-intent")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--no-intent" in bad.stderr
