@@ -290,3 +290,18 @@ def test_a_flight_with_the_leaders_airspeed_target_fed_forward_replays_exactly(t
     rep, err = replay_json(capsys, run / "mavlink.tlog")
     assert rep["exact"] is True and rep["first_difference"] is None, err
     assert rep["commands"]["airspeed"]["identical"] == rep["commands"]["airspeed"]["logged"] > 0
+
+
+def test_a_flight_of_the_mpc_with_the_leaders_intent_replays_exactly(tmp_path, capsys):
+    """figure8 flown by `--controller mpc` through the bridge: the leader FC's intent arrives (2 Hz),
+    no solve falls back, and every setpoint replays bit for bit (the MPC reads no clock)."""
+    from formation_bridge.commands.simulate import run_sim
+
+    summary = run_sim(scenario="figure8", controller="mpc", duration_s=20.0, out=str(tmp_path), plots=False,
+                      quiet=True)
+    run = Path(summary["run_dir"])
+    bridge = json.loads((run / "bridge.json").read_text())
+    assert bridge["config"]["controller"] == "mpc" and bridge["intents"] >= 35
+    assert bridge["mpc"]["solves"] > 0 and bridge["mpc"]["fallbacks"] == 0
+    rep, err = replay_json(capsys, run / "mavlink.tlog")
+    assert rep["exact"] is True and rep["first_difference"] is None, err
