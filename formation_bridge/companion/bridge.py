@@ -2,7 +2,8 @@
 
 Three inputs (by default all one pymavlink connection): the link to the follower's autopilot,
 the relative sensor (LANDING_TARGET, BODY_FRD) and the datalink with the leader's broadcast
-(its HEARTBEAT / ATTITUDE / VFR_HUD / NAV_CONTROLLER_OUTPUT under its own sysid). A measurement goes:
+(its HEARTBEAT / ATTITUDE / VFR_HUD / NAV_CONTROLLER_OUTPUT, and its intent as
+NAMED_VALUE_FLOATs, under its own sysid). A measurement goes:
 
     LANDING_TARGET --codec--> BodyFix --RelativeEstimator--> EstimatedRelative
         --observations.observe_one(policy features)--> Policy.act (numpy) --scale, clamp-->
@@ -73,7 +74,7 @@ from formation_bridge.control.estimator import EstimatorParams, RelativeEstimato
 from formation_bridge.control.guidance import LEADER_TARGET_STEP_MPS, GuidanceGains, guidance_action_scalar
 from formation_bridge.control.observations import ObsInputs, formation_altitude_setpoint, observe_one
 from formation_bridge.errors import InputError
-from formation_bridge.physics.airframe import Envelope
+from formation_bridge.physics.airframe import Airframe, Envelope, Response
 from formation_bridge.physics.relative import MIN_AIRSPEED_MPS, turn_rate_about_velocity
 from formation_bridge.sensors import SensorProfile
 
@@ -128,6 +129,18 @@ class Command(NamedTuple):
     roll_rad: float
     altitude_offset_m: float | None
     """Policy's altitude action (m relative to own altitude), or None (2-D policy)."""
+
+
+class LeaderIntent(NamedTuple):
+    """The leader's last complete intent broadcast (codec ``INTENT_NAMES``), SI units."""
+
+    t_next_s: float
+    """From the broadcast to the start of its next segment, s."""
+    roll_rad: float
+    airspeed_mps: float
+    climb_mps: float
+    received_s: float
+    """When the bridge had all of it (autopilot clock): its age is counted from here."""
 
 
 class Setpoint(NamedTuple):
@@ -264,6 +277,55 @@ class BaselineController(Controller):
         return Command(lo + 0.5 * (a_airspeed + 1.0) * (hi - lo), a_roll * self.roll_max_rad, None)
 
 
+MPC_CONTROLLER = "mpc"
+"""The name under which ``--controller mpc`` is passed to the bridge and recorded (as "baseline" is)."""
+
+
+class MPCController(Controller):
+    """The model-predictive controller of :mod:`formation_bridge.control.mpc` on the estimate and, when the
+    leader broadcasts it, its intent (the ``intent_*`` inputs; older than the MPC's bound: absent). Its
+    follower model is the airframe's response; a failed or late solve flies the guidance law
+    (``stats["mpc_fallbacks"]`` of the core)."""
+
+    def __init__(self, envelope: Envelope, response: Response, r_d: float, eta_l_d: float, xi_f_d: float,
+                 control_hz: float, gains: GuidanceGains | None = None, roll_deg: float = 45.0) -> None:
+        from formation_bridge.control.mpc import MPC, MPCConfig, follower_model
+
+        self.features = ()
+        self.action_size = 2
+        self.name = MPC_CONTROLLER
+        self.airspeed_range = (envelope.airspeed_min_mps, envelope.airspeed_max_mps)
+        self.roll_max_rad = math.radians(roll_deg)
+        config = MPCConfig(gains=gains or GuidanceGains())
+        airframe = Airframe(name="follower", envelope=envelope, response=response)
+        self.mpc = MPC(airframe, follower_model(airframe, config.model_dt_s), self.airspeed_range, self.roll_max_rad,
+                       1.0 / control_hz, config)
+        self.set_point = (r_d, eta_l_d, xi_f_d)
+
+    def fly_within(self, limits: FlightLimits, size_lead: bool = False) -> str | None:
+        """As the law: commands inside the autopilot's and the airframe's common airspeed range and bank
+        (the MPC models the autopilot's response itself: no lead to size)."""
+        self.airspeed_range = (limits.airspeed_min_mps.value, limits.airspeed_max_mps.value)
+        self.roll_max_rad = min(self.roll_max_rad, limits.roll_limit_rad)
+        self.mpc.airspeed_range, self.mpc.roll_max_rad = self.airspeed_range, self.roll_max_rad
+        return None
+
+    def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
+        """The MPC on one world's inputs (floats -> one-element arrays)."""
+        arrays = ObsInputs(*(np.asarray(v, dtype=float).reshape(-1) if i != 13 else np.asarray(v, dtype=float)
+                             for i, v in enumerate(inputs)))
+        return self.mpc.act(arrays)[0]
+
+    def command(self, action: np.ndarray) -> Command:
+        lo, hi = self.airspeed_range
+        a_airspeed, a_roll = min(max(float(action[0]), -1.0), 1.0), min(max(float(action[1]), -1.0), 1.0)
+        return Command(lo + 0.5 * (a_airspeed + 1.0) * (hi - lo), a_roll * self.roll_max_rad, None)
+
+    def normalise(self, cmd: Command) -> np.ndarray:
+        lo, hi = self.airspeed_range
+        return np.clip([2.0 * (cmd.airspeed_mps - lo) / (hi - lo) - 1.0, cmd.roll_rad / self.roll_max_rad], -1.0, 1.0)
+
+
 _NO_OBSERVATION = np.zeros((1, 0))
 """The observation of a controller without features (the baseline reads its inputs directly)."""
 
@@ -285,6 +347,8 @@ class BridgeConfig:
     control_hz: float = 20.0
     altitude_gain_per_s: float = 0.405
     """The autopilot's altitude-hold gain (airframe.yaml response:), for the leader-climb feedforward."""
+    response: Response = field(default_factory=Response)
+    """The follower autopilot's response (airframe.yaml ``response:``): the MPC's follower model."""
     streams_s: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_STREAMS_S))
     heartbeat_timeout_s: float = 3.0
     """No autopilot HEARTBEAT for this long (autopilot time) -> stop commanding."""
@@ -374,6 +438,10 @@ class BridgeCore:
         flies its airspeed target (:data:`~formation_bridge.companion.codec.AIRSPEED_TARGET_MODES`);
         None: its last one did not. Its NAV_CONTROLLER_OUTPUT airspeed error is fed forward only while
         that heartbeat is fresh (``heartbeat_timeout_s``)."""
+        self.leader_intent: LeaderIntent | None = None
+        """The leader's last complete intent broadcast (None: none yet)."""
+        self._intent_parts: dict = {}
+        """The parts of the intent broadcast being received (its time_boot_ms under "stamp")."""
         self.fix: mc.BodyFix | None = None
         self.prev_action = np.zeros(controller.action_size)
         self.commanding = False
@@ -394,7 +462,8 @@ class BridgeCore:
         self.step_us: list[float] = []
         self.stats = {"ticks": 0, "commands": 0, "nonfinite_skipped": 0, "denied": 0, "fixes": 0, "fixes_fused": 0,
                       "timesync_answered": 0, "ignored": 0, "stale_attitude": 0, "clock_jumps_held": 0,
-                      "controller_errors": 0, "failed_holds": 0, "acks_for_others": 0}
+                      "controller_errors": 0, "failed_holds": 0, "acks_for_others": 0, "intents": 0,
+                      "intent_refused": 0}
         self._clock_jump_s: float | None = None
         """Time of an ATTITUDE that jumped the clock, held until the next one confirms or refutes it."""
         self._streams_seen: Counter = Counter()
@@ -449,7 +518,8 @@ class BridgeCore:
         if kind == "BAD_DATA":
             return []
         if src == self.cfg.leader_sysid:
-            if link == LEADER or kind in ("HEARTBEAT", "ATTITUDE", "VFR_HUD", "NAV_CONTROLLER_OUTPUT"):
+            if link == LEADER or kind in ("HEARTBEAT", "ATTITUDE", "VFR_HUD", "NAV_CONTROLLER_OUTPUT",
+                                          "NAMED_VALUE_FLOAT"):
                 self._held.append(("leader", msg))
             return []
         if kind == "LANDING_TARGET" and link == SENSOR:
@@ -788,6 +858,7 @@ class BridgeCore:
                     "airspeed_target_since_s"):  # stamped on the old clock
             self.leader.pop(key, None)
         self._leader_flies_target_s = None
+        self.leader_intent, self._intent_parts = None, {}
         self.last_heartbeat_s = self.last_leader_s = self.last_fix_s = None
         self.sent_airspeed = self.sent_altitude = None
         self._streams_seen.clear()
@@ -800,43 +871,9 @@ class BridgeCore:
         # Leader broadcasts first, then fixes: the result must not depend on how the links interleaved.
         held = [h for h in held if h[0] == "leader"] + [h for h in held if h[0] == "fix"]
         for what, msg in held:
-            kind = msg.get_type()
             if what == "leader":
                 self.last_leader_s = t
-                if kind == "ATTITUDE":
-                    att = mc.decode_attitude(msg)
-                    self.leader.update(roll=att.roll_rad, pitch=att.pitch_rad, heading=att.yaw_rad)
-                    self.estimator.on_leader_attitude(t, att.roll_rad, att.yaw_rad, att.pitch_rad)
-                elif kind == "VFR_HUD":
-                    hud = mc.decode_vfr_hud(msg)
-                    self.leader.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps)
-                    self.estimator.on_leader_vfr_hud(t, hud.airspeed_mps, hud.climb_mps)
-                elif msg.get_srcComponent() != mc.AUTOPILOT_COMPONENT:
-                    pass  # the leader's companion, camera, gimbal...: not its autopilot
-                elif kind == "HEARTBEAT":
-                    hb = mc.decode_heartbeat(msg)
-                    if hb.is_autopilot:  # an armed ArduPlane flying an airspeed target (docs/mavlink.md)
-                        ardupilot = hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-                        flies = ardupilot and hb.armed and hb.custom_mode in mc.AIRSPEED_TARGET_MODES
-                        if flies and "airspeed_target" in self.leader and not t_fresh(
-                                self._leader_flies_target_s, t, self.cfg.heartbeat_timeout_s):
-                            # it starts flying its target now: its age counts from here, not from
-                            # when it was first sent (in MANUAL, disarmed...)
-                            self.leader.update(airspeed_target_anchor=self.leader["airspeed_target"],
-                                               airspeed_target_since_s=t)
-                        self._leader_flies_target_s = t if flies else None
-                elif kind == "NAV_CONTROLLER_OUTPUT" and "airspeed" in self.leader:
-                    # the leader autopilot's airspeed target, sent as an error against its airspeed (ArduPlane's
-                    # cm/s), kept as the target itself: the error against the *latest* airspeed is what the law
-                    # adds (the two messages come in different streams at different rates); absurd: not used
-                    e = mc.decode_aspd_error(msg)
-                    target = self.leader["airspeed"] + e
-                    if math.isfinite(target) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
-                        self.leader.update(airspeed_target=target, airspeed_target_s=t)
-                        # where and when it last changed: its age fades the law's feed-forward
-                        anchor = self.leader.get("airspeed_target_anchor", math.nan)
-                        if not abs(target - anchor) <= LEADER_TARGET_STEP_MPS:  # (NaN: the first)
-                            self.leader.update(airspeed_target_anchor=target, airspeed_target_since_s=t)
+                self._use_leader(msg.get_type(), msg, t)
                 continue
             fix = mc.decode_landing_target(msg)
             if fix is None:
@@ -849,6 +886,70 @@ class BridgeCore:
             if self.estimator.on_measurement(t, t_sample, fix.range_m, fix.azimuth_rad, fix.elevation_rad):
                 self.stats["fixes_fused"] += 1
                 self.last_fix_s = t
+
+    def _use_leader(self, kind: str, msg, t: float) -> None:
+        """One message of the leader's broadcast, at the bridge's time ``t``."""
+        if kind == "ATTITUDE":
+            att = mc.decode_attitude(msg)
+            self.leader.update(roll=att.roll_rad, pitch=att.pitch_rad, heading=att.yaw_rad)
+            self.estimator.on_leader_attitude(t, att.roll_rad, att.yaw_rad, att.pitch_rad)
+        elif kind == "VFR_HUD":
+            hud = mc.decode_vfr_hud(msg)
+            self.leader.update(airspeed=hud.airspeed_mps, climb=hud.climb_mps)
+            self.estimator.on_leader_vfr_hud(t, hud.airspeed_mps, hud.climb_mps)
+        elif msg.get_srcComponent() != mc.AUTOPILOT_COMPONENT:
+            pass  # the leader's companion, camera, gimbal...: not its autopilot
+        elif kind == "HEARTBEAT":
+            self._use_leader_heartbeat(msg, t)
+        elif kind == "NAV_CONTROLLER_OUTPUT" and "airspeed" in self.leader:
+            self._use_leader_airspeed_target(msg, t)
+        elif kind == "NAMED_VALUE_FLOAT":
+            self._use_leader_intent(msg, t)
+
+    def _use_leader_heartbeat(self, msg, t: float) -> None:
+        hb = mc.decode_heartbeat(msg)
+        if hb.is_autopilot:  # an armed ArduPlane flying an airspeed target (docs/mavlink.md)
+            ardupilot = hb.autopilot == mc.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+            flies = ardupilot and hb.armed and hb.custom_mode in mc.AIRSPEED_TARGET_MODES
+            if flies and "airspeed_target" in self.leader and not t_fresh(
+                    self._leader_flies_target_s, t, self.cfg.heartbeat_timeout_s):
+                # it starts flying its target now: its age counts from here, not from
+                # when it was first sent (in MANUAL, disarmed...)
+                self.leader.update(airspeed_target_anchor=self.leader["airspeed_target"],
+                                   airspeed_target_since_s=t)
+            self._leader_flies_target_s = t if flies else None
+
+    def _use_leader_airspeed_target(self, msg, t: float) -> None:
+        # the leader autopilot's airspeed target, sent as an error against its airspeed (ArduPlane's
+        # cm/s), kept as the target itself: the error against the *latest* airspeed is what the law
+        # adds (the two messages come in different streams at different rates); absurd: not used
+        e = mc.decode_aspd_error(msg)
+        target = self.leader["airspeed"] + e
+        if math.isfinite(target) and abs(e) <= MAX_LEADER_AIRSPEED_ERROR_MPS:
+            self.leader.update(airspeed_target=target, airspeed_target_s=t)
+            # where and when it last changed: its age fades the law's feed-forward
+            anchor = self.leader.get("airspeed_target_anchor", math.nan)
+            if not abs(target - anchor) <= LEADER_TARGET_STEP_MPS:  # (NaN: the first)
+                self.leader.update(airspeed_target_anchor=target, airspeed_target_since_s=t)
+
+    def _use_leader_intent(self, msg, t: float) -> None:
+        """A part of the leader's intent (:func:`~formation_bridge.companion.codec.decode_intent_value`;
+        a refused value or another name: nothing). The four parts of one broadcast share its
+        time_boot_ms; once all four are in, the intent is the leader's, received at ``t``."""
+        part = mc.decode_intent_value(msg)
+        if part is None:
+            self.stats["intent_refused"] += 1
+            return
+        stamp, name, value = part
+        if self._intent_parts.get("stamp") != stamp:
+            self._intent_parts = {"stamp": stamp}
+        self._intent_parts[name] = value
+        if all(n in self._intent_parts for n in mc.INTENT_NAMES):
+            p = self._intent_parts
+            self.leader_intent = LeaderIntent(p[mc.INTENT_T_NEXT], p[mc.INTENT_ROLL], p[mc.INTENT_AIRSPEED],
+                                              p[mc.INTENT_CLIMB], t)
+            self._intent_parts = {}
+            self.stats["intents"] += 1
 
     # -- the control tick -------------------------------------------------------------------------
 
@@ -915,9 +1016,10 @@ class BridgeCore:
         pitch_l = ld.get("pitch", math.nan)
         turn_rate_l = (turn_rate_about_velocity(values[6], pitch_l, values[8], values[4])
                        if math.isfinite(pitch_l) and values[4] >= MIN_AIRSPEED_MPS else math.nan)
+        intent = self.leader_intent
         inputs = ObsInputs(*values, prev_action=self.prev_action[None, :], airspeed_error_l=e_v,
                            airspeed_target_age_l=age, turn_rate_l=turn_rate_l, bias_along=est.bias_along,
-                           bias_cross=est.bias_cross)
+                           bias_cross=est.bias_cross, **({} if intent is None else intent_inputs(intent, self.t_s)))
         controller = self._guarded(est.r)
         try:
             obs = _NO_OBSERVATION
@@ -1092,7 +1194,17 @@ class BridgeCore:
                 "turn_gain_estimate": self._turn_fit[0] / self._turn_fit[1] if self._turn_fit[1] > 0 else None,
                 "step_us_median": steps["median"], "step_us_p90": steps["p90"],
                 "events": [{"t_s": t, "event": e} for t, e in self.events], "t_s": self.t_s,
-                "config": self.config_record()}
+                **self._mpc_summary(), "config": self.config_record()}
+
+    def _mpc_summary(self) -> dict:
+        """The MPC's solves and fallbacks to the law (nothing for another controller)."""
+        mpc = getattr(self.controller, "mpc", None)
+        if mpc is None:
+            return {}
+        ms = np.asarray(mpc.solve_ms)
+        return {"mpc": {"solves": mpc.solves, "fallbacks": mpc.fallbacks,
+                        "solve_ms_median": float(np.median(ms)) if ms.size else None,
+                        "solve_ms_p99": float(np.percentile(ms, 99)) if ms.size else None}}
 
     def control_rate_hz(self) -> float | None:
         """Setpoints sent per autopilot second while commanding (None: fewer than two)."""
@@ -1540,12 +1652,24 @@ def run_bridge(core: BridgeCore, connect: str | None = None, sensor: str | None 
     return summary
 
 
+def intent_inputs(intent: LeaderIntent, t_s: float) -> dict[str, float]:
+    """The ``intent_*`` fields of :class:`ObsInputs` from the leader's last intent, at the bridge's time
+    ``t_s``: its age counts from its reception (the controller treats an old one as absent)."""
+    return {"intent_t_next_s": intent.t_next_s, "intent_roll_rad": intent.roll_rad,
+            "intent_airspeed_mps": intent.airspeed_mps, "intent_climb_mps": intent.climb_mps,
+            "intent_age_s": t_s - intent.received_s}
+
+
 def make_controller(policy_dir: str | None, envelope: Envelope, r_d: float, eta_l_d: float, xi_f_d: float,
-                    gains: GuidanceGains | None = None) -> Controller:
+                    gains: GuidanceGains | None = None, response: Response | None = None,
+                    control_hz: float = 20.0) -> Controller:
     """A loaded policy (numpy; no torch), or the classical baseline (with ``gains``; None: the
-    law's defaults) if ``policy_dir`` is None."""
+    law's defaults) if ``policy_dir`` is None, or the MPC (:data:`MPC_CONTROLLER`: ``response`` its
+    follower model, ``control_hz`` its tick)."""
     if policy_dir is None:
         return BaselineController(envelope, r_d, eta_l_d, xi_f_d, gains=gains)
+    if policy_dir == MPC_CONTROLLER:
+        return MPCController(envelope, response or Response(), r_d, eta_l_d, xi_f_d, control_hz, gains)
     from formation_bridge.control.policy import load_policy
 
     return PolicyController(load_policy(policy_dir))
@@ -1619,7 +1743,8 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     require_pair(scn, "the bridge", source=str(scenario))
     f = scn.formation
     gains = None if law_gains is None else load_law_gains(law_gains)
-    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad, gains)
+    controller = make_controller(policy_dir, af.envelope, f.range_m, f.eta_l_rad, f.xi_f_rad, gains, af.response,
+                                 float(rate_hz or scn.control_hz))
     policy = getattr(controller, "policy", None)
     if law_gains is not None:
         check_law_gains_policy(law_gains, policy)
@@ -1632,7 +1757,8 @@ def make_bridge(policy_dir: str | None, scenario: str = "circle_paper", airframe
     streams[mc.MSG_ID_ATTITUDE] = min(streams[mc.MSG_ID_ATTITUDE], 1.0 / rate)  # at least one ATTITUDE per tick
     cfg = BridgeConfig(envelope=af.envelope, sensor=scn.sensor_profile, r_d_m=f.range_m, eta_l_d_rad=f.eta_l_rad,
                        xi_f_d_rad=f.xi_f_rad, target_sysid=target_sysid, leader_sysid=leader_sysid, sysid=sysid,
-                       control_hz=rate, altitude_gain_per_s=af.response.altitude_gain_per_s, streams_s=streams,
+                       control_hz=rate, altitude_gain_per_s=af.response.altitude_gain_per_s, response=af.response,
+                       streams_s=streams,
                        until_s=until_s, law_gains=law_gains_for(policy, gains),  # a residual's guard: its base law
                        law_gains_given=gains is not None)
     return BridgeSetup(BridgeCore(cfg, controller), scn, rate, policy_hz)
