@@ -225,3 +225,25 @@ def test_a_follower_crossing_another_keeps_clear_only_with_its_neighbours(tmp_pa
         assert nearest >= GuidanceGains().separation_m, nearest
     else:
         assert nearest < 0.5 * GuidanceGains().separation_m, nearest
+
+
+def test_same_seed_same_formation_bit_for_bit():
+    cfg = replace(baseline_config(EnvConfig()), scenarios=("echelon4",))
+    runs = []
+    for _ in range(2):
+        env = FormationFleetEnv(cfg, 2, seed=9)
+        law = Baseline.for_env(env)
+        obs, _ = env.reset()
+        for _ in range(200):
+            obs, _, _, _, info = env.step(law(obs))
+        runs.append((env.world.state.copy(), obs.copy(), info["nearest_m"].copy()))
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_the_pair_env_refuses_a_formation():
+    from formation_bridge.errors import InputError
+    from formation_bridge.learning.env import FormationVecEnv
+
+    with pytest.raises(InputError, match="followers"):
+        FormationVecEnv(EnvConfig(scenarios=("v5",)), 2, seed=0)
