@@ -110,7 +110,7 @@ def test_the_airspeed_command_to_tecs_goes_through_a_low_pass():
     assert np.ptp(tail) < 0.2  # under the 0.2 m/s dead-band: the speed demand is left alone
     assert abs(tail.mean() - 25.0) < 0.05
     assert core._tecs_airspeed_mps(20.0, guarded=True) == 20.0  # braking inside the guard: at once
-    # the low-pass is on the command path: a step reaches ~63 % after one time constant
+    # a step is followed as 1 - exp(-t / tecs_airspeed_tau_s)
     core._tecs_airspeed = None
     core.t_s = 100.0
     core._tecs_airspeed_mps(24.0, guarded=False)

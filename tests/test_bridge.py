@@ -14,6 +14,7 @@ from formation_bridge.companion.bridge import (
     BaselineController,
     BridgeConfig,
     BridgeCore,
+    Controller,
 )
 from formation_bridge.control.guidance import GuidanceGains
 from formation_bridge.physics.airframe import load_airframe
@@ -143,7 +144,7 @@ def test_timesync_request_is_answered_with_autopilot_time():
     assert len(out) == 1 and out[0][1].ts1 == 123 and out[0][1].tc1 == int(round(0.45 * 1e9)) + 1
 
 
-class _Constant:
+class _Constant(Controller):
     """A stand-in learned controller: always full right roll at the top airspeed (what a bad
     policy could ask for next to the leader)."""
 

@@ -169,6 +169,13 @@ class EstimatorParams:
     """Prior std of each bias component, m/s."""
     q_bias_m2_s3: float = 1e-4
     """PSD of the bias random walk, m^2/s^3 (0.1 m/s of drift in 100 s)."""
+    bias_control_tau_s: float = 20.0
+    """Time constant of the low-pass through which :meth:`RelativeEstimator.estimate` hands the bias
+    to the controllers (``EstimatedRelative.bias_along``), from 0 at the filter's start, s. While
+    the follower joins up, the bias state takes up the unmodelled relative motion (up to 1.6 m/s
+    against a true 0 in the kinematic world's first 10 s, 8 worlds, paper noise) though its 1-sigma
+    is down to 0.1 m/s; a bias worth flying out (an equivalent airspeed read as true, a steady
+    sideslip) lasts for the whole flight."""
 
     @property
     def n_state(self) -> int:
@@ -178,7 +185,8 @@ class EstimatorParams:
     def __post_init__(self) -> None:
         for name in ("sigma_rho", "sigma_range_m", "sigma_azimuth_rad", "sigma_elevation_rad",
                      "sigma_attitude_rad", "sigma_heading_l_rad", "sigma_airspeed_mps", "sigma_climb_mps",
-                     "q_velocity_m2_s3", "q_chi_l_rad2_s", "history_s", "sigma_bias0_mps", "q_bias_m2_s3"):
+                     "q_velocity_m2_s3", "q_chi_l_rad2_s", "history_s", "sigma_bias0_mps", "q_bias_m2_s3",
+                     "bias_control_tau_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"EstimatorParams.{name} must be finite and >= 0 (got {value})")
@@ -290,7 +298,8 @@ class EstimatedRelative(NamedTuple):
     bias_along: float = 0.0
     """The relative velocity's bias ``b_a`` along the leader's track, m/s (0 without the bias states):
     what the follower moves beyond its airspeed along its heading (an airspeed that reads low, as an
-    ArduPlane's equivalent airspeed does at altitude) -- the law flies it out (``guidance_commands``)."""
+    ArduPlane's equivalent airspeed does at altitude) -- the law flies it out (``guidance_commands``).
+    From :meth:`RelativeEstimator.estimate`: through its ``bias_control_tau_s`` low-pass."""
     bias_cross: float = 0.0
     """The bias ``b_c`` to the right of the leader's track, m/s (sideslip, a heading offset)."""
 
@@ -758,6 +767,8 @@ class RelativeEstimator:
         self._heading_l: float | None = None
         self._att_log: deque[tuple[float, float, float, float]] = deque(maxlen=attitude_history)
         self._counts = [0, 0, 0, 0]
+        self._bias_lp: tuple[float, float, float] | None = None
+        """(t_s, b_along, b_cross): the bias handed to the controllers (``bias_control_tau_s``)."""
 
     # -- inputs -----------------------------------------------------------------------------
 
@@ -909,11 +920,27 @@ class RelativeEstimator:
         inputs = self.inputs_at(self.state.t_s) if self.state is not None else None
         if self.state is None or inputs is None:
             return None
-        return relative(self.state, inputs)
+        out = relative(self.state, inputs)
+        return out._replace(bias_along=self._bias_lp[1], bias_cross=self._bias_lp[2]) if self._low_pass_bias(out) \
+            else out
+
+    def _low_pass_bias(self, out: EstimatedRelative) -> bool:
+        """Move the controllers' bias toward the filter's (``bias_control_tau_s``); False without bias states."""
+        if not self.params.estimate_bias:
+            return False
+        t, last = out.t_s, self._bias_lp
+        if last is None:
+            last = (t, 0.0, 0.0)
+        a = 1.0 - math.exp(-max(t - last[0], 0.0) / self.params.bias_control_tau_s) \
+            if self.params.bias_control_tau_s > 0 else 1.0
+        self._bias_lp = (max(t, last[0]), last[1] + a * (out.bias_along - last[1]),
+                         last[2] + a * (out.bias_cross - last[2]))
+        return True
 
     def reset(self) -> None:
-        """Forget the estimate (inputs are kept)."""
+        """Forget the estimate (inputs are kept); the controllers' bias starts again from 0."""
         self.state = None
+        self._bias_lp = None
 
 
 __all__ = [
