@@ -282,8 +282,9 @@ class MPCController(Controller):
 
     def act(self, obs: np.ndarray, inputs: ObsInputs) -> np.ndarray:
         """The MPC on one world's inputs (floats -> one-element arrays)."""
-        arrays = ObsInputs(*(np.asarray(v, dtype=float).reshape(-1) if i != 13 else np.asarray(v, dtype=float)
-                             for i, v in enumerate(inputs)))
+        arrays = ObsInputs(*(np.asarray(v, dtype=float) if name == "prev_action" else
+                             np.asarray(v, dtype=float).reshape(-1) for name, v in zip(ObsInputs._fields, inputs,
+                                                                                        strict=True)))
         return self.mpc.act(arrays)[0]
 
     def command(self, action: np.ndarray) -> Command:

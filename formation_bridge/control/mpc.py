@@ -294,7 +294,8 @@ class MPC:
 
     def act(self, o: ObsInputs) -> np.ndarray:
         """The actions (N, 2) for the inputs of N worlds (arrays (N,))."""
-        o = ObsInputs(*(np.atleast_1d(np.asarray(v, dtype=float)) if i != 13 else v for i, v in enumerate(o)))
+        o = ObsInputs(*(v if name == "prev_action" else np.atleast_1d(np.asarray(v, dtype=float))
+                        for name, v in zip(ObsInputs._fields, o, strict=True)))
         law = guidance_action(o, self.airspeed_range, self.roll_max_rad, self.config.gains)
         n = law.shape[0]
         self.ticks += 1
@@ -327,7 +328,7 @@ class MPC:
 
     def _finite(self, o: ObsInputs) -> np.ndarray:
         values = np.stack(np.broadcast_arrays(o.r, o.eta_l, o.eta_f, o.xi_f, o.airspeed_l, o.airspeed_f, o.phi_l,
-                                              o.phi_f, o.climb_l, o.r_d, o.eta_l_d, o.xi_f_d)[:12])
+                                              o.phi_f, o.climb_l, o.r_d, o.eta_l_d, o.xi_f_d))
         return np.isfinite(values).all(axis=0) & (values[4] > 1.0) & (values[5] > 1.0)
 
     def _physical(self, action: np.ndarray) -> np.ndarray:
