@@ -73,12 +73,10 @@ class MPCConfig:
     """The prediction's step, s."""
     iterations: int = 1
     """Levenberg-Marquardt iterations per tick (from the warm start)."""
-    airspeed_change_weight: float = 0.05
+    airspeed_change_weight: float = 0.5
     """``w_V``: cost per (m/s)^2 of set-point change between pieces, m^2 of slot error per (m/s)^2."""
-    roll_change_weight: float = 2.0
-    """``w_phi``: cost per rad^2 of roll set-point change between pieces. (At 20, with 0.5 on the airspeed,
-    a figure8 reversal's roll change cost as much as 10 m^2 of slot error: 0.56 m / 1.87 deg there
-    against 0.51 m / 1.18 deg, in band 86 % against 94 %, one episode with intent.)"""
+    roll_change_weight: float = 20.0
+    """``w_phi``: cost per rad^2 of roll set-point change between pieces."""
     keepout_weight: float = 10000.0
     """``w_keep``: cost per m^2 inside the keep-out circle (per unit of slot error): large, so that it
     outweighs the slot error of an approach from 100 m."""
