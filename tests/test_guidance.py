@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -472,7 +474,8 @@ def test_the_velocity_bias_is_left_out_of_the_command():
     """The follower moves by the EKF's bias whatever it is commanded: the biased command plus the
     bias is the unbiased command (the course taken back from the roll), in both versions of the law."""
     x = _random_relative(500, 7)
-    gains = GuidanceGains(separation_m=0.0, airspeed_lead=1.0, airspeed_lead_deadband_mps=0.0)
+    gains = GuidanceGains(separation_m=0.0, airspeed_lead=1.0, airspeed_lead_deadband_mps=0.0,
+                          velocity_bias_floor_mps=0.0)
     rng = np.random.default_rng(8)
     b_a, b_c = rng.uniform(-2.0, 2.0, 500), rng.uniform(-2.0, 2.0, 500)
 
@@ -498,13 +501,22 @@ def test_the_velocity_bias_is_left_out_of_the_command():
     scale = np.minimum(1.0, gains.velocity_bias_max_mps / norm)
     at_cap = guidance_commands(*args, gains, bias_along=10 * b_a * scale, bias_cross=10 * b_c * scale)
     np.testing.assert_allclose(capped[0], at_cap[0], rtol=1e-12)
+    # below the floor the bias is left to the position loop (the command bit for bit the unbiased
+    # one); above it, it counts with the weight 1 - (floor / |b|)^2
+    floored = replace(gains, velocity_bias_floor_mps=0.2)
+    small = guidance_commands(*args, floored, bias_along=0.1 * np.cos(b_a), bias_cross=0.1 * np.sin(b_a))
+    assert (small[0] == guidance_commands(*args, floored)[0]).all()
+    big = guidance_commands(*args, floored, bias_along=np.full(500, 1.8), bias_cross=np.zeros(500))
+    weight = 1.0 - (0.2 / 1.8) ** 2
+    np.testing.assert_allclose(big[0], guidance_commands(*args, gains, bias_along=np.full(500, 1.8 * weight),
+                                                         bias_cross=np.zeros(500))[0], rtol=1e-12)
     # the scalar law agrees
     lo, hi, roll_max = 17.5, 34.0, np.radians(45.0)
     for i in range(20):
         one = guidance_action_scalar(*(float(a[i]) for a in args[:7]), float(x["r_d"][i]), float(x["eta_l_d"][i]),
-                                     float(x["xi_f_d"][i]), gains, (lo, hi), roll_max,
+                                     float(x["xi_f_d"][i]), floored, (lo, hi), roll_max,
                                      bias_along=float(b_a[i]), bias_cross=float(b_c[i]))
-        v, phi = guidance_commands(*(a[i:i + 1] for a in args), gains, bias_along=b_a[i:i + 1],
+        v, phi = guidance_commands(*(a[i:i + 1] for a in args), floored, bias_along=b_a[i:i + 1],
                                    bias_cross=b_c[i:i + 1])
         a_v = float(np.clip(2.0 * (v[0] - lo) / (hi - lo) - 1.0, -1.0, 1.0))
         assert one == pytest.approx((a_v, float(np.clip(phi[0] / roll_max, -1.0, 1.0))), abs=1e-12)

@@ -152,6 +152,12 @@ class GuidanceGains:
     which at altitude reads several per cent below the true airspeed; a law that took it as true
     airspeed would hold its slot ``bias / k_position_per_s`` metres off (docs/guidance.md, "The
     velocity bias")."""
+    velocity_bias_floor_mps: float = 0.2
+    """A bias of magnitude ``|b|`` counts with the weight ``max(0, 1 - (floor / |b|)^2)``: not at all
+    below the floor, where it is the estimate's own scatter (the kinematic world's, with nothing to
+    fly out: up to 0.1 m/s in a steady orbit, 1-sigma 0.03-0.04 m/s) and the position loop holds
+    it within ``floor / k_position_per_s``; 99 % of the 1.8 m/s an ArduPlane's equivalent airspeed
+    reads short."""
 
     brake_mps2: float = 1.15
     """The closing speed on the leader is capped at what the airframe can shed before the keep-out
@@ -175,6 +181,8 @@ class GuidanceGains:
         for name in ("k_position_per_s", "v_correction_max_mps", "k_course_per_s", "lookahead_s", "imminent_s",
                      "airspeed_lead", "velocity_bias_max_mps"):
             require(getattr(self, name) > 0, name, f"must be > 0 (got {getattr(self, name)})")
+        require(math.isfinite(self.velocity_bias_floor_mps) and self.velocity_bias_floor_mps >= 0,
+                "velocity_bias_floor_mps", f"must be finite and >= 0 (got {self.velocity_bias_floor_mps})")
         require(self.separation_m >= 0, "separation_m", f"must be >= 0 (got {self.separation_m})")
         require(0 < self.separation_fraction < 1, "separation_fraction",
                 f"must be in (0, 1) (got {self.separation_fraction})")
@@ -423,7 +431,8 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
     sat = np.minimum(1.0, gains.v_correction_max_mps / norm)
     v_x, v_y = v_x - sat * c_x, v_y - sat * c_y
     b_norm = np.maximum(np.hypot(bias_along, bias_cross), 1e-9)
-    b_sat = np.minimum(1.0, gains.velocity_bias_max_mps / b_norm)
+    b_sat = np.minimum(1.0, gains.velocity_bias_max_mps / b_norm) * np.maximum(
+        0.0, 1.0 - (gains.velocity_bias_floor_mps / b_norm) ** 2)
     b_x, b_y = b_sat * bias_along, b_sat * bias_cross
     if gains.separation_m > 0:
         # the commanded velocity relative to the leader's rotating frame, kept out of the keep-out sphere
@@ -469,7 +478,9 @@ def guidance_action_scalar(r: float, eta_l: float, eta_f: float, xi_f: float, ai
     c_y = gains.k_position_per_s * (d_y - s_y)
     sat = min(1.0, gains.v_correction_max_mps / max(math.hypot(c_x, c_y), 1e-9))
     v_x, v_y = airspeed_l - omega_l * s_y - sat * c_x, omega_l * s_x - sat * c_y
-    b_sat = min(1.0, gains.velocity_bias_max_mps / max(math.hypot(bias_along, bias_cross), 1e-9))
+    b_norm = max(math.hypot(bias_along, bias_cross), 1e-9)
+    b_sat = min(1.0, gains.velocity_bias_max_mps / b_norm) * max(
+        0.0, 1.0 - (gains.velocity_bias_floor_mps / b_norm) ** 2)
     b_x, b_y = b_sat * bias_along, b_sat * bias_cross
     if gains.separation_m > 0:
         f_x, f_y = airspeed_l - omega_l * d_y, omega_l * d_x
