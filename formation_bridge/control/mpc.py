@@ -137,11 +137,10 @@ class AircraftModel(NamedTuple):
 def aircraft_model(airframe: Airframe, dt_s: float, response: Response | None = None,
                    roll_delay_s: float = 0.0) -> AircraftModel:
     """The model of an aircraft of this airframe flying ``response`` (default: the airframe's)."""
-    r, e = response or airframe.response, airframe.envelope
-    return AircraftModel(dt_s=dt_s, roll_alpha=float(-np.expm1(-dt_s / r.roll_tau_s)),
-                         roll_step_max=math.radians(r.roll_rate_max_deg_s) * dt_s,
-                         airspeed_alpha=float(-np.expm1(-dt_s / r.airspeed_tau_s)),
-                         airspeed_step_up=r.accel_max_mps2 * dt_s, airspeed_step_down=r.decel_mps2 * dt_s,
+    step, e = (response or airframe.response).per_step(dt_s), airframe.envelope
+    return AircraftModel(dt_s=dt_s, roll_alpha=step["roll_alpha"], roll_step_max=step["roll_step_max"],
+                         airspeed_alpha=step["airspeed_alpha"], airspeed_step_up=step["airspeed_step_max"],
+                         airspeed_step_down=step["airspeed_step_down_max"],
                          airspeed_min=e.airspeed_min_mps, airspeed_max=e.airspeed_max_mps,
                          roll_limit=e.roll_limit_rad, cos_bank_min=1.0 / e.load_factor_max,
                          stall_sq=(e.stall_margin * e.stall_mps) ** 2,

@@ -115,6 +115,18 @@ class Response:
         """The deceleration limit in force, m/s^2."""
         return self.accel_max_mps2 if self.decel_max_mps2 is None else self.decel_max_mps2
 
+    def per_step(self, dt_s: float) -> dict[str, float]:
+        """The response over one step of ``dt_s``: each lag's exact step fraction ``1 - exp(-dt / tau)``
+        and each rate limit as a largest change per step (the kinematic world's and the MPC's model)."""
+        return {
+            "roll_alpha": float(-np.expm1(-dt_s / self.roll_tau_s)),
+            "roll_step_max": float(np.radians(self.roll_rate_max_deg_s) * dt_s),
+            "airspeed_alpha": float(-np.expm1(-dt_s / self.airspeed_tau_s)),
+            "airspeed_step_max": self.accel_max_mps2 * dt_s,
+            "airspeed_step_down_max": self.decel_mps2 * dt_s,
+            "climb_alpha": float(-np.expm1(-dt_s / self.climb_tau_s)),
+        }
+
 
 @dataclass(frozen=True)
 class Airframe:

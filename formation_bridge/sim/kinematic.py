@@ -105,12 +105,7 @@ def params_for(airframe: Airframe, dt_s: float, shape: tuple[int, ...] = (1, 1),
 def _channel_values(r: Response, climb_max_mps: float, sink_max_mps: float, dt_s: float) -> dict[str, float]:
     """The per-aircraft :class:`Params` fields of one autopilot response, for steps of ``dt_s``."""
     return {
-        "roll_alpha": float(-np.expm1(-dt_s / r.roll_tau_s)),
-        "roll_step_max": float(np.radians(r.roll_rate_max_deg_s) * dt_s),
-        "airspeed_alpha": float(-np.expm1(-dt_s / r.airspeed_tau_s)),
-        "airspeed_step_max": r.accel_max_mps2 * dt_s,
-        "airspeed_step_down_max": r.decel_mps2 * dt_s,
-        "climb_alpha": float(-np.expm1(-dt_s / r.climb_tau_s)),
+        **r.per_step(dt_s),
         "climb_max": float(climb_max_mps),
         "sink_max": float(sink_max_mps),
         "altitude_gain": r.altitude_gain_per_s,
