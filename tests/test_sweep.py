@@ -207,8 +207,11 @@ def test_a_killed_sweep_is_rerun_when_joined_again(tmp_path):
         sweep.wait_for("started:", 2)
     finally:
         sweep.kill()  # SIGKILL to every process: nothing can clean up
-    killed = _trials(tmp_path)
-    assert {t.state.name for t in killed} == {"RUNNING"}
+    left = _trials(tmp_path)
+    # (a grid point the storage had handed out but no worker had started yet stays WAITING)
+    assert {t.state.name for t in left} <= {"RUNNING", "WAITING"}, [t.state.name for t in left]
+    killed = [t for t in left if t.state.name == "RUNNING"]
+    assert killed
     time.sleep(2.5)  # the killed trials' heartbeats are older than their grace period (2 x heartbeat_s)
 
     # joined again (with a shorter budget, to keep the test short: the study and its grid are the same)
