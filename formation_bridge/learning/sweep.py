@@ -246,6 +246,7 @@ def _objective_fn(config: SweepConfig, out_dir: Path):
         except KeyboardInterrupt:  # a stop outside the training loop (in its final evaluation)
             interrupted = True
         if interrupted:
+            _ignore_stop_signals()  # the supervisor's SIGTERM may follow Ctrl-C: this worker is already stopping
             shutil.rmtree(trial_dir, ignore_errors=True)
             raise KeyboardInterrupt  # Optuna records the trial FAIL: a partial run is never scored
         metrics = load_policy(result.policy_dir).manifest.get("metrics", {})
@@ -283,7 +284,20 @@ def _worker_id(pid: int) -> str:
 
 
 def _raise_interrupt(signum, frame) -> None:
+    """The first SIGINT/SIGTERM stops the worker; any later one is ignored, so none lands in its exit."""
+    _ignore_stop_signals()
     raise KeyboardInterrupt
+
+
+def _ignore_stop_signals() -> None:
+    # a handler that does nothing, not SIG_IGN: a signal already caught but not yet handled would
+    # then end in Python's "OSError: Signal 15 ignored due to race condition"
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _already_stopping)
+
+
+def _already_stopping(signum, frame) -> None:
+    """The handler of a worker that is stopping already: a later signal changes nothing."""
 
 
 def _stop_when_orphaned(supervisor_pid: int) -> None:
@@ -302,13 +316,14 @@ def _worker(config: SweepConfig, storage_url: str, out_dir: str, supervisor_pid:
 
     Exit code 0 when done, 130 when stopped by SIGINT/SIGTERM (its trial recorded FAIL), 1 when a
     trial failed (one line on stderr)."""
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGINT, _raise_interrupt)
     signal.signal(signal.SIGTERM, _raise_interrupt)  # inside train() its own handler stops at the next step
     _stop_when_orphaned(supervisor_pid)
     code = 0
     try:
         _work(config, storage_url, Path(out_dir))
     except KeyboardInterrupt:
+        _ignore_stop_signals()
         code = EXIT_INTERRUPTED
     except Exception as err:  # the trial is recorded FAIL by Optuna; the supervisor reports the exit code
         sys.stderr.write(f"sweep worker {os.getpid()}: failed: {err.__class__.__name__}: {err}\n")
