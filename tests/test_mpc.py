@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -207,5 +208,8 @@ def test_eval_controller_mpc_end_to_end(tmp_path):
     out = json.loads(proc.stdout)
     assert out["policy"] == "mpc" and out["mpc"]["world_ticks"] == 2 * 600 and out["mpc"]["fallbacks"] == 0
     assert "mpc solve:" in proc.stderr
-    bad = _eval("--controller", "baseline", "--no-intent")
-    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--no-intent" in bad.stderr
+    default = str(Path(__file__).resolve().parents[1] / "policies" / "default")
+    for who in (("--controller", "baseline"), ("--policy", default)):  # neither reads the intent
+        bad = _eval(*who, "--no-intent")
+        lines = bad.stderr.strip().splitlines()
+        assert bad.returncode == 2 and len(lines) == 1 and "--no-intent" in bad.stderr

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from formation_bridge.control import guidance
-from formation_bridge.control.observations import FEATURES, ObsInputs
+from formation_bridge.control.observations import FEATURES, ObsInputs, observe_one
 from formation_bridge.control.policy import load_policy
 from formation_bridge.learning.env import EnvConfig, FormationVecEnv
 from formation_bridge.learning.ppo import PPOConfig, curriculum_stage, make_agent
@@ -187,3 +187,47 @@ def test_randomised_response_slows_down_as_it_speeds_up_unless_told_otherwise():
                        np.random.default_rng(1))
     down = params.airspeed_step_down_max[FOLLOWER, mask] / dt
     assert np.all((down >= 0.5) & (down <= 0.6)) and np.all(params.airspeed_step_max[FOLLOWER, mask] / dt >= 1.0)
+
+
+def test_intent_features_read_the_next_segment_and_are_0_without_an_intent_in_force():
+    """In force: how soon and what changes; absent, NaN or older than INTENT_MAX_AGE_S: 0 (finite for the network)."""
+    from formation_bridge.control.observations import INTENT_MAX_AGE_S, observe
+
+    n = 5
+    base = dict(r=np.full(n, 30.0), eta_l=np.full(n, 3.9), eta_f=np.full(n, 0.8), xi_f=np.zeros(n),
+                airspeed_l=np.full(n, 22.0), airspeed_f=np.full(n, 22.0), phi_l=np.full(n, 0.2), phi_f=np.zeros(n),
+                climb_l=np.full(n, 1.0), climb_f=np.zeros(n), r_d=np.full(n, 30.0), eta_l_d=np.full(n, 3.9),
+                xi_f_d=np.zeros(n), prev_action=np.zeros((n, 2)))
+    # in force (4 s away, 1 s old), in force at the switch, NaN, too old, never sent
+    o = ObsInputs(**base, intent_t_next_s=np.array([5.0, 0.5, np.nan, 5.0, np.nan]),
+                  intent_roll_rad=np.array([-0.2, 0.6, 0.1, -0.2, np.nan]),
+                  intent_airspeed_mps=np.array([25.0, 19.0, 25.0, 25.0, np.nan]),
+                  intent_climb_mps=np.array([0.0, 1.0, 0.0, 0.0, np.nan]),
+                  intent_age_s=np.array([1.0, 1.0, 1.0, INTENT_MAX_AGE_S + 0.1, np.nan]))
+    names = ("intent_soon", "intent_droll", "intent_dV", "intent_dclimb")
+    obs = observe(names, o)
+    assert np.isfinite(obs).all()
+    np.testing.assert_allclose(obs[0], [0.6, -0.4 / (np.pi / 4), 3.0 / 6.0, -0.25], rtol=1e-6)
+    np.testing.assert_allclose(obs[1], [1.0, 0.4 / (np.pi / 4), -0.5, 0.0], rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(obs[2:], 0.0)
+    without = ObsInputs(**base)  # no intent fields at all (the bridge before any broadcast)
+    np.testing.assert_array_equal(observe(names, without), 0.0)
+    for i in range(n):  # the bridge's one-world path gives the batch's row
+        one = ObsInputs(**{k: (v[i] if k == "prev_action" else float(v[i])) for k, v in o._asdict().items()
+                           if isinstance(v, np.ndarray)})
+        np.testing.assert_allclose(observe_one(names, one)[0], obs[i], rtol=1e-6, atol=1e-7)
+
+
+def test_the_scratch_intent_override_hands_the_policy_the_leaders_intent():
+    import yaml
+
+    from formation_bridge.paths import configs_dir
+
+    override = yaml.safe_load((configs_dir() / "overrides" / "scratch_intent.yaml").read_text())
+    preset = load_preset("scratch", overrides=override)
+    assert preset.env.leader_intent_hz and any(n.startswith("intent_") for n in preset.env.observation)
+    env = FormationVecEnv(dataclasses.replace(preset.env, scenarios=("figure8",)), 4, seed=0)
+    env.reset(seed=0)
+    soon = preset.env.observation.index("intent_soon")
+    seen = [env.step(np.zeros((4, 2), dtype=np.float32))[0][:, soon] for _ in range(400)]
+    assert np.max(seen) > 0.9 and np.min(seen) == 0.0  # figure8's reversals come into view and pass

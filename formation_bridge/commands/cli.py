@@ -176,8 +176,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from formation_bridge.sensors import sensor_profile
 
     mpc_stats: list = []
-    if args.no_intent and args.controller != "mpc":
-        raise InputError("--no-intent goes with --controller mpc (no other controller reads the intent)")
+    if args.no_intent and args.controller == "baseline":
+        raise InputError("--no-intent goes with --controller mpc or a policy that reads the intent (the law does not)")
     if args.controller == "baseline":
         from formation_bridge.control.baseline import Baseline, baseline_config
 
@@ -205,6 +205,10 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if tuple(config.observation) != policy.features:
             raise InputError(f"manifest env.observation {list(config.observation)} differs from observation.features "
                              f"{list(policy.features)}", source=f"{args.policy}/policy.yaml")
+        if args.no_intent:
+            if not any(f.startswith("intent_") for f in policy.features):
+                raise InputError(f"--no-intent: the policy {args.policy} does not read the leader's intent")
+            config, who = replace(config, leader_intent_hz=None), f"{args.policy} (no intent)"
     config = replace(config, sim=args.sim)  # (the world asked for, also over a policy manifest's training world)
     airframe = load_airframe(config.airframe)
     for name in args.scenario:
@@ -369,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="baseline: the classical guidance law; mpc: the model-predictive controller (docs/mpc.md)")
     p.add_argument("--no-intent", action="store_true",
                    help="the leader broadcasts no intent (its next manoeuvre): the mpc then predicts it from its "
-                   "state alone (a constant turn)")
+                   "state alone (a constant turn); a policy that reads the intent sees none (no change coming)")
     p.add_argument("--sim", choices=["kinematic", "jsbsim"], default="kinematic",
                    help="the world: the batched kinematic model or the JSBSim 6-DOF twin (default: kinematic)")
     p.add_argument("--scenario", nargs="+", default=["circle_paper"], metavar="NAME|FILE",

@@ -58,7 +58,7 @@ import numpy as np
 
 from formation_bridge.config import require
 from formation_bridge.control.guidance import GuidanceGains, fade_factor, guidance_action, normalise_action
-from formation_bridge.control.observations import ObsInputs, intent_in_force
+from formation_bridge.control.observations import INTENT_MAX_AGE_S, ObsInputs, intent_in_force
 from formation_bridge.physics.airframe import G_MPS2, Airframe, Response
 
 if TYPE_CHECKING:
@@ -86,7 +86,7 @@ class MPCConfig:
     the plan then swung wide at every reversal (azimuth RMS 15.4 deg against 7.5 at 1x: docs/mpc.md)."""
     damping: float = 1e-2
     """Levenberg-Marquardt damping, relative to the normal matrix's diagonal."""
-    intent_max_age_s: float = 2.0
+    intent_max_age_s: float = INTENT_MAX_AGE_S
     """An intent older than this is treated as absent (four missed broadcasts at 2 Hz)."""
     deadline_ms: float | None = None
     """A solve (all worlds) that takes longer than this falls back to the law; None: no deadline (a

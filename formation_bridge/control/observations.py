@@ -75,6 +75,22 @@ def intent_in_force(o: ObsInputs, max_age_s: float) -> np.ndarray:
         return np.isfinite(values).all(axis=0) & (values[4] >= 0.0) & (values[4] <= max_age_s)
 
 
+def _intent_change(o: ObsInputs, next_value, now_value, scale: float):
+    """(the leader's next segment's value - its value now) / scale where its intent is in force, else 0
+    (no intent reads as no change coming): finite in every case, so a policy can always take it."""
+    on = intent_in_force(o, INTENT_MAX_AGE_S)
+    with np.errstate(invalid="ignore"):
+        return np.where(on, np.clip((np.asarray(next_value, dtype=float) - now_value) / scale, -4.0, 4.0), 0.0)
+
+
+def _intent_soon(o: ObsInputs):
+    """1 - (time to the leader's next segment) / INTENT_HORIZON_S, in [0, 1]; 0 without an intent in force."""
+    on = intent_in_force(o, INTENT_MAX_AGE_S)
+    with np.errstate(invalid="ignore"):
+        t_switch = np.asarray(o.intent_t_next_s, dtype=float) - o.intent_age_s
+        return np.where(on, np.clip(1.0 - t_switch / INTENT_HORIZON_S, 0.0, 1.0), 0.0)
+
+
 class Feature(NamedTuple):
     unit: str
     description: str
@@ -89,6 +105,10 @@ AIRSPEED_SCALE_MPS = 6.0
 ROLL_SCALE_RAD = np.pi / 4
 CLIMB_SCALE_MPS = 4.0
 RATE_SCALE_MPS = 5.0
+INTENT_HORIZON_S = 10.0
+"""How far ahead the intent features see the leader's next manoeuvre (``intent_soon``)."""
+INTENT_MAX_AGE_S = 2.0
+"""An intent broadcast older than this is absent for the intent features (four missed at 2 Hz)."""
 G_MPS2 = 9.80665
 
 def _clip4(x):
@@ -159,6 +179,17 @@ FEATURES: dict[str, Feature] = {
     "climb_l": Feature(f"{CLIMB_SCALE_MPS} m/s", "leader climb rate (broadcast) / 4 m/s",
                        lambda o: o.climb_l / CLIMB_SCALE_MPS),
     "climb_f": Feature(f"{CLIMB_SCALE_MPS} m/s", "follower climb rate / 4 m/s", lambda o: o.climb_f / CLIMB_SCALE_MPS),
+    # The leader's intent (its broadcast next manoeuvre), 0 where none is in force.
+    "intent_soon": Feature("10 s", "how near the leader's next segment is: 1 - its start time from now / 10 s, "
+                           "in [0, 1]; 0 without intent", _intent_soon),
+    "intent_droll": Feature("pi/4 rad", "the leader's next roll minus its roll now, / 45 deg; 0 without intent",
+                            lambda o: _intent_change(o, o.intent_roll_rad, o.phi_l, ROLL_SCALE_RAD)),
+    "intent_dV": Feature(f"{AIRSPEED_SCALE_MPS} m/s", "the leader's next airspeed minus its airspeed now, / 6 m/s; "
+                         "0 without intent",
+                         lambda o: _intent_change(o, o.intent_airspeed_mps, o.airspeed_l, AIRSPEED_SCALE_MPS)),
+    "intent_dclimb": Feature(f"{CLIMB_SCALE_MPS} m/s", "the leader's next climb minus its climb now, / 4 m/s; "
+                             "0 without intent",
+                             lambda o: _intent_change(o, o.intent_climb_mps, o.climb_l, CLIMB_SCALE_MPS)),
 }
 
 PAPER_FEATURES = ("rho", "eta_l", "eta_f", "V_l", "V_f")
