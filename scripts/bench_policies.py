@@ -1,12 +1,22 @@
-"""Compare controllers on the same scenarios and seeds: ours (policies/default), the paper
-reproduction (policies/paper) and the classical baseline, through `formation-bridge eval`.
+"""The one comparison table of the controllers, on the same scenarios, worlds and seeds, through
+`formation-bridge eval` (so every figure is what a user gets from `eval`):
 
-    python scripts/bench_policies.py [--sim kinematic|jsbsim] [--noise paper] [--episodes 8]
-                                     [--scenario NAME ...] [--out FILE.json]
+- the guidance law (`--controller baseline`): the reference every ratio is to;
+- `policies/default`: the law plus a learned correction (residual TD3);
+- `policies/scratch`: PPO from scratch, no law anywhere;
+- `policies/paper_tuned`: the paper's DDPG with the learning rates of the wide grid;
+- `policies/paper`: the paper's DDPG with its own learning rates;
+- the MPC with the leader's intent (`--controller mpc`), with `--mpc`;
+- any other policy directory, with `--extra NAME=DIR`; a policy that reads the leader's intent is
+  flown with it and without it (`--no-intent`: the leader broadcasts none).
 
-Prints a markdown table (one row per controller and scenario) and the ratios ours / baseline
-and ours / paper of the pooled metrics (< 1: ours is better). Runs the real CLI, so the
-figures are exactly what a user gets from `eval`.
+    python scripts/bench_policies.py [--sim kinematic|jsbsim] [--noise paper] [--episodes 20]
+                                     [--scenario NAME ...] [--mpc] [--extra NAME=DIR ...]
+                                     [--out FILE.json]
+
+Prints, per scenario, a row per controller (success, steady RMS range / azimuth / elevation,
+post-settle range RMS, in band, closest approach) and then the ratios to the law of the steady range and
+azimuth RMS (< 1: better than the law). A policy directory that is absent is skipped, said so.
 """
 
 from __future__ import annotations
@@ -18,10 +28,28 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ["circle_paper", "figure8", "racetrack", "speed_steps", "spiral", "circle_stacked", "random_smooth"]
-METRICS = [("success_rate", "success", "{:.0%}"), ("range_rms_m", "range RMS m", "{:.2f}"),
-           ("azimuth_rms_deg", "az RMS °", "{:.2f}"), ("elevation_rms_deg", "el RMS °", "{:.2f}"),
-           ("settling_time_s", "settle s", "{:.1f}"), ("overshoot_pct", "overshoot %", "{:.1f}")]
+SCENARIOS = ["circle_paper", "circle_stacked", "figure8", "racetrack", "speed_steps", "spiral", "random_smooth"]
+LAW = "law"
+
+
+def _reads_intent(policy_dir: Path) -> bool:
+    manifest = policy_dir / "policy.yaml"
+    return manifest.is_file() and "intent_" in manifest.read_text()
+
+
+def controllers(with_mpc: bool, extra: list[str]) -> dict[str, list[str]]:
+    dirs = {name: ROOT / "policies" / name for name in ("default", "scratch", "paper_tuned", "paper")}
+    for item in extra:  # NAME=DIR: a policy trained elsewhere (an experiment), beside the shipped ones
+        name, _, path = item.partition("=")
+        dirs[name] = Path(path)
+    roster = {LAW: ["--controller", "baseline"]}
+    for name, path in dirs.items():
+        roster[name] = ["--policy", str(path)]
+        if _reads_intent(path):  # the same policy when the leader broadcasts no intent
+            roster[f"{name}, no intent"] = ["--policy", str(path), "--no-intent"]
+    if with_mpc:
+        roster["mpc"] = ["--controller", "mpc"]
+    return roster
 
 
 def run_eval(who: list[str], args: argparse.Namespace) -> dict:
@@ -35,46 +63,58 @@ def run_eval(who: list[str], args: argparse.Namespace) -> dict:
     return json.loads(proc.stdout)
 
 
-def fmt(value, pattern: str) -> str:
+def _f(value, pattern: str) -> str:
     return "—" if value is None else pattern.format(value)
+
+
+def _ratio(a, b) -> str:
+    return "—" if a is None or b in (None, 0) else f"{a / b:.2f}"
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--sim", default="kinematic", choices=["kinematic", "jsbsim"])
     p.add_argument("--noise", default=None)
-    p.add_argument("--episodes", type=int, default=8)
+    p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scenario", nargs="+", default=SCENARIOS)
+    p.add_argument("--mpc", action="store_true", help="also the MPC with the leader's intent")
+    p.add_argument("--extra", nargs="+", default=[], metavar="NAME=DIR",
+                   help="also these policies (one reading the intent is flown with and without it)")
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
-    controllers = {"ours (policies/default)": ["--policy", str(ROOT / "policies/default")],
-                   "paper (policies/paper)": ["--policy", str(ROOT / "policies/paper")],
-                   "baseline": ["--controller", "baseline"]}
-    results = {}
-    for name, who in controllers.items():
+    results: dict[str, dict] = {}
+    for name, who in controllers(args.mpc, args.extra).items():
         if who[0] == "--policy" and not Path(who[1]).is_dir():
-            print(f"skipping {name}: no policy directory", file=sys.stderr)
+            print(f"skipping {name}: no {who[1]}", file=sys.stderr)
             continue
+        print(f"evaluating {name} ...", file=sys.stderr)
         results[name] = run_eval(who, args)
-    print(f"sim {args.sim}, noise {args.noise or 'scenario default'}, {args.episodes} episodes per scenario, "
-          f"seed {args.seed}\n")
-    print("| controller | scenario | " + " | ".join(label for _, label, _ in METRICS) + " |")
-    print("|---|---|" + "---|" * len(METRICS))
-    for name, res in results.items():
-        for e in [*res["scenarios"], {**res["overall"], "scenario": "**all**"}]:
-            print(f"| {name} | {e['scenario']} | " + " | ".join(fmt(e.get(k), f) for k, _, f in METRICS) + " |")
-    ours = results.get("ours (policies/default)")
-    if ours:
-        print()
-        for other in ("baseline", "paper (policies/paper)"):
-            if other not in results:
-                continue
-            ratios = []
-            for key, label, _ in METRICS[1:]:
-                a, b = ours["overall"].get(key), results[other]["overall"].get(key)
-                ratios.append(f"{label} {a / b:.2f}" if a is not None and b not in (None, 0) else f"{label} —")
-            print(f"ours / {other}: " + ", ".join(ratios))
+    by = {name: {e["scenario"]: e for e in res["scenarios"]} for name, res in results.items()}
+    print(f"sim {args.sim}, noise {args.noise or 'each scenario its own'}, EKF, {args.episodes} episodes per "
+          f"scenario, seed {args.seed}\n")
+    print("| scenario | controller | success | steady range m / az ° / el ° | post-settle range m | in band "
+          "| closest m |")
+    print("|---|---|---|---|---|---|---|")
+    for scenario in args.scenario:
+        for name in results:
+            e = by[name].get(scenario, {})
+            post = e.get("post_settle", {})
+            print(f"| {scenario} | {name} | {_f(e.get('success_rate'), '{:.0%}')} | "
+                  f"{_f(e.get('range_rms_m'), '{:.2f}')} / {_f(e.get('azimuth_rms_deg'), '{:.2f}')} / "
+                  f"{_f(e.get('elevation_rms_deg'), '{:.2f}')} | {_f(post.get('range_rms_m'), '{:.2f}')} | "
+                  f"{_f(e.get('in_band_pct'), '{:.0f} %')} | {_f(e.get('closest_approach_m'), '{:.1f}')} |")
+    if LAW in results:
+        others = [n for n in results if n != LAW]
+        print("\nsteady RMS range / azimuth as ratios to the law (< 1: better)\n")
+        print("| scenario | " + " | ".join(others) + " |")
+        print("|---|" + "---|" * len(others))
+        for scenario in args.scenario:
+            law = by[LAW].get(scenario, {})
+            cells = [f"{_ratio(by[n].get(scenario, {}).get('range_rms_m'), law.get('range_rms_m'))} / "
+                     f"{_ratio(by[n].get(scenario, {}).get('azimuth_rms_deg'), law.get('azimuth_rms_deg'))}"
+                     for n in others]
+            print(f"| {scenario} | " + " | ".join(cells) + " |")
     if args.out:
         args.out.write_text(json.dumps(results, indent=1))
     return 0
