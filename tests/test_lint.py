@@ -22,7 +22,6 @@ OVER_THE_LIMIT = {
     ("companion/bridge.py", "run_bridge"): 32,
     ("control/policy.py", "_check_manifest"): 36,
     ("learning/ppo.py", "train_ppo"): 22,
-    ("learning/trainer.py", "train"): 45,
     ("sim/external_world.py", "update"): 28,
     ("sim/external_world.py", "_on_ext"): 19,
     ("sim/external_world.py", "_fly"): 18,

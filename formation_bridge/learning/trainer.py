@@ -1,10 +1,12 @@
 """Training: DDPG (the paper's algorithm) and TD3, CleanRL-style, as an importable function.
 
-:func:`train` reads top to bottom like the algorithm: act with exploration noise in N
-batched worlds, store transitions, sample a batch, regress the critic(s) on the Bellman
-target, update the actor along dQ/da (every ``policy_delay`` critic steps), Polyak-average
-the targets. Names follow the papers: ``actor``, ``qf1``/``qf2``, ``target_actor``,
-``gamma``, ``tau``.
+:func:`train` reads top to bottom like the algorithm, one function per step: set up
+(seeds, worlds, :class:`Learner`, replay buffer, resume), then per step of N batched worlds
+:func:`explore` (the actor plus exploration noise), :func:`store` the transitions and
+:func:`learn`: sample a batch, regress the critic(s) on the Bellman target (:func:`td_target`),
+update the actor along dQ/da (every ``policy_delay`` critic steps), Polyak-average the targets
+(:func:`update`); evaluate, checkpoint and export the policy on their schedules. Names follow
+the papers: ``actor``, ``qf1``/``qf2``, ``target_actor``, ``gamma``, ``tau``.
 
 - Actions live in [-1, 1] inside the learner and are scaled per dimension by the env (so the
   asymmetric airspeed range is never clamped with a scalar bound, the CleanRL TD3 bug).
@@ -22,7 +24,7 @@ import os
 import shutil
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
@@ -358,7 +360,107 @@ def _load_optimizer(prefix: str, opt: torch.optim.Optimizer, tensors: dict[str, 
     opt.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
 
 
-# -- the training run ---------------------------------------------------------------------------
+# -- the learner: networks, targets, optimisers and one gradient update ----------------------------
+
+
+@dataclass
+class Learner:
+    """Algorithm 1 of DDPG (Lillicrap et al.) / TD3 (Fujimoto et al.): the actor, the critic(s),
+    their target copies and the two Adam optimisers. ``qf2`` and ``qf2_target`` are TD3's twin
+    critic (None in DDPG)."""
+
+    actor: Actor
+    qf1: nn.Module
+    qf2: nn.Module | None
+    target_actor: Actor
+    qf1_target: nn.Module
+    qf2_target: nn.Module | None
+    q_optimizer: torch.optim.Optimizer
+    actor_optimizer: torch.optim.Optimizer
+
+    def modules(self) -> list[tuple[str, nn.Module]]:
+        """The networks by the names their tensors carry in a checkpoint (the twin where there is one)."""
+        named = (("actor", self.actor), ("qf1", self.qf1), ("qf2", self.qf2), ("target_actor", self.target_actor),
+                 ("qf1_target", self.qf1_target), ("qf2_target", self.qf2_target))
+        return [(name, module) for name, module in named if module is not None]
+
+    def critic_parameters(self) -> list[torch.Tensor]:
+        """qf1's parameters, then qf2's (the order the critics' optimiser holds them in)."""
+        return _parameters(self.qf1, self.qf2)
+
+    def critic_target_parameters(self) -> list[torch.Tensor]:
+        return _parameters(self.qf1_target, self.qf2_target)
+
+
+def _parameters(*modules: nn.Module | None) -> list[torch.Tensor]:
+    """The parameters of the modules, in their order (None skipped)."""
+    return [p for module in modules if module is not None for p in module.parameters()]
+
+
+def make_learner(cfg: TrainConfig, obs_size: int, action_size: int, anchor: list[int] | None) -> Learner:
+    """The networks at their initial weights (drawn from torch's generator, actor first), the
+    targets as copies of them, and the optimisers."""
+    actor = Actor(obs_size, action_size, cfg.actor_hidden, cfg.actor_output, anchor)
+    if cfg.actor_zero_output:
+        with torch.no_grad():
+            actor.layers[-1].weight.zero_()
+            actor.layers[-1].bias.zero_()
+    qf1 = make_critic(cfg, obs_size, action_size)
+    qf2 = make_critic(cfg, obs_size, action_size) if cfg.algorithm == "td3" else None
+    return Learner(actor, qf1, qf2, copy.deepcopy(actor), copy.deepcopy(qf1), copy.deepcopy(qf2),
+                   torch.optim.Adam(_parameters(qf1, qf2), lr=cfg.critic_lr),
+                   torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr))
+
+
+@torch.no_grad()
+def td_target(learner: Learner, cfg: TrainConfig, data: ReplayBufferSamples) -> torch.Tensor:
+    """The Bellman target y = r + gamma (1 - terminated) Q'(s', a'), a' = mu'(s'); in TD3 a' carries
+    clipped target-policy noise and Q' is the smaller of the twin target critics. Shape (batch,)."""
+    next_actions = learner.target_actor(data.next_observations)
+    if cfg.algorithm == "td3":
+        smoothing = (torch.randn_like(next_actions) * cfg.target_noise).clamp(-cfg.target_noise_clip,
+                                                                             cfg.target_noise_clip)
+        next_actions = (next_actions + smoothing).clamp(-1.0, 1.0)
+    qf_next = learner.qf1_target(data.next_observations, next_actions)
+    if learner.qf2_target is not None:
+        qf_next = torch.min(qf_next, learner.qf2_target(data.next_observations, next_actions))
+    return data.rewards + (1.0 - data.terminated) * cfg.gamma * qf_next.view(-1)
+
+
+def update_critics(learner: Learner, data: ReplayBufferSamples, next_q_value: torch.Tensor) -> None:
+    """One Adam step of the critic(s) on the squared error to the Bellman target."""
+    qf_loss = ((learner.qf1(data.observations, data.actions).view(-1) - next_q_value) ** 2).mean()
+    if learner.qf2 is not None:
+        qf_loss = qf_loss + ((learner.qf2(data.observations, data.actions).view(-1) - next_q_value) ** 2).mean()
+    learner.q_optimizer.zero_grad()
+    qf_loss.backward()
+    learner.q_optimizer.step()
+
+
+def update_actor(learner: Learner, data: ReplayBufferSamples) -> None:
+    """One Adam step of the actor along dQ/da: minimise -qf1(s, mu(s))."""
+    actor_loss = -learner.qf1(data.observations, learner.actor(data.observations)).mean()
+    learner.actor_optimizer.zero_grad()
+    actor_loss.backward()
+    learner.actor_optimizer.step()
+
+
+def update(learner: Learner, cfg: TrainConfig, data: ReplayBufferSamples, n_updates: int) -> None:
+    """The ``n_updates``-th gradient update (counted from 1): the critics on the Bellman target;
+    every ``policy_delay``-th (TD3; every one in DDPG) the actor, once past the critic's warm-up,
+    and the Polyak-averaged targets."""
+    update_critics(learner, data, td_target(learner, cfg, data))
+    policy_delay = cfg.policy_delay if cfg.algorithm == "td3" else 1
+    if n_updates % policy_delay == 0:
+        if n_updates > cfg.critic_warmup_updates:  # the actor waits for a warmed-up critic
+            update_actor(learner, data)
+            polyak_update(list(learner.actor.parameters()), list(learner.target_actor.parameters()), cfg.tau)
+        # the critic's targets track it during the warm-up too (else it regresses on a frozen, random
+        # target network)
+        polyak_update(learner.critic_parameters(), learner.critic_target_parameters(), cfg.tau)
+
+
+# -- records of a run and the policy artefact ------------------------------------------------------
 
 
 class TrainResult(NamedTuple):
@@ -475,6 +577,371 @@ def _clock(seconds: float) -> str:
     return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
+# -- the training run: set up, act, store, learn, evaluate, checkpoint, export -----------------
+
+
+@dataclass
+class Progress:
+    """The counters of a run, kept in its checkpoint."""
+
+    global_step: int = 0
+    """Env steps so far, summed over the worlds."""
+    episodes: int = 0
+    """Training episodes finished."""
+    n_updates: int = 0
+    """Gradient updates so far."""
+    update_credit: float = 0.0
+    """Updates earned by the env steps and not yet made (``updates_per_step`` may be a fraction)."""
+    episode_returns: list[float] = field(default_factory=list)
+    last_eval: dict[str, Any] | None = None
+    """The latest evaluation's result."""
+    wall_before: float = 0.0
+    """Wall time of the run before this process (resumed) continued it, s."""
+
+
+@dataclass
+class _Run:
+    """A training run as set up: its preset, seed and directory, the worlds, the learner, the
+    replay buffer, the noise and sampler generators, and its counters."""
+
+    preset: Preset
+    seed: int
+    out_dir: Path
+    resumed: bool
+    envs: FormationVecEnv
+    learner: Learner
+    rb: ReplayBuffer
+    noise: ExplorationNoise
+    sample_rng: np.random.Generator
+    env_seed: int
+    eval_seed: int
+    progress: Progress = field(default_factory=Progress)
+
+    @property
+    def cfg(self) -> TrainConfig:
+        return self.preset.train
+
+    @property
+    def rec_dir(self) -> Path:
+        return self.out_dir / "train"
+
+    @property
+    def ckpt_dir(self) -> Path:
+        return self.out_dir / "train" / "checkpoint"
+
+
+def _setup(preset: Preset, out_dir: Path, seed: int, resume: bool) -> _Run:
+    """Seed every generator from ``seed`` (one SeedSequence), build the worlds, the learner, the
+    replay buffer and the exploration noise; with ``resume``, restore them from the checkpoint."""
+    cfg = preset.train
+    torch.set_num_threads(cfg.torch_threads)
+    torch.use_deterministic_algorithms(True)
+    env_seed, noise_seed, sample_seed, torch_seed, eval_seed = np.random.SeedSequence(seed).generate_state(5)
+    torch.manual_seed(int(torch_seed))
+    envs = FormationVecEnv(preset.env, cfg.n_envs, seed=int(env_seed))
+    obs_size, act_size = envs.observation_size, envs.action_size
+    sample_rng = np.random.default_rng(int(sample_seed))
+    noise = ExplorationNoise(cfg, cfg.n_envs, act_size, np.random.default_rng(int(noise_seed)))
+    anchor = anchor_indices(preset.env.observation, act_size) if cfg.actor_anchor else None  # (load_preset checked)
+    learner = make_learner(cfg, obs_size, act_size, anchor)
+    rb = ReplayBuffer(min(cfg.buffer_size, max(cfg.total_steps, 1)), obs_size, act_size)
+    run = _Run(preset, seed, out_dir, resume, envs, learner, rb, noise, sample_rng, int(env_seed), int(eval_seed))
+    if resume:
+        _load_checkpoint(run)
+    return run
+
+
+def _load_checkpoint(run: _Run) -> None:
+    """Networks, optimisers, replay buffer, counters and generator states from the run's checkpoint."""
+    ckpt_dir = run.ckpt_dir
+    if not (ckpt_dir / "progress.yaml").is_file():
+        raise InputError("no checkpoint to resume from", source=str(ckpt_dir))
+    from safetensors.torch import load_file
+
+    prog = yaml.safe_load((ckpt_dir / "progress.yaml").read_text())
+    tensors = load_file(str(ckpt_dir / "state.safetensors"))
+    for name, module in run.learner.modules():
+        module.load_state_dict({k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")})
+    _load_optimizer("q_optimizer", run.learner.q_optimizer, tensors, prog["q_optimizer"])
+    _load_optimizer("actor_optimizer", run.learner.actor_optimizer, tensors, prog["actor_optimizer"])
+    with np.load(ckpt_dir / "buffer.npz", allow_pickle=False) as z:
+        run.rb.load_arrays(dict(z))
+    run.progress = Progress(prog["global_step"], prog["episodes"], prog["n_updates"], prog["update_credit"],
+                            list(prog["episode_returns"]), prog.get("last_eval"), prog["wall_s"])
+    run.sample_rng.bit_generator.state = prog["sample_rng"]
+    run.noise.rng.bit_generator.state = prog["noise_rng"]
+    torch.set_rng_state(tensors["torch_rng_state"])
+    run.envs.rng = np.random.default_rng([run.env_seed, run.progress.global_step])
+
+
+def _save_checkpoint(run: _Run, wall_s: float) -> None:
+    """Write the checkpoint :func:`_load_checkpoint` reads, atomically (the old one stays until the new is whole)."""
+    from safetensors.torch import save_file
+
+    learner, progress = run.learner, run.progress
+
+    def write(tmp: Path) -> None:
+        tensors: dict[str, torch.Tensor] = {}
+        for name, module in learner.modules():
+            tensors.update({f"{name}.{k}": v.contiguous() for k, v in module.state_dict().items()})
+        q_t, q_meta = _optimizer_tensors("q_optimizer", learner.q_optimizer)
+        a_t, a_meta = _optimizer_tensors("actor_optimizer", learner.actor_optimizer)
+        tensors.update(q_t)
+        tensors.update(a_t)
+        tensors["torch_rng_state"] = torch.get_rng_state()
+        save_file(tensors, str(tmp / "state.safetensors"))
+        np.savez(tmp / "buffer.npz", **run.rb.arrays())
+        (tmp / "progress.yaml").write_text(yaml.safe_dump({
+            "global_step": progress.global_step, "episodes": progress.episodes, "n_updates": progress.n_updates,
+            "update_credit": progress.update_credit, "wall_s": wall_s,
+            "episode_returns": [float(x) for x in progress.episode_returns],
+            "sample_rng": run.sample_rng.bit_generator.state, "noise_rng": run.noise.rng.bit_generator.state,
+            "q_optimizer": q_meta, "actor_optimizer": a_meta, "last_eval": progress.last_eval,
+        }, sort_keys=False))
+
+    write_directory_atomically(run.ckpt_dir, write)
+
+
+def _export_policy(run: _Run, metrics: dict[str, Any] | None) -> None:
+    """The actor as the policy artefact in the run's directory."""
+    manifest = policy_manifest(run.preset, run.envs, run.seed, run.progress.global_step, metrics)
+    save_policy_keep_records(run.out_dir, manifest, run.learner.actor.numpy_weights())
+
+
+def explore(actor: Actor, noise: ExplorationNoise, obs: np.ndarray, uniform: bool) -> np.ndarray:
+    """The actions of one step, (n_envs, action_size) in [-1, 1]: the actor's plus exploration
+    noise, or (``uniform``, the first ``random_steps``) uniformly random."""
+    if uniform:
+        return noise.rng.uniform(-1.0, 1.0, noise.state.shape)
+    with torch.no_grad():
+        actions = actor(torch.from_numpy(obs)).numpy().astype(np.float64)
+    return np.clip(actions + noise(), -1.0, 1.0)
+
+
+def store(rb: ReplayBuffer, obs: np.ndarray, actions: np.ndarray, next_obs: np.ndarray, rewards: np.ndarray,
+          terminated: np.ndarray, truncated: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+    """Store one step's transitions; returns which worlds' episodes it ended.
+
+    A world that ended was reset by the env: its transition's next observation is its final one
+    (``info["final_observation"]``). Only ``terminated`` is stored, so a time-limit truncation bootstraps."""
+    done = terminated | truncated
+    real_next_obs = next_obs.copy()
+    if done.any():
+        real_next_obs[done] = info["final_observation"][done]
+    rb.add(obs, real_next_obs, actions, rewards, terminated)
+    return done
+
+
+class _EpisodesInFlight:
+    """The return and length so far of each world's episode."""
+
+    def __init__(self, n: int) -> None:
+        self.returns = np.zeros(n)
+        self.lengths = np.zeros(n, dtype=np.int64)
+
+    def step(self, rewards: np.ndarray, done: np.ndarray) -> list[tuple[np.float64, int]]:
+        """Count one step; the (return, length) of the episodes it ended, which start again from 0."""
+        self.returns += rewards
+        self.lengths += 1
+        ended = [(self.returns[i], int(self.lengths[i])) for i in np.nonzero(done)[0]]
+        self.returns[done] = 0.0
+        self.lengths[done] = 0
+        return ended
+
+
+def learn(run: _Run) -> None:
+    """The gradient updates one env step of the worlds earns (``updates_per_step`` each; a fraction
+    carries over), each on a fresh batch from the replay buffer."""
+    cfg, progress = run.cfg, run.progress
+    progress.update_credit += cfg.updates_per_step * cfg.n_envs
+    while progress.update_credit >= 1.0:
+        progress.update_credit -= 1.0
+        data = run.rb.sample(cfg.batch_size, run.sample_rng)
+        progress.n_updates += 1
+        update(run.learner, cfg, data, progress.n_updates)
+
+
+class _Records:
+    """What a run shows and keeps as it goes: ``metrics.csv``, TensorBoard (when installed), the
+    progress bar and its ETA, and the run's wall time."""
+
+    HEADER = ["global_step", "episode", "episode_return", "episode_length", "eval_return", "eval_success_rate",
+              "eval_range_rms_m", "eval_azimuth_rms_deg", "wall_s"]
+
+    def __init__(self, run: _Run, progress: bool, log) -> None:
+        cfg = run.cfg
+        run.rec_dir.mkdir(parents=True, exist_ok=True)
+        csv_path = run.rec_dir / "metrics.csv"
+        csv_new = not csv_path.exists() or not run.resumed
+        self.csv_file = open(csv_path, "w" if csv_new else "a", newline="")
+        self.writer = csv.writer(self.csv_file)
+        if csv_new:
+            self.writer.writerow(self.HEADER)
+        self.tb = _tensorboard(run.rec_dir / "tensorboard")
+        from tqdm import tqdm
+
+        interactive = hasattr(log, "isatty") and log.isatty()
+        # On a terminal the bar redraws in place; in a log file it writes a line every 30 s.
+        self.refresh_s = 0.5 if interactive else 30.0
+        # tqdm's own remaining time is left out: it knows nothing of the evaluations (the postfix's eta does)
+        self.bar = tqdm(total=cfg.total_steps, initial=run.progress.global_step, unit="step", file=log,
+                        disable=not progress, dynamic_ncols=interactive, ncols=None if interactive else 130,
+                        mininterval=self.refresh_s, desc=f"train {run.preset.name}",
+                        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
+        self.cfg = cfg
+        self.wall_before = run.progress.wall_before
+        self.steps_at_start = run.progress.global_step
+        self.eval_wall_s: list[float] = []
+        """Wall time of each evaluation so far (the ETA counts the evaluations still to run)."""
+        # env steps (calls, each of eval_episodes worlds) of one evaluation: its duration before one is measured
+        self.eval_env_steps = len(run.preset.env.scenarios) * (run.preset.env.episode_steps
+                                                               or int(run.envs.episode_steps.max()))
+        self.t_start = time.perf_counter()
+
+    def wall_s(self) -> float:
+        """Wall time of the run so far (a resumed run's earlier processes included), s."""
+        return self.wall_before + time.perf_counter() - self.t_start
+
+    def episode(self, progress: Progress, episode_return: np.float64, length: int) -> None:
+        self.writer.writerow([progress.global_step, progress.episodes, f"{episode_return:.6g}", length, "", "", "", "",
+                              f"{self.wall_s():.2f}"])
+        if self.tb is not None:
+            self.tb.add_scalar("train/episode_return", episode_return, progress.global_step)
+
+    def evaluation(self, progress: Progress) -> None:
+        result = progress.last_eval
+        overall = result["overall"]
+        self.writer.writerow([progress.global_step, progress.episodes, "", "", f"{result['mean_return']:.6g}",
+                              overall["success_rate"], overall["range_rms_m"], overall["azimuth_rms_deg"],
+                              f"{self.wall_s():.2f}"])
+        self.csv_file.flush()
+        if self.tb is not None:
+            self.tb.add_scalar("eval/return", result["mean_return"], progress.global_step)
+
+    def eta_s(self, global_step: int, eval_done: float = 0.0, eval_elapsed_s: float = 0.0) -> float | None:
+        """Seconds to the end of the run: the training steps left at the measured rate, plus the
+        evaluations left (``eval_done`` of the one running) at their measured duration; before the
+        first is measured, at the training's env-step rate (an overestimate: no updates in an evaluation)."""
+        cfg = self.cfg
+        train_s = time.perf_counter() - self.t_start - sum(self.eval_wall_s) - eval_elapsed_s
+        if global_step <= self.steps_at_start or train_s <= 0:
+            return None
+        rate = (global_step - self.steps_at_start) / train_s
+        per_eval = float(np.mean(self.eval_wall_s)) if self.eval_wall_s else self.eval_env_steps * cfg.n_envs / rate
+        done = self.steps_at_start // cfg.eval_every_steps + len(self.eval_wall_s) + eval_done  # (a resumed run's)
+        left = max(evaluations_planned(cfg.total_steps, cfg.eval_every_steps) - done, 0.0)
+        return max(cfg.total_steps - global_step, 0) / rate + left * per_eval
+
+    def show(self, progress: Progress) -> None:
+        """Every 50 steps of the worlds: steps/s, recent return, the last evaluation and the ETA on the bar."""
+        if progress.global_step % (50 * self.cfg.n_envs) >= self.cfg.n_envs:
+            return
+        elapsed = time.perf_counter() - self.t_start
+        sps = (progress.global_step - self.steps_at_start) / elapsed if elapsed > 0 else 0.0
+        post = {"sps": f"{sps:.0f}"}
+        if progress.episode_returns:
+            post["ret"] = f"{np.mean(progress.episode_returns[-10:]):.1f}"
+        if progress.last_eval:
+            post["eval"] = f"{progress.last_eval['mean_return']:.1f}"
+            post["ok"] = f"{progress.last_eval['overall']['success_rate']:.0%}"
+        eta = self.eta_s(progress.global_step)
+        if eta is not None:
+            post["eta"] = _clock(eta)
+        self.bar.set_postfix(post, refresh=False)
+
+    def evaluate(self, run: _Run, stop: StopRequest) -> dict[str, Any]:
+        """Evaluate the actor as the policy it exports (eval's episodes), showing how far it is on the bar."""
+        step = run.progress.global_step
+        policy = Policy(policy_manifest(run.preset, run.envs, run.seed, step, None), run.learner.actor.numpy_weights())
+        t0 = time.perf_counter()
+        shown = [t0 - self.refresh_s]  # the first call shows at once
+
+        def show(fraction: float) -> None:
+            if stop.requested:  # Ctrl-C/SIGTERM also stops an evaluation
+                raise KeyboardInterrupt
+            now = time.perf_counter()
+            if now - shown[0] >= self.refresh_s:
+                shown[0] = now
+                eta = self.eta_s(step, fraction, now - t0)
+                self.bar.set_postfix_str(f"evaluating {fraction:.0%}" + (f", eta {_clock(eta)}" if eta else ""))
+
+        show(0.0)
+        result = evaluate_controller(policy.act, run.preset.env, episodes=run.cfg.eval_episodes, seed=run.eval_seed,
+                                     episode_steps=run.preset.env.episode_steps, progress=show)
+        self.eval_wall_s.append(time.perf_counter() - t0)
+        self.bar.set_postfix_str(f"evaluated in {self.eval_wall_s[-1]:.0f} s: return {result['mean_return']:.1f}, "
+                                 f"success {result['overall']['success_rate']:.0%}", refresh=False)
+        return result
+
+    def close(self) -> None:
+        self.csv_file.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def _tensorboard(log_dir: Path):
+    """A TensorBoard writer, or None when tensorboard is not installed (the CSV is the record)."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+
+        return SummaryWriter(str(log_dir))
+    except Exception:
+        return None
+
+
+def _run_loop(run: _Run, records: _Records, stop: StopRequest) -> None:
+    """Act, store and learn to ``total_steps``; evaluate every ``eval_every_steps`` and at the end,
+    checkpoint and export every ``checkpoint_every_steps``. Raises KeyboardInterrupt when asked to stop."""
+    cfg, progress = run.cfg, run.progress
+    in_flight = _EpisodesInFlight(cfg.n_envs)
+    obs, _ = run.envs.reset()
+    next_eval = (progress.global_step // cfg.eval_every_steps + 1) * cfg.eval_every_steps
+    next_ckpt = (progress.global_step // cfg.checkpoint_every_steps + 1) * cfg.checkpoint_every_steps
+    last_eval_step = None
+    while progress.global_step < cfg.total_steps:
+        if stop.requested:
+            raise KeyboardInterrupt
+        actions = explore(run.learner.actor, run.noise, obs, progress.global_step < cfg.random_steps)
+        next_obs, rewards, terminated, truncated, info = run.envs.step(actions)
+        done = store(run.rb, obs, actions, next_obs, rewards, terminated, truncated, info)
+        obs = next_obs
+        progress.global_step += cfg.n_envs
+        records.bar.update(cfg.n_envs)
+        for episode_return, length in in_flight.step(rewards, done):
+            progress.episodes += 1
+            progress.episode_returns.append(float(episode_return))
+            records.episode(progress, episode_return, length)
+        run.noise.reset(done)
+        if progress.global_step >= cfg.learning_starts and len(run.rb) >= cfg.batch_size:
+            learn(run)
+        if progress.global_step >= next_eval:
+            next_eval += cfg.eval_every_steps
+            progress.last_eval, last_eval_step = records.evaluate(run, stop), progress.global_step
+            records.evaluation(progress)
+        if progress.global_step >= next_ckpt:
+            next_ckpt += cfg.checkpoint_every_steps
+            _save_checkpoint(run, records.wall_s())
+            _export_policy(run, progress.last_eval)
+            _plot_returns(run.rec_dir / "returns.png", progress.episode_returns, f"{run.preset.name}: episode reward")
+        records.show(progress)
+    if last_eval_step != progress.global_step:  # the final evaluation, unless the last one was at this step
+        progress.last_eval = records.evaluate(run, stop)
+
+
+def _finish(run: _Run, records: _Records, interrupted: bool) -> TrainResult:
+    """The last checkpoint, the policy (with the final evaluation unless interrupted) and the return plot."""
+    progress = run.progress
+    wall = records.wall_s()
+    final_metrics = None if interrupted else progress.last_eval
+    _save_checkpoint(run, records.wall_s())
+    _export_policy(run, _summary_metrics(final_metrics, progress.episode_returns, wall))
+    _plot_returns(run.rec_dir / "returns.png", progress.episode_returns, f"{run.preset.name}: episode reward")
+    records.close()
+    returns = progress.episode_returns
+    final_return = float(np.mean(returns[-10:])) if returns else None
+    return TrainResult(run.out_dir, progress.global_step, progress.episodes, final_return, wall, interrupted)
+
+
 def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = False,
           progress: bool = True, log=sys.stderr) -> TrainResult:
     """Train ``preset`` into the policy directory ``out_dir`` (its training records in out_dir/train).
@@ -488,287 +955,18 @@ def train(preset: Preset, out_dir: str | Path, seed: int = 0, *, resume: bool = 
         from formation_bridge.learning.ppo import train_ppo
 
         return train_ppo(preset, out_dir, seed, resume=resume, progress=progress, log=log)
-    cfg = preset.train
-    out_dir = Path(out_dir)
-    rec_dir = out_dir / "train"
-    ckpt_dir = rec_dir / "checkpoint"
-    torch.set_num_threads(cfg.torch_threads)
-    torch.use_deterministic_algorithms(True)
-    env_seed, noise_seed, sample_seed, torch_seed, eval_seed = np.random.SeedSequence(seed).generate_state(5)
-    torch.manual_seed(int(torch_seed))
-    envs = FormationVecEnv(preset.env, cfg.n_envs, seed=int(env_seed))
-    obs_size, act_size = envs.observation_size, envs.action_size
-    sample_rng = np.random.default_rng(int(sample_seed))
-    noise = ExplorationNoise(cfg, cfg.n_envs, act_size, np.random.default_rng(int(noise_seed)))
-
-    # Algorithm 1 (DDPG, Lillicrap et al.) / TD3 (Fujimoto et al.): networks, targets, optimisers
-    anchor = anchor_indices(preset.env.observation, act_size) if cfg.actor_anchor else None  # (load_preset checked)
-    actor = Actor(obs_size, act_size, cfg.actor_hidden, cfg.actor_output, anchor)
-    if cfg.actor_zero_output:
-        with torch.no_grad():
-            actor.layers[-1].weight.zero_()
-            actor.layers[-1].bias.zero_()
-    qf1 = make_critic(cfg, obs_size, act_size)
-    qf2 = make_critic(cfg, obs_size, act_size) if cfg.algorithm == "td3" else None
-    target_actor = copy.deepcopy(actor)
-    qf1_target = copy.deepcopy(qf1)
-    qf2_target = copy.deepcopy(qf2) if qf2 is not None else None
-    critic_params = list(qf1.parameters()) + (list(qf2.parameters()) if qf2 is not None else [])
-    critic_target_params = list(qf1_target.parameters()) + (list(qf2_target.parameters()) if qf2 else [])
-    q_optimizer = torch.optim.Adam(critic_params, lr=cfg.critic_lr)
-    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=cfg.actor_lr)
-    policy_delay = cfg.policy_delay if cfg.algorithm == "td3" else 1
-    rb = ReplayBuffer(min(cfg.buffer_size, max(cfg.total_steps, 1)), obs_size, act_size)
-
-    global_step, episodes, n_updates, update_credit = 0, 0, 0, 0.0
-    episode_returns: list[float] = []
-    last_eval: dict[str, Any] | None = None
-    wall_before = 0.0
-    if resume:
-        if not (ckpt_dir / "progress.yaml").is_file():
-            raise InputError("no checkpoint to resume from", source=str(ckpt_dir))
-        from safetensors.torch import load_file
-
-        prog = yaml.safe_load((ckpt_dir / "progress.yaml").read_text())
-        tensors = load_file(str(ckpt_dir / "state.safetensors"))
-        for name, module in (("actor", actor), ("qf1", qf1), ("qf2", qf2), ("target_actor", target_actor),
-                             ("qf1_target", qf1_target), ("qf2_target", qf2_target)):
-            if module is not None:
-                module.load_state_dict({k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")})
-        _load_optimizer("q_optimizer", q_optimizer, tensors, prog["q_optimizer"])
-        _load_optimizer("actor_optimizer", actor_optimizer, tensors, prog["actor_optimizer"])
-        with np.load(ckpt_dir / "buffer.npz", allow_pickle=False) as z:
-            rb.load_arrays(dict(z))
-        global_step, episodes, n_updates = prog["global_step"], prog["episodes"], prog["n_updates"]
-        update_credit, wall_before = prog["update_credit"], prog["wall_s"]
-        episode_returns = list(prog["episode_returns"])
-        sample_rng.bit_generator.state = prog["sample_rng"]
-        noise.rng.bit_generator.state = prog["noise_rng"]
-        torch.set_rng_state(tensors["torch_rng_state"])
-        envs.rng = np.random.default_rng([int(env_seed), global_step])
-        last_eval = prog.get("last_eval")
-
-    def save_checkpoint() -> None:
-        from safetensors.torch import save_file
-
-        def write(tmp: Path) -> None:
-            tensors: dict[str, torch.Tensor] = {}
-            for name, module in (("actor", actor), ("qf1", qf1), ("qf2", qf2), ("target_actor", target_actor),
-                                 ("qf1_target", qf1_target), ("qf2_target", qf2_target)):
-                if module is not None:
-                    tensors.update({f"{name}.{k}": v.contiguous() for k, v in module.state_dict().items()})
-            q_t, q_meta = _optimizer_tensors("q_optimizer", q_optimizer)
-            a_t, a_meta = _optimizer_tensors("actor_optimizer", actor_optimizer)
-            tensors.update(q_t)
-            tensors.update(a_t)
-            tensors["torch_rng_state"] = torch.get_rng_state()
-            save_file(tensors, str(tmp / "state.safetensors"))
-            np.savez(tmp / "buffer.npz", **rb.arrays())
-            (tmp / "progress.yaml").write_text(yaml.safe_dump({
-                "global_step": global_step, "episodes": episodes, "n_updates": n_updates,
-                "update_credit": update_credit, "wall_s": wall_before + time.perf_counter() - t_start,
-                "episode_returns": [float(x) for x in episode_returns],
-                "sample_rng": sample_rng.bit_generator.state, "noise_rng": noise.rng.bit_generator.state,
-                "q_optimizer": q_meta, "actor_optimizer": a_meta, "last_eval": last_eval,
-            }, sort_keys=False))
-
-        write_directory_atomically(ckpt_dir, write)
-
-    def export_policy(metrics: dict[str, Any] | None) -> None:
-        manifest = policy_manifest(preset, envs, seed, global_step, metrics)
-        save_policy_keep_records(out_dir, manifest, actor.numpy_weights())
-
-    eval_wall_s: list[float] = []
-    """Wall time of each evaluation so far (the ETA counts the evaluations still to run)."""
-    # env steps (calls, each of eval_episodes worlds) of one evaluation: its duration before one is measured
-    eval_env_steps = len(preset.env.scenarios) * (preset.env.episode_steps or int(envs.episode_steps.max()))
-
-    def eta_s(eval_done: float = 0.0, eval_elapsed_s: float = 0.0) -> float | None:
-        """Seconds to the end of the run: the training steps left at the measured rate, plus the
-        evaluations left (``eval_done`` of the one running) at their measured duration; before the
-        first is measured, at the training's env-step rate (an overestimate: no updates in an evaluation)."""
-        train_s = time.perf_counter() - t_start - sum(eval_wall_s) - eval_elapsed_s
-        if global_step <= steps_at_start or train_s <= 0:
-            return None
-        rate = (global_step - steps_at_start) / train_s
-        per_eval = float(np.mean(eval_wall_s)) if eval_wall_s else eval_env_steps * cfg.n_envs / rate
-        done = steps_at_start // cfg.eval_every_steps + len(eval_wall_s) + eval_done  # (a resumed run's included)
-        left = max(evaluations_planned(cfg.total_steps, cfg.eval_every_steps) - done, 0.0)
-        return max(cfg.total_steps - global_step, 0) / rate + left * per_eval
-
-    def evaluate() -> dict[str, Any]:
-        policy = Policy(policy_manifest(preset, envs, seed, global_step, None), actor.numpy_weights())
-        t0 = time.perf_counter()
-        shown = [t0 - refresh_s]  # the first call shows at once
-
-        def show(fraction: float) -> None:
-            if stop.requested:  # Ctrl-C/SIGTERM also stops an evaluation
-                raise KeyboardInterrupt
-            now = time.perf_counter()
-            if now - shown[0] >= refresh_s:
-                shown[0] = now
-                eta = eta_s(fraction, now - t0)
-                bar.set_postfix_str(f"evaluating {fraction:.0%}" + (f", eta {_clock(eta)}" if eta else ""))
-
-        show(0.0)
-        result = evaluate_controller(policy.act, preset.env, episodes=cfg.eval_episodes, seed=int(eval_seed),
-                                     episode_steps=preset.env.episode_steps, progress=show)
-        eval_wall_s.append(time.perf_counter() - t0)
-        bar.set_postfix_str(f"evaluated in {eval_wall_s[-1]:.0f} s: return {result['mean_return']:.1f}, success "
-                            f"{result['overall']['success_rate']:.0%}", refresh=False)
-        return result
-
-    rec_dir.mkdir(parents=True, exist_ok=True)
-    csv_path = rec_dir / "metrics.csv"
-    csv_new = not csv_path.exists() or not resume
-    csv_file = open(csv_path, "w" if csv_new else "a", newline="")
-    writer = csv.writer(csv_file)
-    if csv_new:
-        writer.writerow(["global_step", "episode", "episode_return", "episode_length", "eval_return",
-                         "eval_success_rate", "eval_range_rms_m", "eval_azimuth_rms_deg", "wall_s"])
-    tb = None
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-
-        tb = SummaryWriter(str(rec_dir / "tensorboard"))
-    except Exception:  # tensorboard not installed: the CSV is the record
-        tb = None
-
-    from tqdm import tqdm
-
+    run = _setup(preset, Path(out_dir), seed, resume)
+    records = _Records(run, progress, log)
     stop = StopRequest().install()  # Ctrl-C/SIGTERM: stop between two steps
-
-    interactive = hasattr(log, "isatty") and log.isatty()
-    # On a terminal the bar redraws in place; in a log file it writes a line every 30 s.
-    refresh_s = 0.5 if interactive else 30.0
-    # tqdm's own remaining time is left out: it knows nothing of the evaluations (the postfix's eta does)
-    bar = tqdm(total=cfg.total_steps, initial=global_step, unit="step", file=log, disable=not progress,
-               dynamic_ncols=interactive, ncols=None if interactive else 130, mininterval=refresh_s,
-               desc=f"train {preset.name}", bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
-    t_start = time.perf_counter()
-    ep_return = np.zeros(cfg.n_envs)
-    ep_length = np.zeros(cfg.n_envs, dtype=np.int64)
-    obs, _ = envs.reset()
     interrupted = False
-    next_eval = (global_step // cfg.eval_every_steps + 1) * cfg.eval_every_steps
-    next_ckpt = (global_step // cfg.checkpoint_every_steps + 1) * cfg.checkpoint_every_steps
-    steps_at_start, sps = global_step, 0.0
-    last_eval_step = None
     try:
-        while global_step < cfg.total_steps:
-            if stop.requested:
-                raise KeyboardInterrupt
-            # act: the actor plus exploration noise (uniform random during the first random_steps)
-            if global_step < cfg.random_steps:
-                actions = noise.rng.uniform(-1.0, 1.0, (cfg.n_envs, act_size))
-            else:
-                with torch.no_grad():
-                    actions = actor(torch.from_numpy(obs)).numpy().astype(np.float64)
-                actions = np.clip(actions + noise(), -1.0, 1.0)
-            next_obs, rewards, terminated, truncated, info = envs.step(actions)
-            done = terminated | truncated
-            real_next_obs = next_obs.copy()
-            if done.any():
-                real_next_obs[done] = info["final_observation"][done]
-            rb.add(obs, real_next_obs, actions, rewards, terminated)
-            obs = next_obs
-            global_step += cfg.n_envs
-            bar.update(cfg.n_envs)
-            ep_return += rewards
-            ep_length += 1
-            for i in np.nonzero(done)[0]:
-                episodes += 1
-                episode_returns.append(float(ep_return[i]))
-                writer.writerow([global_step, episodes, f"{ep_return[i]:.6g}", int(ep_length[i]), "", "", "", "",
-                                 f"{wall_before + time.perf_counter() - t_start:.2f}"])
-                if tb is not None:
-                    tb.add_scalar("train/episode_return", ep_return[i], global_step)
-            if done.any():
-                noise.reset(done)
-                ep_return[done] = 0.0
-                ep_length[done] = 0
-
-            # learn: critic regression on the Bellman target, delayed actor, Polyak targets
-            if global_step >= cfg.learning_starts and len(rb) >= cfg.batch_size:
-                update_credit += cfg.updates_per_step * cfg.n_envs
-                while update_credit >= 1.0:
-                    update_credit -= 1.0
-                    data = rb.sample(cfg.batch_size, sample_rng)
-                    with torch.no_grad():
-                        next_actions = target_actor(data.next_observations)
-                        if cfg.algorithm == "td3":
-                            smoothing = (torch.randn_like(next_actions) * cfg.target_noise).clamp(
-                                -cfg.target_noise_clip, cfg.target_noise_clip)
-                            next_actions = (next_actions + smoothing).clamp(-1.0, 1.0)
-                        qf_next = qf1_target(data.next_observations, next_actions)
-                        if qf2_target is not None:
-                            qf_next = torch.min(qf_next, qf2_target(data.next_observations, next_actions))
-                        next_q_value = data.rewards + (1.0 - data.terminated) * cfg.gamma * qf_next.view(-1)
-                    qf1_loss = ((qf1(data.observations, data.actions).view(-1) - next_q_value) ** 2).mean()
-                    qf_loss = qf1_loss
-                    if qf2 is not None:
-                        qf_loss = qf_loss + ((qf2(data.observations, data.actions).view(-1) - next_q_value) ** 2).mean()
-                    q_optimizer.zero_grad()
-                    qf_loss.backward()
-                    q_optimizer.step()
-                    n_updates += 1
-                    if n_updates % policy_delay == 0:
-                        if n_updates > cfg.critic_warmup_updates:  # the actor waits for a warmed-up critic
-                            actor_loss = -qf1(data.observations, actor(data.observations)).mean()
-                            actor_optimizer.zero_grad()
-                            actor_loss.backward()
-                            actor_optimizer.step()
-                            polyak_update(list(actor.parameters()), list(target_actor.parameters()), cfg.tau)
-                        # the critic's targets track it during the warm-up too (else it regresses on a
-                        # frozen, random target network)
-                        polyak_update(critic_params, critic_target_params, cfg.tau)
-
-            if global_step >= next_eval:
-                next_eval += cfg.eval_every_steps
-                last_eval, last_eval_step = evaluate(), global_step
-                writer.writerow([global_step, episodes, "", "", f"{last_eval['mean_return']:.6g}",
-                                 last_eval["overall"]["success_rate"], last_eval["overall"]["range_rms_m"],
-                                 last_eval["overall"]["azimuth_rms_deg"],
-                                 f"{wall_before + time.perf_counter() - t_start:.2f}"])
-                csv_file.flush()
-                if tb is not None:
-                    tb.add_scalar("eval/return", last_eval["mean_return"], global_step)
-            if global_step >= next_ckpt:
-                next_ckpt += cfg.checkpoint_every_steps
-                save_checkpoint()
-                export_policy(last_eval)
-                _plot_returns(rec_dir / "returns.png", episode_returns, f"{preset.name}: episode reward")
-            elapsed = time.perf_counter() - t_start
-            if elapsed > 0:
-                sps = (global_step - steps_at_start) / elapsed
-            if global_step % (50 * cfg.n_envs) < cfg.n_envs:
-                post = {"sps": f"{sps:.0f}"}
-                if episode_returns:
-                    post["ret"] = f"{np.mean(episode_returns[-10:]):.1f}"
-                if last_eval:
-                    post["eval"] = f"{last_eval['mean_return']:.1f}"
-                    post["ok"] = f"{last_eval['overall']['success_rate']:.0%}"
-                eta = eta_s()
-                if eta is not None:
-                    post["eta"] = _clock(eta)
-                bar.set_postfix(post, refresh=False)
-        if last_eval_step != global_step:  # the final evaluation, unless the last one was at this step
-            last_eval, last_eval_step = evaluate(), global_step
+        _run_loop(run, records, stop)
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        bar.close()
+        records.bar.close()
         stop.restore()
-    wall = wall_before + time.perf_counter() - t_start
-    final_metrics = None if interrupted else last_eval
-    save_checkpoint()
-    export_policy(_summary_metrics(final_metrics, episode_returns, wall))
-    _plot_returns(rec_dir / "returns.png", episode_returns, f"{preset.name}: episode reward")
-    csv_file.close()
-    if tb is not None:
-        tb.close()
-    final_return = float(np.mean(episode_returns[-10:])) if episode_returns else None
-    return TrainResult(out_dir, global_step, episodes, final_return, wall, interrupted)
+    return _finish(run, records, interrupted)
 
 
 def _summary_metrics(eval_result: dict[str, Any] | None, returns: list[float], wall_s: float) -> dict[str, Any]:
