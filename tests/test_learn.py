@@ -95,7 +95,12 @@ def test_artefact_rejects_corruption_and_mismatch(tmp_path):
     (lambda m: m["observation"].update(features=["rho", "eta_l", "eta_f"]), "make 3 inputs"),
     (lambda m: m["action"].update(names=["thrust", "roll_rad"]), "airspeed_mps"),
     (lambda m: m.update(observation=["rho"]), "must be a mapping"),
-    (lambda m: m["observation"].update(offset=["a"] * 5), "finite numbers"),
+    (lambda m: m["observation"].update(offset=["a"] * 5), r"observation.offset\[0\]: must be a number"),
+    (lambda m: m["observation"].update(offset=[float("nan")] * 5), r"observation.offset\[0\]: must be finite"),
+    (lambda m: m.update(control_hz=float("inf")), "control_hz: must be finite"),
+    (lambda m: m["architecture"]["layers"][0].update(inputs=True), r"layers\[0\].inputs: must be an integer"),
+    (lambda m: m["architecture"]["layers"][1].update(inputs=7), r"layers\[1\].inputs: 7 does not match"),
+    (lambda m: m["action"].update(low=[2.0, 0.9]), "action: needs low < high"),
 ])
 def test_self_contradicting_manifest_is_refused(tmp_path, edit, phrase):
     actor = Actor(5, 2, (8,), "tanh")

@@ -20,7 +20,6 @@ ROOT = Path(__file__).resolve().parents[1]
 MAX_COMPLEXITY = 15
 OVER_THE_LIMIT = {
     ("companion/bridge.py", "run_bridge"): 32,
-    ("control/policy.py", "_check_manifest"): 36,
     ("learning/ppo.py", "train_ppo"): 22,
     ("sim/external_world.py", "update"): 28,
     ("sim/external_world.py", "_on_ext"): 19,

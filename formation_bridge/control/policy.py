@@ -25,15 +25,17 @@ guidance law of :mod:`formation_bridge.control.guidance`: :meth:`Policy.applied_
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
-import math
-from dataclasses import dataclass
+import itertools
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import yaml
 
+from formation_bridge.config import FieldError, from_dict, require
 from formation_bridge.control.guidance import (
     GuidanceGains,
     compose_residual,
@@ -48,16 +50,127 @@ FORMAT = "formation_bridge.control.policy/2"
 """The manifest's format; a manifest of another format is refused (:func:`_check_manifest`)."""
 WEIGHTS = "policy.safetensors"
 MANIFEST = "policy.yaml"
-ACTIVATIONS = ("relu", "tanh", "none")
-OUTPUTS = ("tanh", "sigmoid")
+
+
+# -- the manifest: what inference reads, checked by the config system (frozen dataclasses + require) --
 
 
 @dataclass(frozen=True)
 class Layer:
+    """One dense layer: weights ``name``.weight (outputs x inputs) and ``name``.bias, then its activation."""
+
     name: str
     inputs: int
     outputs: int
-    activation: str
+    activation: Literal["relu", "tanh", "none"]
+
+    def __post_init__(self) -> None:
+        require(self.inputs > 0 and self.outputs > 0, "", "inputs and outputs must be positive integers")
+
+
+@dataclass(frozen=True)
+class Architecture:
+    """The actor: its layers in order, the output squashing, and the anchor (``anchor_zero``: the
+    observation entries set to 0 for the anchored term, :meth:`Policy.act`)."""
+
+    layers: tuple[Layer, ...]
+    output: Literal["tanh", "sigmoid"]
+    anchor_zero: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        require(len(self.layers) > 0, "layers", "must be a non-empty list")
+        for i, (prev, layer) in enumerate(itertools.pairwise(self.layers), start=1):
+            require(layer.inputs == prev.outputs, f"layers[{i}].inputs",
+                    f"{layer.inputs} does not match the previous layer's {prev.outputs} outputs")
+        n_in, anchor = self.layers[0].inputs, self.anchor_zero or ()
+        require(all(0 <= i < n_in for i in anchor) and len(set(anchor)) == len(anchor), "anchor_zero",
+                f"must be a list of distinct observation indices in [0, {n_in})")
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """The actor's input: the features in order (``prev_action`` spans the action's size), their
+    units, and the normalisation ``(obs - offset) / scale``."""
+
+    features: tuple[str, ...]
+    offset: tuple[float, ...]
+    scale: tuple[float, ...]
+    units: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        require(all(s > 0 for s in self.scale), "scale", "must be positive numbers")
+        unknown = [f for f in self.features if f != "prev_action" and f not in FEATURES]
+        if unknown:
+            raise FieldError("features", f"unknown feature {unknown[0]!r} (known: {', '.join(FEATURES)}, prev_action)")
+
+
+@dataclass(frozen=True)
+class ActionLayout:
+    """The actor's output: the action names and the range [low, high] each is scaled to from [-1, 1]."""
+
+    names: tuple[str, ...]
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        missing = [n for n in ("airspeed_mps", "roll_rad") if n not in self.names]
+        if missing:
+            raise FieldError("names", f"must include {missing[0]!r} (a flight controller takes airspeed and roll)")
+
+
+@dataclass(frozen=True)
+class BaseLaw:
+    """The base law of ``env.action``: a residual policy (``baseline``) adds ``residual_scale`` times
+    its output to the action of the guidance law with ``base_gains`` (the law's defaults if absent)."""
+
+    base: Literal["none", "baseline"] = "none"
+    residual_scale: tuple[float, ...] = ()
+    base_gains: GuidanceGains = field(default_factory=GuidanceGains)
+
+
+@dataclass(frozen=True)
+class PolicyManifest:
+    """The fields of ``policy.yaml`` that inference reads, each checked against the others (the
+    rest of the manifest is the run's record: preset, seed, configs, metrics). ``env`` is the
+    configuration the policy was trained in; its ``action``'s base law is checked here."""
+
+    architecture: Architecture
+    observation: ObservationLayout
+    action: ActionLayout
+    control_hz: float
+    env: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n_in, n_out = self.architecture.layers[0].inputs, self.architecture.layers[-1].outputs
+        obs, act = self.observation, self.action
+        require(len(obs.offset) == len(obs.scale) == n_in, "observation",
+                f"offset/scale need {n_in} entries, the first layer's inputs")
+        size = observation_size(obs.features, n_out)
+        require(size == n_in, "observation.features", f"make {size} inputs; the first layer takes {n_in}")
+        for key in ("names", "low", "high"):
+            require(len(getattr(act, key)) == n_out, f"action.{key}",
+                    f"must be a list of {n_out} entries, the last layer's outputs")
+        require(all(lo < hi for lo, hi in zip(act.low, act.high, strict=True)), "action",
+                "needs low < high for every action")
+        require(self.control_hz > 0, "control_hz", "must be a positive number")
+        law = self.base_law()
+        if law.base == "baseline":
+            scale = law.residual_scale
+            require(len(scale) == n_out and all(0 < v <= 2 for v in scale), "env.action.residual_scale",
+                    f"must be {n_out} numbers in (0, 2] for a residual policy")
+            require(act.names[:2] == ("airspeed_mps", "roll_rad") and act.low[1] == -act.high[1], "action",
+                    "a residual policy acts on [airspeed_mps, roll_rad] with a symmetric roll range")
+
+    def base_law(self) -> BaseLaw:
+        """The base law of ``env.action`` (its other fields are the env's, not inference's)."""
+        action = self.env.get("action", {})
+        if isinstance(action, dict):
+            action = {k: v for k, v in action.items() if k in _BASE_LAW_FIELDS}
+        return from_dict(BaseLaw, action, _path="env.action")
+
+
+_BASE_LAW_FIELDS = frozenset(f.name for f in dataclasses.fields(BaseLaw))
+_MANIFEST_FIELDS = frozenset(f.name for f in dataclasses.fields(PolicyManifest))
 
 
 def _activation(name: str, x: np.ndarray) -> np.ndarray:
@@ -102,8 +215,6 @@ class Policy:
         self.residual_scale = np.asarray(base.get("residual_scale", []), dtype=np.float64)
         self.base_gains = None
         if self.base != "none":  # checked by _check_manifest; missing gains are the law's defaults
-            from formation_bridge.config import from_dict
-
             self.base_gains = from_dict(GuidanceGains, base.get("base_gains", {}), source=source)
             names = self.action_names
             i_v, i_phi = names.index("airspeed_mps"), names.index("roll_rad")
@@ -203,7 +314,6 @@ class Policy:
         fly it, unless the caller names one (``eval --noise``)."""
         from dataclasses import replace
 
-        from formation_bridge.config import from_dict
         from formation_bridge.learning.env import EnvConfig
 
         config = from_dict(EnvConfig, self.manifest.get("env", {}), source=source or f"{self.source}: env")
@@ -230,96 +340,15 @@ def manifest_tensors(manifest: dict[str, Any]) -> dict[str, tuple[int, ...]]:
     return out
 
 
-def _check_manifest(m: Any, source: str) -> None:
-    def bad(key: str, message: str) -> None:
-        raise InputError(message, source=source, key=key)
-
+def _check_manifest(m: Any, source: str) -> PolicyManifest:
+    """The manifest's format, then its fields (:class:`PolicyManifest`); InputError names the key."""
     if not isinstance(m, dict):
-        bad("", "not a policy manifest (expected a mapping)")
+        raise InputError("not a policy manifest (expected a mapping)", source=source)
     if m.get("format") != FORMAT:
-        bad("format", f"is {m.get('format')!r}, this version reads {FORMAT!r}: retrain the policy "
-            "(formation-bridge train, the preset in its manifest) or use a shipped one")
-    for key in ("architecture", "observation", "action", "control_hz"):
-        if key not in m:
-            bad(key, "missing")
-    arch = m["architecture"]
-    if not isinstance(arch, dict) or not isinstance(arch.get("layers"), list) or not arch["layers"]:
-        bad("architecture.layers", "must be a non-empty list")
-    if arch.get("output") not in OUTPUTS:
-        bad("architecture.output", f"must be one of {OUTPUTS} (got {arch.get('output')!r})")
-    prev = None
-    for i, layer in enumerate(arch["layers"]):
-        key = f"architecture.layers[{i}]"
-        if not isinstance(layer, dict) or set(layer) != {"name", "inputs", "outputs", "activation"}:
-            bad(key, "needs exactly name, inputs, outputs, activation")
-        if not all(isinstance(layer[k], int) and layer[k] > 0 for k in ("inputs", "outputs")):
-            bad(key, "inputs and outputs must be positive integers")
-        if layer["activation"] not in ACTIVATIONS:
-            bad(f"{key}.activation", f"must be one of {ACTIVATIONS}")
-        if prev is not None and layer["inputs"] != prev:
-            bad(f"{key}.inputs", f"{layer['inputs']} does not match the previous layer's {prev} outputs")
-        prev = layer["outputs"]
-    n_in, n_out = arch["layers"][0]["inputs"], arch["layers"][-1]["outputs"]
-    anchor = arch.get("anchor_zero")
-    if anchor is not None and not (isinstance(anchor, list) and all(
-            isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n_in for i in anchor)
-            and len(set(anchor)) == len(anchor)):
-        bad("architecture.anchor_zero", f"must be a list of distinct observation indices in [0, {n_in})")
-
-    def numbers(values: list) -> bool:
-        return all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values)
-
-    obs = m["observation"]
-    if not isinstance(obs, dict):
-        bad("observation", "must be a mapping with features, offset, scale")
-    for key in ("features", "offset", "scale"):
-        if not isinstance(obs.get(key), list):
-            bad(f"observation.{key}", "must be a list")
-    if not (len(obs["offset"]) == len(obs["scale"]) == n_in):
-        bad("observation", f"offset/scale need {n_in} entries, the first layer's inputs")
-    if not numbers(obs["offset"]):
-        bad("observation.offset", "must be finite numbers")
-    if not (numbers(obs["scale"]) and all(s > 0 for s in obs["scale"])):
-        bad("observation.scale", "must be positive numbers")
-    unknown = [f for f in obs["features"] if f != "prev_action" and f not in FEATURES]
-    if unknown:
-        bad("observation.features", f"unknown feature {unknown[0]!r} (known: {', '.join(FEATURES)}, prev_action)")
-    if observation_size(tuple(obs["features"]), n_out) != n_in:
-        bad("observation.features", f"make {observation_size(tuple(obs['features']), n_out)} inputs; the first "
-            f"layer takes {n_in}")
-    act = m["action"]
-    if not isinstance(act, dict):
-        bad("action", "must be a mapping with names, low, high")
-    for key in ("names", "low", "high"):
-        if not isinstance(act.get(key), list) or len(act[key]) != n_out:
-            bad(f"action.{key}", f"must be a list of {n_out} entries, the last layer's outputs")
-    if not (numbers(act["low"]) and numbers(act["high"])):
-        bad("action", "low and high must be finite numbers")
-    if not all(lo < hi for lo, hi in zip(act["low"], act["high"], strict=True)):
-        bad("action", "needs low < high for every action")
-    missing = [n for n in ("airspeed_mps", "roll_rad") if n not in act["names"]]
-    if missing:
-        bad("action.names", f"must include {missing[0]!r} (a flight controller takes airspeed and roll)")
-    if not isinstance(m["control_hz"], (int, float)) or not m["control_hz"] > 0:
-        bad("control_hz", "must be a positive number")
-    if "env" in m and not isinstance(m["env"], dict):
-        bad("env", "must be a mapping (the env configuration the policy was trained in)")
-    env_action = m["env"].get("action") if isinstance(m.get("env"), dict) else None
-    base = env_action.get("base", "none") if isinstance(env_action, dict) else "none"
-    if base not in ("none", "baseline"):
-        bad("env.action.base", f"must be none or baseline (got {base!r})")
-    if base == "baseline":
-        scale = env_action.get("residual_scale")
-        if not (isinstance(scale, list) and len(scale) == n_out and numbers(scale) and all(0 < v <= 2 for v in scale)):
-            bad("env.action.residual_scale", f"must be {n_out} numbers in (0, 2] for a residual policy")
-        if act["names"][:2] != ["airspeed_mps", "roll_rad"] or act["low"][1] != -act["high"][1]:
-            bad("action", "a residual policy acts on [airspeed_mps, roll_rad] with a symmetric roll range")
-        from formation_bridge.config import FieldError, from_dict
-
-        try:
-            from_dict(GuidanceGains, env_action.get("base_gains"), _path="env.action.base_gains")
-        except FieldError as err:
-            bad(err.key, err.message)
+        raise InputError(f"is {m.get('format')!r}, this version reads {FORMAT!r}: retrain the policy "
+                         "(formation-bridge train, the preset in its manifest) or use a shipped one",
+                         source=source, key="format")
+    return from_dict(PolicyManifest, {k: v for k, v in m.items() if k in _MANIFEST_FIELDS}, source=source)
 
 
 def load_policy(directory: str | Path) -> Policy:
