@@ -465,6 +465,16 @@ def avoid_neighbours(v_x, v_y, chi_f, airspeed_f, goal_dist, nb: Neighbours, gai
     return v_x, v_y, changed
 
 
+def velocity_bias_flown(bias_along, bias_cross, gains: GuidanceGains):
+    """The part of the EKF's velocity bias (leader's axes, m/s) a controller takes into account:
+    bounded to ``velocity_bias_max_mps`` and weighted ``max(0, 1 - (floor / |b|)^2)``
+    (``velocity_bias_floor_mps``). Arrays or floats; returns (along, across)."""
+    b_norm = np.maximum(np.hypot(bias_along, bias_cross), 1e-9)
+    b_sat = np.minimum(1.0, gains.velocity_bias_max_mps / b_norm) * np.maximum(
+        0.0, 1.0 - (gains.velocity_bias_floor_mps / b_norm) ** 2)
+    return b_sat * bias_along, b_sat * bias_cross
+
+
 def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d, eta_l_d, xi_f_d,
                       gains: GuidanceGains, airspeed_error_l=0.0, airspeed_target_age_l=0.0, turn_rate_l=math.nan,
                       bias_along=0.0, bias_cross=0.0, neighbours: Neighbours | None = None
@@ -488,10 +498,7 @@ def guidance_commands(r, eta_l, eta_f, xi_f, airspeed_l, airspeed_f, phi_l, r_d,
     norm = np.maximum(np.hypot(c_x, c_y), 1e-9)
     sat = np.minimum(1.0, gains.v_correction_max_mps / norm)
     v_x, v_y = v_x - sat * c_x, v_y - sat * c_y
-    b_norm = np.maximum(np.hypot(bias_along, bias_cross), 1e-9)
-    b_sat = np.minimum(1.0, gains.velocity_bias_max_mps / b_norm) * np.maximum(
-        0.0, 1.0 - (gains.velocity_bias_floor_mps / b_norm) ** 2)
-    b_x, b_y = b_sat * bias_along, b_sat * bias_cross
+    b_x, b_y = velocity_bias_flown(bias_along, bias_cross, gains)
     if gains.separation_m > 0:
         # the commanded velocity relative to the leader's rotating frame, kept out of the keep-out sphere
         f_x, f_y = airspeed_l - omega_l * d_y, omega_l * d_x
