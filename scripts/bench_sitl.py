@@ -2,7 +2,7 @@
 """The formation against a real ArduPlane: SITL's ``plane`` through ``sim --follower-endpoint``.
 
     python scripts/bench_sitl.py [--arduplane PATH] [--scenario circle_paper ...] [--seeds 10]
-                                 [--controller policy baseline] [--policy DIR] [--duration 240]
+                                 [--controller policy baseline mpc] [--policy DIR] [--duration 240]
                                  [--jobs 2] [--json FILE]
 
 For every scenario, controller and seed it starts a fresh SITL (``--model plane --speedup 1 -w``
@@ -42,8 +42,8 @@ def fly(binary: Path, scenario: str, controller: str, seed: int, duration_s: flo
         # (flights started together look from different instances: a port is free until SITL binds it)
         cmd = [sys.executable, "-m", "formation_bridge", "sim", "--scenario", scenario, "--follower-endpoint",
                endpoint, "--duration", repr(duration_s), "--seed", str(seed), "--json", "--no-plots", "--out", str(out)]
-        if controller == "baseline":
-            cmd += ["--controller", "baseline"]
+        if controller in ("baseline", "mpc"):
+            cmd += ["--controller", controller]
         elif policy is not None:
             cmd += ["--policy", str(policy)]
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=duration_s + 600,
@@ -103,8 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--arduplane", type=Path, default=sitl.arduplane_binary(),
                    help="the SITL binary (plane.parm beside it)")
     p.add_argument("--scenario", nargs="+", default=["circle_paper"])
-    p.add_argument("--controller", nargs="+", choices=["policy", "baseline"], default=["policy", "baseline"],
-                   help="policy: --policy (default policies/default); baseline: the law")
+    p.add_argument("--controller", nargs="+", choices=["policy", "baseline", "mpc"], default=["policy", "baseline"],
+                   help="policy: --policy (default policies/default); baseline: the law; mpc: the MPC")
     p.add_argument("--policy", type=Path, help="the policy directory the 'policy' controller flies")
     p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 (default: 10)")
     p.add_argument("--duration", type=float, default=240.0, help="simulated seconds of formation (default: 240)")

@@ -98,3 +98,34 @@ def test_an_incomplete_or_refused_intent_is_not_used():
         run(core, k, k + 1)
     assert core.leader_intent is None and core.stats["intents"] == 0 and core.stats["intent_refused"] == 4
     assert seen and not any(seen)
+
+
+def test_a_policy_that_reads_the_intent_gets_it_in_the_bridge_and_zeros_once_it_stops(tmp_path):
+    from policy_helpers import tiny_policy
+
+    from formation_bridge.companion.bridge import PolicyController
+    from formation_bridge.control.policy import load_policy
+
+    intent = ("intent_soon", "intent_droll", "intent_dV", "intent_dclimb")
+    policy = load_policy(tiny_policy(tmp_path / "p", extra_features=intent))
+    cfg = BridgeConfig(envelope=ENV, sensor=sensor_profile("paper"), params_timeout_s=0.0,
+                       response=AIRFRAME.response)
+    core = BridgeCore(cfg, PolicyController(policy))
+    seen = []
+    act = core.controller.act
+
+    def recording(obs, inputs):
+        seen.append(np.array(obs[0, 5:], dtype=float))
+        return act(obs, inputs)
+
+    core.controller.act = recording
+    for k in range(0, 60):  # 3 s with the intent at 2 Hz: a 20 deg bank at 24 m/s in 4 s
+        _broadcast_intent(core, k)
+        run(core, k, k + 1)
+    assert core.commanding and core.stats["intents"] == 6
+    n = len(seen)
+    after = np.array(seen[10:])
+    assert n > 30 and (after[:, 0] >= 0.6).all()  # the segment starts within 4 s of each broadcast
+    np.testing.assert_allclose(after[:, 1], 20.0 / 45.0, rtol=1e-5)  # a 20 deg bank from the leader's wings level
+    run(core, 60, 160)  # the intent stops: older than 2 s, it reads as no change coming
+    assert core.commanding and np.array_equal(np.array(seen[-10:]), np.zeros((10, 4)))
