@@ -73,8 +73,9 @@ def test_observations_do_not_alias_the_simulator():
 
 
 def test_no_observation_feature_is_constant():
-    # (through the EKF: the velocity bias features are its estimates, 0 without it)
-    env = FormationVecEnv(replace(RICH, estimator="ekf"), 64, seed=1)
+    # (through the EKF: the velocity bias features are its estimates, 0 without it; the leader
+    # broadcasting its intent: the intent features are 0 without it)
+    env = FormationVecEnv(replace(RICH, estimator="ekf", leader_intent_hz=2.0), 64, seed=1)
     env.reset()
     rows = []
     rng = np.random.default_rng(0)
