@@ -75,9 +75,23 @@ def intent_in_force(o: ObsInputs, max_age_s: float) -> np.ndarray:
         return np.isfinite(values).all(axis=0) & (values[4] >= 0.0) & (values[4] <= max_age_s)
 
 
+def _intent_in_force_one(o: ObsInputs) -> bool | None:
+    """:func:`intent_in_force` for an intent held as floats (the bridge's tick; None: arrays), in plain
+    Python: the intent features cost ~1 us a tick instead of ~70 us through numpy."""
+    values = (o.intent_t_next_s, o.intent_roll_rad, o.intent_airspeed_mps, o.intent_climb_mps, o.intent_age_s)
+    if not all(isinstance(v, float) for v in values):
+        return None
+    return all(math.isfinite(v) for v in values) and 0.0 <= values[4] <= INTENT_MAX_AGE_S
+
+
 def _intent_change(o: ObsInputs, next_value, now_value, scale: float):
-    """(the leader's next segment's value - its value now) / scale where its intent is in force, else 0
-    (no intent reads as no change coming): finite in every case, so a policy can always take it."""
+    """(the leader's next segment's value - its value now) / scale, clipped to +-4, where its intent is
+    in force, else 0 (no intent reads as no change coming): finite for finite leader telemetry."""
+    on = _intent_in_force_one(o)
+    if on is False:
+        return 0.0
+    if on and isinstance(now_value, float):
+        return min(max((next_value - now_value) / scale, -4.0), 4.0)
     on = intent_in_force(o, INTENT_MAX_AGE_S)
     with np.errstate(invalid="ignore"):
         return np.where(on, np.clip((np.asarray(next_value, dtype=float) - now_value) / scale, -4.0, 4.0), 0.0)
@@ -85,6 +99,9 @@ def _intent_change(o: ObsInputs, next_value, now_value, scale: float):
 
 def _intent_soon(o: ObsInputs):
     """1 - (time to the leader's next segment) / INTENT_HORIZON_S, in [0, 1]; 0 without an intent in force."""
+    on = _intent_in_force_one(o)
+    if on is not None:
+        return min(max(1.0 - (o.intent_t_next_s - o.intent_age_s) / INTENT_HORIZON_S, 0.0), 1.0) if on else 0.0
     on = intent_in_force(o, INTENT_MAX_AGE_S)
     with np.errstate(invalid="ignore"):
         t_switch = np.asarray(o.intent_t_next_s, dtype=float) - o.intent_age_s
