@@ -33,8 +33,11 @@ LAW = "law"
 
 
 def _reads_intent(policy_dir: Path) -> bool:
-    manifest = policy_dir / "policy.yaml"
-    return manifest.is_file() and "intent_" in manifest.read_text()
+    if not (policy_dir / "policy.yaml").is_file():
+        return False
+    from formation_bridge.control.policy import load_policy
+
+    return any(f.startswith("intent_") for f in load_policy(policy_dir).features)
 
 
 def controllers(with_mpc: bool, extra: list[str]) -> dict[str, list[str]]:

@@ -14,8 +14,8 @@ its actor randomly, so its residual starts as a small random correction) and the
 observation and reward (scaled by its `reward_scale`), its 64-64 networks, learning rate, discount,
 GAE, clip, epochs and value/entropy weights, for the scratch run's 288 s of training. SB3 steps one
 Gymnasium env per world (16 worlds, rollouts of 256 steps, minibatches of 1,024) where our trainer
-steps 512 batched worlds; it has neither the preset's curriculum nor its randomised autopilot
-response, which live in our trainer.
+steps 512 batched worlds; it has neither the preset's curriculum, its randomised autopilot
+response nor its learning-rate annealing (SB3 keeps the rate constant), which live in our trainer.
 
 Either is SB3 as a user would run it. Then it and the guidance law are evaluated exactly like
 `formation-bridge eval --noise none` (kinematic, the EKF on a noise-free sensor, 8 episodes,

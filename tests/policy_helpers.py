@@ -30,6 +30,8 @@ def tiny_policy(path: Path, residual: bool = False, base_gains: dict | None = No
                                 "scale": [*PAPER_INPUTS.values(), *[1.0] * len(extra_features)]},
                 "action": {"names": ["airspeed_mps", "roll_rad"], "low": [17.5, -0.785], "high": [34.0, 0.785]},
                 "control_hz": 20.0}
+    if any(f.startswith("intent_") for f in extra_features):  # trained with the leader sending its intent
+        manifest["env"] = {"leader_intent_hz": 2.0, "observation": features}
     if residual:
         manifest["env"] = {"action": {"base": "baseline", "residual_scale": [0.3, 0.3]}}
         if base_gains is not None:

@@ -129,3 +129,33 @@ def test_a_policy_that_reads_the_intent_gets_it_in_the_bridge_and_zeros_once_it_
     np.testing.assert_allclose(after[:, 1], 20.0 / 45.0, rtol=1e-5)  # a 20 deg bank from the leader's wings level
     run(core, 60, 160)  # the intent stops: older than 2 s, it reads as no change coming
     assert core.commanding and np.array_equal(np.array(seen[-10:]), np.zeros((10, 4)))
+
+
+def test_eval_no_intent_turns_the_leaders_broadcast_off_for_a_policy_that_reads_it(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    import yaml
+    from policy_helpers import tiny_policy
+
+    from formation_bridge.scenarios import scenario_path
+
+    policy = tiny_policy(tmp_path / "p", extra_features=("intent_soon", "intent_droll", "intent_dV",
+                                                         "intent_dclimb"))
+    doc = yaml.safe_load(scenario_path("figure8").read_text())
+    doc.update(duration_s=30, settle_by_s=20, steady_window_s=10)
+    short = tmp_path / "short_figure8.yaml"
+    short.write_text(yaml.safe_dump(doc))
+
+    def evaluate(*extra):
+        proc = subprocess.run([sys.executable, "-m", "formation_bridge", "eval", "--policy", str(policy), "--scenario",
+                               str(short), "--episodes", "1", "--json", *extra], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)
+
+    with_intent, without = evaluate(), evaluate("--no-intent")
+    assert without["policy"].endswith("(no intent)") and not with_intent["policy"].endswith("(no intent)")
+    # the same worlds; only the intent inputs differ, and the random actor's commands with them
+    assert with_intent["overall"]["range_rms_m"] != without["overall"]["range_rms_m"]

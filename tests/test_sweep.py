@@ -186,6 +186,7 @@ def test_ctrl_c_and_sigterm_stop_every_worker_and_record_fail(tmp_path):
     assert not any(Path(t.user_attrs["trial_dir"]).exists() for t in trials if "trial_dir" in t.user_attrs)
     text = "".join(sweep.lines)
     assert "Traceback" not in text and "recorded FAIL" in text
+    n_first = len(trials)
 
     # SIGTERM to the command alone (a batch scheduler): it stops its workers itself
     sweep = _Sweep(tmp_path, long)
@@ -198,9 +199,11 @@ def test_ctrl_c_and_sigterm_stop_every_worker_and_record_fail(tmp_path):
     finally:
         sweep.kill()
     trials = _trials(tmp_path)
-    # the failed points were queued again (a WAITING one stays queued: the next run takes it)
+    # every failed point was queued and run again (one still WAITING stays queued: the next run takes it)
     assert {t.state.name for t in trials} <= {"FAIL", "WAITING"}, trials
-    assert len(trials) > 2 and {tuple(_trial_params(t).values()) for t in trials[2:]} <= set(POINTS)
+    again = {tuple(_trial_params(t).values()) for t in trials[n_first:]}
+    waiting = {tuple(_trial_params(t).values()) for t in trials if t.state.name == "WAITING"}
+    assert len(trials) > n_first and again | waiting == set(POINTS), trials
     assert "Traceback" not in "".join(sweep.lines)
 
 

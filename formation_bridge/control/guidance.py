@@ -468,7 +468,10 @@ def avoid_neighbours(v_x, v_y, chi_f, airspeed_f, goal_dist, nb: Neighbours, gai
 def velocity_bias_flown(bias_along, bias_cross, gains: GuidanceGains):
     """The part of the EKF's velocity bias (leader's axes, m/s) a controller takes into account:
     bounded to ``velocity_bias_max_mps`` and weighted ``max(0, 1 - (floor / |b|)^2)``
-    (``velocity_bias_floor_mps``). Arrays or floats; returns (along, across)."""
+    (``velocity_bias_floor_mps``); a non-finite bias counts as none. Arrays or floats; returns
+    (along, across)."""
+    finite = np.isfinite(bias_along) & np.isfinite(bias_cross)
+    bias_along, bias_cross = np.where(finite, bias_along, 0.0), np.where(finite, bias_cross, 0.0)
     b_norm = np.maximum(np.hypot(bias_along, bias_cross), 1e-9)
     b_sat = np.minimum(1.0, gains.velocity_bias_max_mps / b_norm) * np.maximum(
         0.0, 1.0 - (gains.velocity_bias_floor_mps / b_norm) ** 2)

@@ -16,8 +16,8 @@ aircraft in the one air mass, so a uniform wind drops out):
   turn rate and its airspeed target (the causal prediction);
 - the follower starts at ``h (cos eta_l, sin eta_l)`` on course ``eta_l - eta_f + pi`` at its own
   airspeed and roll, and moves by the EKF's velocity bias besides (its ground velocity beyond its
-  airspeed, e.g. an autopilot that reports equivalent airspeed; held constant in these axes,
-  counted as the law counts it: :func:`~formation_bridge.control.guidance.velocity_bias_flown`);
+  airspeed, e.g. an autopilot that reports equivalent airspeed), counted as the law counts it
+  (:func:`~formation_bridge.control.guidance.velocity_bias_flown`) and held constant in these axes;
 - both fly the kinematic world's point-mass model (:mod:`formation_bridge.sim.kinematic`), written
   here over a plan of steps ``model_dt_s``: roll and airspeed as first-order lags (exact
   discretisation) with rate limits, the commands clamped to the envelope (airspeed range, the bank
@@ -242,9 +242,10 @@ class _Problem(NamedTuple):
     keepout_m: np.ndarray
     last: np.ndarray
     """(N, 2) the airspeed and roll set-points flown last tick."""
-    bias: tuple
-    """(along, across) of the follower's velocity beyond its airspeed (the EKF's bias as the law
-    counts it, :func:`~formation_bridge.control.guidance.velocity_bias_flown`), m/s (N,)."""
+    bias_path: tuple
+    """(x, y) the follower moves by its velocity bias up to each step, m (N, K): the EKF's bias as
+    the law counts it (:func:`~formation_bridge.control.guidance.velocity_bias_flown`), held
+    constant in the leader's axes of this tick."""
 
 
 class MPC:
@@ -270,8 +271,6 @@ class MPC:
         self._shift = np.minimum(np.searchsorted(np.cumsum(knots), starts + tick_s + 1e-9, side="right"),
                                  self.n_knots - 1)
         self._step_t = (np.arange(self.steps) + 0.5) * c.model_dt_s
-        self._end_t = (np.arange(self.steps) + 1.0) * c.model_dt_s
-        """The time at the end of each model step, s (where the rollout's positions are)."""
         self._plan: np.ndarray | None = None
         """(N, 2, M) the last plan (airspeed, roll per piece); NaN rows: none (cold start)."""
         self._last = None
@@ -388,9 +387,13 @@ class MPC:
         g = self.config.gains
         radius = np.minimum(g.separation_m, g.separation_fraction * o.r_d)
         keepout = self.config.keepout_factor * radius * np.ones_like(r)
-        bias = velocity_bias_flown(np.where(ok, o.bias_along, 0.0), np.where(ok, o.bias_cross, 0.0), g)
+        b_along, b_cross = velocity_bias_flown(np.where(ok, o.bias_along, 0.0), np.where(ok, o.bias_cross, 0.0), g)
+        # held constant in this tick's axes: turned with the leader's predicted course instead, the
+        # kinematic check of docs/mpc.md gave 0.94 deg / 0.68 m instead of 0.46 deg / 0.27 m
+        t_end = (np.arange(self.steps) + 1.0) * self.config.model_dt_s  # where the rollout's positions are
+        bias_path = (b_along[:, None] * t_end, b_cross[:, None] * t_end)
         return _Problem(follower0, o.climb_l, leader, (h_d * np.cos(o.eta_l_d), h_d * np.sin(o.eta_l_d)),
-                        keepout, self._last, bias)
+                        keepout, self._last, bias_path)
 
     def residuals(self, p: _Problem, plan: np.ndarray) -> np.ndarray:
         """The cost's residual vector (N, C, R) of plans (N, C, 2, M) (C candidates per world)."""
@@ -401,9 +404,7 @@ class MPC:
         track = rollout(self.follower, x0, y0, chi0, v0, phi0, p.climb[expand], per_step[..., 0, :],
                         per_step[..., 1, :])
         lx, ly, lchi = (a[:, None, :] for a in p.leader)
-        # the follower also moves by the velocity bias, constant in the leader's axes of this tick
-        dx = track.x_m + p.bias[0][:, None, None] * self._end_t - lx
-        dy = track.y_m + p.bias[1][:, None, None] * self._end_t - ly
+        dx, dy = track.x_m + p.bias_path[0][:, None, :] - lx, track.y_m + p.bias_path[1][:, None, :] - ly
         cos, sin = np.cos(lchi), np.sin(lchi)
         scale = 1.0 / math.sqrt(self.steps)
         along = (cos * dx + sin * dy - p.slot[0][:, None, None]) * scale

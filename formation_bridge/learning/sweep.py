@@ -242,13 +242,12 @@ def _objective_fn(config: SweepConfig, out_dir: Path):
         _say(f"trial {trial.number} started: {_format_params(params)}")
         try:
             result = train(_trial_preset(config, params), trial_dir, seed=config.seed, progress=False)
-            interrupted = result.interrupted
-        except KeyboardInterrupt:  # a stop outside the training loop (in its final evaluation)
-            interrupted = True
-        if interrupted:
-            _ignore_stop_signals()  # the supervisor's SIGTERM may follow Ctrl-C: this worker is already stopping
+            if result.interrupted:
+                raise KeyboardInterrupt
+        except KeyboardInterrupt:  # a stop in the training loop or around it (its final evaluation)
+            _ignore_stop_signals()  # first: the supervisor's SIGTERM may follow Ctrl-C while this one cleans up
             shutil.rmtree(trial_dir, ignore_errors=True)
-            raise KeyboardInterrupt  # Optuna records the trial FAIL: a partial run is never scored
+            raise  # Optuna records the trial FAIL: a partial run is never scored
         metrics = load_policy(result.policy_dir).manifest.get("metrics", {})
         value = _score(metrics, config.objective)
         trial.set_user_attr("policy_dir", str(result.policy_dir))
