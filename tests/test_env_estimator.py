@@ -201,15 +201,27 @@ def test_the_env_takes_estimator_parameters_and_refuses_unknown_ones():
         EnvConfig(estimator_tuning={"q_bias_m2_s3": 1.0})
 
 
-def test_the_law_flies_out_an_airspeed_that_reads_low():
+def _law(env, gains):
+    return Baseline.for_env(env, gains)
+
+
+def _mpc(env, gains):
+    from formation_bridge.control.mpc import MPC, MPCConfig
+
+    return MPC.for_env(env, MPCConfig(gains=gains))
+
+
+@pytest.mark.parametrize("make_controller", [_law, _mpc], ids=["law", "mpc"])
+def test_the_controllers_fly_out_an_airspeed_that_reads_low(make_controller):
     """An autopilot reporting 0.93 of its true airspeed (ArduPlane's equivalent airspeed at 760 m):
-    the EKF's velocity bias takes up the 7 % and the law leaves it out of its command. Without that
-    (the bias capped at ~0) the follower holds its slot metres ahead (SITL: +12 deg of azimuth)."""
+    the EKF's velocity bias takes up the 7 % and the law leaves it out of its command (the MPC out of
+    its follower's predicted motion). Without that (the bias capped at ~0) the follower holds its slot
+    metres ahead (SITL: +12 deg of azimuth)."""
     from formation_bridge.control.guidance import GuidanceGains
 
     def azimuth_rms(gains):
         env = _env("paper", n=2, seed=5, steps=2400, airspeed_reads=0.933)
-        controller = Baseline.for_env(env, gains)
+        controller = make_controller(env, gains)
         obs, _ = env.reset()
         errs = []
         for k in range(2400):

@@ -214,26 +214,3 @@ def test_eval_controller_mpc_end_to_end(tmp_path):
         lines = bad.stderr.strip().splitlines()
         assert bad.returncode == 2 and len(lines) == 1 and "--no-intent" in bad.stderr
 
-
-def test_the_mpc_flies_out_an_airspeed_that_reads_low():
-    """As the law does (tests/test_env_estimator.py): an autopilot reporting 0.933 of its true airspeed
-    (ArduPlane's equivalent airspeed), the EKF's velocity bias in the follower's predicted motion."""
-    from formation_bridge.control.guidance import GuidanceGains
-
-    def azimuth_rms(gains: GuidanceGains) -> float:
-        config = _mpc_config(sensor="paper", obs_source="sensor", estimator="ekf", episode_steps=2400,
-                             airspeed_reads=0.933)
-        env = FormationVecEnv(config, 2, seed=5, autoreset=False)
-        controller = MPC.for_env(env, MPCConfig(gains=gains))
-        obs, _ = env.reset()
-        errs = []
-        for k in range(2400):
-            obs, _, term, _, info = env.step(controller(obs))
-            assert not term.any()
-            if k >= 1800:  # the last 30 s
-                errs.append(info["e_eta"])
-        return float(np.degrees(np.sqrt(np.mean(np.square(errs)))))
-
-    with_bias = azimuth_rms(GuidanceGains())
-    without = azimuth_rms(GuidanceGains(velocity_bias_max_mps=1e-9))
-    assert with_bias < 3.0 and without > 2.0 * with_bias, (with_bias, without)

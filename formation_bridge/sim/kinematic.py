@@ -230,7 +230,22 @@ def view(x: np.ndarray, which: int) -> AircraftView:
     )
 
 
-class KinematicWorld:
+class PairViews:
+    """The two aircraft of each pair-world, read from the world's state ``x`` (7, 2, N)."""
+
+    x: np.ndarray
+
+    @property
+    def leader(self) -> AircraftView:
+        """The aircraft each follower follows."""
+        return view(self.x, LEADER)
+
+    @property
+    def follower(self) -> AircraftView:
+        return view(self.x, FOLLOWER)
+
+
+class KinematicWorld(PairViews):
     """N leader-follower worlds: state, clock, the leader's programme and the follower's setpoints.
 
     The leader flies its programme (``program.commands(t)``); the follower takes roll,
@@ -275,16 +290,9 @@ class KinematicWorld:
         self.x = transition(self.x, cmd, self.params, self.wind_ned, self.dt_s)
         self.t_s = self.t_s + self.dt_s
 
-    @property
-    def leader(self) -> AircraftView:
-        return view(self.x, LEADER)
-
-    @property
-    def follower(self) -> AircraftView:
-        return view(self.x, FOLLOWER)
 
 
-class FormationWorld:
+class FormationWorld(PairViews):
     """N formations of a leader and K followers, seen as K * N pair-worlds.
 
     The state is (7, 1 + K, N): aircraft 0 the leader, k + 1 follower k. ``references[k]`` is the
@@ -372,11 +380,3 @@ class FormationWorld:
     def t_s(self) -> np.ndarray:
         return np.tile(self.clock_s, self.k)
 
-    @property
-    def leader(self) -> AircraftView:
-        """The aircraft each follower follows (K * N)."""
-        return view(self.x, LEADER)
-
-    @property
-    def follower(self) -> AircraftView:
-        return view(self.x, FOLLOWER)
